@@ -1,0 +1,1 @@
+"""Data side of vhop-htf."""

@@ -1,0 +1,20 @@
+import os
+
+# Tiny matrix products in Python loops run far slower with a multithreaded BLAS
+# on a shared 2-core machine (SPEC section 8).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def vhop():
+    from vhop_casadi import vhop_model
+    return vhop_model()
+
+
+@pytest.fixture(scope="session")
+def vhop_lc(vhop):
+    from vhop_casadi.limit_cycle import find_limit_cycle
+    return find_limit_cycle(vhop)

@@ -1,0 +1,58 @@
+"""An independent VHOP simulator: plain numpy flows and scipy ``solve_ivp`` events.
+
+Written from SPEC section 1 without any of ``vhop_casadi``; used as the
+reference in the simulator tests.
+"""
+import numpy as np
+from scipy.integrate import solve_ivp
+
+P = dict(M=2.7, m=0.05, k=6500.0, d=12.0, a=75.0, T=0.33, g=9.81, l0=0.2)
+
+
+def force(t, x, uc):
+    h, ht, hd, htd = x
+    wp = 2 * np.pi / P["T"]
+    return P["k"] * (P["l0"] - (h - ht)) - P["d"] * (hd - htd) + P["a"] * np.cos(wp * t) + uc(t)
+
+
+def simulate(x0, mode, t_end, uc, t_eval, rtol=1e-11, atol=1e-13):
+    """Returns (h at t_eval, list of (kind, time))."""
+    t, x = 0.0, np.array(x0, float)
+    events = []
+    ts, hs = [], []
+    while t < t_end:
+        if mode == "stance":
+            def f(t, x):
+                return [x[2], 0.0, -P["g"] + force(t, x, uc) / P["M"], 0.0]
+
+            def ev(t, x):
+                return force(t, x, uc) + P["m"] * P["g"]
+        else:
+            def f(t, x):
+                F = force(t, x, uc)
+                return [x[2], x[3], -P["g"] + F / P["M"], -P["g"] - F / P["m"]]
+
+            def ev(t, x):
+                return x[1]
+        ev.terminal, ev.direction = True, -1
+        sel = t_eval[(t_eval >= t) & (t_eval <= t_end)]
+        sol = solve_ivp(f, (t, t_end), x, method="DOP853", rtol=rtol, atol=atol, events=ev,
+                        dense_output=True)
+        t_stop = sol.t_events[0][0] if sol.t_events[0].size else t_end
+        keep = sel[sel < t_stop] if sol.t_events[0].size else sel
+        ts.append(keep)
+        hs.append(sol.sol(keep)[0] if keep.size else np.zeros(0))
+        if not sol.t_events[0].size:
+            break
+        t = t_stop
+        x = sol.y_events[0][0].copy()
+        if mode == "stance":
+            events.append(("liftoff", t))
+            mode = "flight"
+        else:
+            events.append(("touchdown", t))
+            x[1] = 0.0
+            x[3] = 0.0
+            mode = "stance"
+        # step off the event so it does not refire at the start
+    return np.concatenate(ts), np.concatenate(hs), events

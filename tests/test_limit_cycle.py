@@ -1,0 +1,71 @@
+import numpy as np
+import pytest
+
+from vhop_casadi import Simulator, VhopParams, vhop_model
+from vhop_casadi.limit_cycle import find_limit_cycle
+from vhop_casadi.stability import stability
+
+
+def test_hopping_orbit_from_default_guess(vhop_lc):
+    assert vhop_lc.orbit == "hopping"
+    assert [k for k, _ in vhop_lc.events] == ["liftoff", "touchdown"]
+    assert vhop_lc.residual < 1e-10
+    # Apex above the leg's rest length plus toe clearance: the toe leaves the ground.
+    assert vhop_lc.apex_height() > 0.2
+
+
+def test_orbit_agrees_with_long_simulation_from_drop(vhop, vhop_lc):
+    # 200 periods: the slowest multiplier (0.85) decays to 1e-14.
+    fs = 1000.0
+    n = 200 * 330 + 1
+    traj = Simulator(vhop, fs).simulate(*vhop.metadata["drop"], n)
+    assert np.max(np.abs(traj.x[-1] - vhop_lc.state0)) < 1e-8
+    last = [e for e in traj.events if e.time > 199 * vhop.period]
+    t_lc = [t + 199 * vhop.period for _, t in vhop_lc.events]
+    np.testing.assert_allclose([e.time for e in last], t_lc, atol=1e-8)
+
+
+def test_rest_start_reaches_stance_only_orbit(vhop):
+    lc = find_limit_cycle(vhop, *vhop.metadata["rest"])
+    assert lc.orbit == "stance-only"
+    assert lc.residual < 1e-10
+
+
+def test_multipliers_match_finite_difference_stroboscopic_map(vhop, vhop_lc):
+    st = stability(vhop_lc)
+    sim = Simulator(vhop, 1000.0)  # 330 samples per period exactly
+
+    def strob(x):
+        return sim.simulate(x, "stance", 331).x[-1]
+
+    eps = 1e-6
+    J = np.zeros((4, 4))
+    for i in (0, 2):  # the toe is pinned in stance: only h, hd can be perturbed
+        e = np.zeros(4)
+        e[i] = eps
+        J[:, i] = (strob(vhop_lc.state0 + e) - strob(vhop_lc.state0 - e)) / (2 * eps)
+    # central differences with eps = 1e-6: truncation ~eps^2 |x'''|, rounding
+    # ~1e-16 |x| / eps ~ 1e-10; 1e-6 relative leaves room for both.
+    scale = np.max(np.abs(st.monodromy))
+    np.testing.assert_allclose(J[:, [0, 2]], st.monodromy[:, [0, 2]], atol=1e-6 * scale)
+    mu_fd = np.sort_complex(np.linalg.eigvals(J))
+    np.testing.assert_allclose(mu_fd, np.sort_complex(st.multipliers), atol=1e-6)
+    # SPEC section 8: slow mode about 0.85 per cycle; two exact zeros from the pinned toe.
+    assert st.spectral_radius == pytest.approx(0.85, abs=0.01)
+    assert st.stable
+    assert np.sum(np.abs(st.multipliers) < 1e-12) == 2
+
+
+def test_params_are_validated():
+    for bad in (dict(M=0.0), dict(m=-1.0), dict(k=0.0), dict(period=-0.3), dict(d=-1.0)):
+        name, value = next(iter(bad.items()))
+        with pytest.raises(ValueError, match=f"{name}={value}"):
+            VhopParams(**bad)
+    with pytest.raises(ValueError, match="liftoff_guard"):
+        VhopParams(liftoff_guard="toe")
+
+
+def test_paper_liftoff_guard_option_hops():
+    lc = find_limit_cycle(vhop_model(VhopParams(liftoff_guard="paper")))
+    assert lc.orbit == "hopping"
+    assert lc.residual < 1e-10

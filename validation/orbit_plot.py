@@ -1,0 +1,50 @@
+"""Figure 5 of the paper: the VHOP limit cycle, stance and flight coloured."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def plot_orbit(lc, ax=None, fs: float = 20000.0):
+    """Draw the orbit as ``(h, hd)`` and ``(ht, htd)`` over one period.
+
+    Stance is red and flight blue, as in the paper. Returns the axes.
+    """
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(1, 2, figsize=(10, 4))
+    traj = lc.trajectory(fs)
+    colours = {"stance": "tab:red", "flight": "tab:blue"}
+    for name in traj.mode_names:
+        sel = np.where(traj.mode == traj.mode_names.index(name), 1.0, np.nan)
+        c = colours.get(name)
+        ax[0].plot(traj.state("h") * sel, traj.state("hd") * sel, color=c, label=name)
+        ax[1].plot(traj.t, traj.state("h") * sel, color=c, label=f"h ({name})")
+        ax[1].plot(traj.t, traj.state("ht") * sel, color=c, ls="--")
+    ax[0].set_xlabel("body height h (m)")
+    ax[0].set_ylabel("body velocity dh/dt (m/s)")
+    ax[0].legend()
+    ax[1].set_xlabel("time in cycle (s)")
+    ax[1].set_ylabel("h (solid), toe height ht (dashed) (m)")
+    ax[0].set_title(f"VHOP limit cycle, T = {lc.period:g} s ({lc.orbit})")
+    return ax
+
+
+def plot_sweep(rows, name: str, ax=None):
+    """Spectral radius against the swept parameter; hopping points filled."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 4))
+    v = np.array([r["value"] for r in rows])
+    rho = np.array([r.get("spectral_radius", np.nan) for r in rows])
+    hop = np.array([r["hopping"] for r in rows])
+    ax.plot(v, rho, "-", color="0.6")
+    ax.plot(v[hop], rho[hop], "o", color="tab:blue", label="hopping orbit")
+    ax.plot(v[~hop], np.where(np.isfinite(rho[~hop]), rho[~hop], 1.0), "x", color="tab:red",
+            label="no hopping orbit")
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xlabel(name)
+    ax.set_ylabel("spectral radius of the monodromy")
+    ax.legend()
+    return ax

@@ -1,0 +1,94 @@
+"""Limit-cycle design for the VHOP: one orbit with its stability, and sweeps.
+
+These are the functions behind ``vhop limit-cycle``; they return plain data
+(dicts of floats and lists) so results can be printed, saved as JSON or sent
+between processes.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
+from .stability import stability
+from .vhop import VhopParams, vhop_model
+
+PARAM_NAMES = tuple(f.name for f in dataclasses.fields(VhopParams) if f.name != "liftoff_guard")
+
+
+def orbit_report(lc: LimitCycle) -> dict:
+    """Summary of an orbit with its Floquet multipliers, as plain JSON types."""
+    st = stability(lc)
+    out = lc.summary()
+    out["apex_height"] = lc.apex_height()
+    out["floquet_multipliers"] = [[float(m.real), float(m.imag)] for m in st.multipliers]
+    out["spectral_radius"] = st.spectral_radius
+    out["stable"] = bool(st.stable)
+    return out
+
+
+def design(params: VhopParams) -> tuple:
+    """Find the orbit of ``params`` from the default drop; ``(LimitCycle, report)``."""
+    lc = find_limit_cycle(vhop_model(params))
+    return lc, orbit_report(lc)
+
+
+def parse_sweep(spec: str) -> tuple:
+    """``"NAME=START:STOP:N"`` -> ``(name, values)``; N >= 2 values, inclusive."""
+    try:
+        name, rng = spec.split("=", 1)
+        start, stop, n = rng.split(":")
+        start, stop, n = float(start), float(stop), int(n)
+    except ValueError:
+        raise ValueError(f"--sweep {spec!r} must look like NAME=START:STOP:N, e.g. a=60:90:7") from None
+    if name not in PARAM_NAMES:
+        raise ValueError(f"--sweep parameter {name!r} must be one of {', '.join(PARAM_NAMES)}")
+    if n < 2:
+        raise ValueError(f"--sweep N={n} must be >= 2")
+    return name, np.linspace(start, stop, n)
+
+
+def sweep(base: VhopParams, name: str, values) -> list:
+    """Continue the hopping orbit along one parameter, warm-starting each solve.
+
+    For each value: the multipliers and stability of the hopping orbit, or
+    ``hopping = False`` where none is found (warm start failed, and a fresh
+    start from a drop settles on an orbit without flight). Returns a list of
+    dicts with keys ``value``, ``hopping``, ``orbit``, ``residual`` and, where
+    found, the :func:`orbit_report` keys.
+    """
+    rows = []
+    prev = None
+    for v in values:
+        params = dataclasses.replace(base, **{name: float(v)})
+        model = vhop_model(params)
+        row = {"value": float(v)}
+        lc = None
+        residual = float("nan")
+        if prev is not None:
+            try:
+                lc = find_limit_cycle(model, guess=_rescaled(prev, model))
+            except LimitCycleError as err:
+                residual = err.residual
+        if lc is None:
+            try:
+                lc = find_limit_cycle(model)
+            except LimitCycleError as err:
+                residual = err.residual
+        if lc is None:
+            row.update(hopping=False, orbit="not found", residual=residual)
+            prev = None
+        else:
+            rep = orbit_report(lc)
+            row.update(rep, hopping=rep["orbit"] == "hopping")
+            prev = lc if row["hopping"] else None
+        rows.append(row)
+    return rows
+
+
+def _rescaled(lc: LimitCycle, model) -> LimitCycle:
+    """The orbit ``lc`` as a guess for ``model`` (event times scaled to its period)."""
+    scale = model.period / lc.period
+    return LimitCycle(model, lc.state0, lc.modes, [(k, t * scale) for k, t in lc.events],
+                      lc.segment_states, lc.residual, lc.pre_event_states)

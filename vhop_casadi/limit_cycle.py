@@ -1,0 +1,253 @@
+"""Periodic orbits of a clock-driven hybrid model by multiple shooting.
+
+The period is the clock period ``T`` (no phase condition). For a mode
+sequence ``m_0 -e_1-> m_1 ... -e_K-> m_K`` over ``[0, T]`` the unknowns are
+the segment start states ``X_0..X_K`` and the event times ``t_1..t_K``; the
+equations are ``g_j(x(t_j-)) = 0``, ``X_j = R_j(x(t_j-))`` and periodicity
+``X_0 = x(T-)``, with the flows integrated by CasADi CVODES and the Jacobian
+from AD. Solved by CasADi's ``newton`` rootfinder; the residual is re-checked.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .hybrid import HybridModel
+from .linearize import event_jump
+from .simulate import Simulator
+
+
+class LimitCycleError(RuntimeError):
+    """The shooting solve failed; ``residual`` is the last residual norm."""
+
+    def __init__(self, message, residual=float("nan")):
+        super().__init__(message)
+        self.residual = residual
+
+
+@dataclass
+class LimitCycle:
+    """A periodic orbit over one clock period.
+
+    Attributes
+    ----------
+    model : HybridModel
+    state0 : ndarray, shape (n_x,)
+        Periodic state at ``t = 0`` (phase 0 of the clock).
+    modes : list of str
+        Mode of each segment, ``len(events) + 1`` entries.
+    events : list of (kind, time)
+        Event kinds and times (s) in ``(0, T)``.
+    segment_states : ndarray, shape (K + 1, n_x)
+        State at the start of each segment (after the event's reset).
+    residual : float
+        Infinity norm of the shooting equations at the solution.
+    """
+
+    model: HybridModel
+    state0: np.ndarray
+    modes: list
+    events: list
+    segment_states: np.ndarray
+    residual: float
+    pre_event_states: np.ndarray = field(default=None)
+
+    @property
+    def period(self) -> float:
+        return self.model.period
+
+    @property
+    def segment_bounds(self) -> np.ndarray:
+        """Start and end times (s) of each segment, shape (K + 1, 2)."""
+        times = [0.0] + [t for _, t in self.events] + [self.period]
+        return np.array([times[:-1], times[1:]]).T
+
+    @property
+    def orbit(self) -> str:
+        """``"hopping"`` when the orbit has events, else ``"<mode>-only"``."""
+        return "hopping" if self.events else f"{self.modes[0]}-only"
+
+    def event_phases(self) -> list:
+        return [t / self.period for _, t in self.events]
+
+    def mode_at(self, t) -> np.ndarray:
+        """Index of the segment containing each time ``t`` (s), taken modulo T."""
+        tt = np.mod(np.asarray(t, dtype=float), self.period)
+        return np.searchsorted([t for _, t in self.events], tt, side="right")
+
+    def trajectory(self, fs: float, n_periods: int = 1, t0: float = 0.0):
+        """Simulate the orbit on a grid of rate ``fs`` (Hz) from ``t0`` (s)."""
+        sim = Simulator(self.model, fs)
+        x, mode = self.state_at(t0)
+        return sim.simulate(x, mode, int(round(n_periods * self.period * fs)) + 1, t0=t0)
+
+    def state_at(self, t: float):
+        """State and mode on the orbit at time ``t`` (s)."""
+        tau = float(np.mod(t, self.period))
+        j = int(self.mode_at(tau))
+        start = self.segment_bounds[j, 0]
+        if tau - start <= 0:
+            return self.segment_states[j].copy(), self.modes[j]
+        prop = Simulator(self.model, 1.0 / (tau - start)).props[self.modes[j]]
+        return prop.partial(self.segment_states[j], start, 0.0, 0.0, tau - start), self.modes[j]
+
+    def apex_height(self, fs: float = 1e5) -> float:
+        """Largest body output ``y = C x`` over the orbit (m for the VHOP)."""
+        traj = self.trajectory(fs)
+        return float(np.max(traj.x @ self.model.output_row))
+
+    def output_reference(self, t: np.ndarray) -> np.ndarray:
+        """Output of the orbit, ``y_lc(t) = C x_lc(t)``, at uniform times ``t`` (s)."""
+        t = np.asarray(t, dtype=float)
+        if len(t) < 2:
+            return np.array([self.state_at(tt)[0] @ self.model.output_row for tt in t])
+        h = t[1] - t[0]
+        per = self.period / h
+        C = self.model.output_row
+        if abs(per - round(per)) < 1e-9 * per:
+            one = self.trajectory(1.0 / h, 1, t0=t[0]).x @ C
+            reps = int(np.ceil(len(t) / (len(one) - 1)))
+            return np.tile(one[:-1], reps)[:len(t)]
+        x, mode = self.state_at(t[0])
+        return Simulator(self.model, 1.0 / h).simulate(x, mode, len(t), t0=t[0]).x @ C
+
+    def summary(self) -> dict:
+        return {
+            "period": self.period,
+            "state0": self.state0.tolist(),
+            "mode0": self.modes[0],
+            "events": [{"kind": k, "time": t, "phase": t / self.period} for k, t in self.events],
+            "orbit": self.orbit,
+            "residual": self.residual,
+        }
+
+
+def _segment_integrator(model: HybridModel, mode_name: str, tol: float) -> ca.Function:
+    """``(x0, [t_a, dt]) -> x(t_a + dt)`` with ``uc = 0``, by CVODES."""
+    x = ca.SX.sym("x", model.n_x)
+    tau = ca.SX.sym("tau")
+    par = ca.SX.sym("p", 2)
+    t_abs = par[0] + tau * par[1]
+    wp = model.omega_p
+    c = ca.vertcat(ca.cos(wp * t_abs), ca.sin(wp * t_abs))
+    ode = par[1] * model.mode(mode_name).flow(x, 0.0, c)
+    return ca.integrator("seg_" + mode_name, "cvodes", {"x": x, "t": tau, "p": par, "ode": ode},
+                         0.0, 1.0, {"abstol": tol, "reltol": tol})
+
+
+class Shooting:
+    """Multiple-shooting equations for a fixed mode sequence.
+
+    Parameters
+    ----------
+    model : HybridModel
+    modes : list of str
+        Segment modes; consecutive modes must be joined by a transition.
+    tol : float
+        CVODES absolute and relative tolerance.
+    """
+
+    def __init__(self, model: HybridModel, modes: list, tol: float = 1e-13):
+        self.model = model
+        self.modes = list(modes)
+        self.transitions = []
+        for a, b in zip(self.modes[:-1], self.modes[1:]):
+            trs = [tr for tr in model.transitions_from(a) if tr.target == b]
+            if not trs:
+                raise ValueError(f"no transition from mode {a!r} to {b!r}")
+            self.transitions.append(trs[0])
+        n, K = model.n_x, len(self.modes) - 1
+        self.n_unknowns = n * (K + 1) + K
+        self.integrators = {m: _segment_integrator(model, m, tol) for m in set(self.modes)}
+        w = ca.MX.sym("w", self.n_unknowns)
+        X = [w[j * n:(j + 1) * n] for j in range(K + 1)]
+        times = [ca.MX(0.0)] + [w[n * (K + 1) + j] for j in range(K)] + [ca.MX(model.period)]
+        wp = model.omega_p
+        res = []
+        ends = []
+        for j, m in enumerate(self.modes):
+            xe = self.integrators[m](x0=X[j], p=ca.vertcat(times[j], times[j + 1] - times[j]))["xf"]
+            ends.append(xe)
+        for j, tr in enumerate(self.transitions):
+            c = ca.vertcat(ca.cos(wp * times[j + 1]), ca.sin(wp * times[j + 1]))
+            res.append(tr.guard(ends[j], 0.0, c))
+            res.append(X[j + 1] - tr.reset(ends[j]))
+        res.append(X[0] - ends[-1])
+        self.residual = ca.Function("shooting", [w], [ca.vertcat(*res)])
+        self.ends = ca.Function("ends", [w], [ca.horzcat(*ends)])
+
+    def pack(self, states, times) -> np.ndarray:
+        return np.concatenate([np.asarray(states, dtype=float).ravel(), np.asarray(times, float)])
+
+    def unpack(self, w):
+        n, K = self.model.n_x, len(self.modes) - 1
+        return w[:n * (K + 1)].reshape(K + 1, n), w[n * (K + 1):]
+
+    def solve(self, states, times, *, tol: float = 1e-10, max_iter: int = 50) -> LimitCycle:
+        w0 = self.pack(states, times)
+        z = ca.MX.sym("z", self.n_unknowns)
+        G = ca.Function("G", [z], [self.residual(z)])
+        rf = ca.rootfinder("lc", "newton", G, {"abstol": 1e-13, "abstolStep": 1e-15,
+                                               "max_iter": max_iter, "error_on_fail": False})
+        w = np.asarray(rf(w0), dtype=float).ravel()
+        r = float(np.max(np.abs(np.asarray(self.residual(w)))))
+        states, times = self.unpack(w)
+        T = self.model.period
+        if not np.isfinite(r) or r > tol:
+            raise LimitCycleError(f"shooting did not converge: residual {r:.3g} > {tol:g}", r)
+        if len(times) and (np.any(np.diff(np.concatenate([[0.0], times, [T]])) <= 0)):
+            raise LimitCycleError(f"event times {times} are not increasing inside (0, T={T})", r)
+        kinds = [tr.kind for tr in self.transitions]
+        pre = np.asarray(self.ends(w), dtype=float).T
+        return LimitCycle(self.model, states[0].copy(), self.modes, list(zip(kinds, times.tolist())),
+                          states, r, pre)
+
+
+def guess_from_simulation(model: HybridModel, x0, mode: str, *, n_periods: int = 100,
+                          samples_per_period: int = 400):
+    """Mode sequence and shooting guess from the last period of a simulation.
+
+    Returns
+    -------
+    modes : list of str
+    states : ndarray, shape (K + 1, n_x)
+    times : ndarray, shape (K,)
+    """
+    fs = samples_per_period / model.period
+    sim = Simulator(model, fs)
+    traj = sim.simulate(x0, mode, n_periods * samples_per_period + 1)
+    t_start = (n_periods - 1) * model.period
+    i_start = (n_periods - 1) * samples_per_period
+    mode0 = traj.mode_names[traj.mode[i_start]]
+    last = [e for e in traj.events if e.time >= t_start]
+    modes = [mode0]
+    states = [traj.x[i_start]]
+    for e in last:
+        modes.append(model.transition(e.kind).target)
+        states.append(e.state_after)
+    return modes, np.array(states), np.array([e.time - t_start for e in last])
+
+
+def find_limit_cycle(model: HybridModel, x0=None, mode: str | None = None, *,
+                     guess: LimitCycle | None = None, n_periods: int = 100,
+                     tol: float = 1e-10) -> LimitCycle:
+    """Periodic orbit from a warm start or from a simulation started at ``(x0, mode)``.
+
+    With neither, the model's ``metadata["drop"]`` (state, mode) is used: for
+    the VHOP a drop from 0.1 m, which reaches the hopping orbit.
+    """
+    if guess is not None:
+        modes, states = guess.modes, guess.segment_states
+        times = np.array([t for _, t in guess.events])
+    else:
+        if x0 is None:
+            x0, mode = model.metadata["drop"]
+        modes, states, times = guess_from_simulation(model, x0, mode, n_periods=n_periods)
+    return Shooting(model, modes).solve(states, times, tol=tol)
+
+
+def output_deviation(lc: LimitCycle, traj) -> np.ndarray:
+    """``y(t) = C x(t) - C x_lc(t)`` of a trajectory on a uniform grid (m for the VHOP)."""
+    return traj.x @ lc.model.output_row - lc.output_reference(traj.t)

@@ -1,0 +1,92 @@
+"""Orbital stability of a limit cycle from its monodromy matrix.
+
+``M = Phi_K S_K ... S_1 Phi_0``: the state-transition matrix ``Phi_j`` of
+each segment (CasADi CVODES forward sensitivities, i.e. the variational
+equations) times the saltation matrix ``S_j`` of each event
+(:func:`~vhop_casadi.linearize.event_jump`). The Floquet multipliers are the
+eigenvalues of ``M``; the orbit is stable iff all lie inside the unit circle.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .limit_cycle import LimitCycle, _segment_integrator
+from .linearize import event_jump
+
+
+@dataclass(frozen=True)
+class Stability:
+    """Monodromy, Floquet multipliers and the verdict of one orbit.
+
+    Attributes
+    ----------
+    monodromy : ndarray, shape (n_x, n_x)
+        Jacobian of the map ``x(0) -> x(T)`` along the orbit.
+    multipliers : ndarray of complex, shape (n_x,)
+        Floquet multipliers, sorted by decreasing modulus.
+    segment_transitions : list of ndarray
+        ``Phi_j`` of each segment.
+    saltations : list of ndarray
+        ``S_j`` of each event.
+    """
+
+    monodromy: np.ndarray
+    multipliers: np.ndarray
+    segment_transitions: list
+    saltations: list
+
+    @property
+    def spectral_radius(self) -> float:
+        return float(np.max(np.abs(self.multipliers)))
+
+    @property
+    def stable(self) -> bool:
+        return self.spectral_radius < 1.0
+
+    def floquet_exponents(self, period: float) -> np.ndarray:
+        """``log(mu) / period`` of the non-zero multipliers (1/s), principal branch."""
+        mu = self.multipliers[np.abs(self.multipliers) > 1e-12]
+        return np.log(mu.astype(complex)) / period
+
+
+def segment_transition_matrices(lc: LimitCycle, tol: float = 1e-13) -> list:
+    """``Phi_j = d x(t_{j+1}-) / d x(t_j+)`` of each segment, by CVODES sensitivities."""
+    model = lc.model
+    out = []
+    x = ca.MX.sym("x", model.n_x)
+    for j, mode in enumerate(lc.modes):
+        ta, tb = lc.segment_bounds[j]
+        F = _segment_integrator(model, mode, tol)
+        xf = F(x0=x, p=ca.vertcat(ta, tb - ta))["xf"]
+        jac = ca.Function("phi", [x], [ca.jacobian(xf, x)])
+        out.append(np.asarray(jac(lc.segment_states[j]), dtype=float))
+    return out
+
+
+def stability(lc: LimitCycle, tol: float = 1e-13) -> Stability:
+    """Monodromy and Floquet multipliers of ``lc``.
+
+    States pinned by the mode at ``t = 0`` (``Mode.pinned``) are projected
+    out, so their multipliers are zero: a perturbation of the VHOP's toe in
+    stance is removed by the ground. Hopping orbits get these zeros from the
+    touchdown reset anyway.
+    """
+    model = lc.model
+    phis = segment_transition_matrices(lc, tol)
+    salts = []
+    P = np.eye(model.n_x)
+    for i in model.mode(lc.modes[0]).pinned:
+        P[i, i] = 0.0
+    M = phis[0] @ P
+    for j, (kind, t_e) in enumerate(lc.events):
+        tr = [tr for tr in model.transitions_from(lc.modes[j]) if tr.target == lc.modes[j + 1]][0]
+        S = event_jump(model, tr, t_e, lc.pre_event_states[j]).S
+        salts.append(S)
+        M = phis[j + 1] @ S @ M
+    M = P @ M
+    mu = np.linalg.eigvals(M)
+    mu = mu[np.argsort(-np.abs(mu), kind="stable")]
+    return Stability(M, mu, phis, salts)
