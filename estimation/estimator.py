@@ -1,0 +1,327 @@
+"""HTF estimation as one regularised, sparse quadratic program (SPEC section 5).
+
+Siddiqi's estimator (paper eqs. 8-12). For windows ``r = 1..R`` of the
+record, all of the same length ``L`` samples, on their DFT grid
+``w_n = 2 pi n fs / L`` (``n >= 0``, output frequency), minimise over
+``G_k(w_n)``::
+
+    J = 1/(R s) sum_r sum_n |Y_r(w_n) - sum_k G_k(w_n) U_{r,k}(w_n)|^2
+        + alpha / df^4 sum_k sum_n |G_k(w_{n-1}) - 2 G_k(w_n) + G_k(w_{n+1})|^2
+
+where ``U_{r,k}`` is the window DFT of ``u(t) exp(j k wp t)`` with ``t`` the
+record's absolute time (so the shift by ``k wp`` is exact, never rounded to a
+bin), ``s`` the mean of ``|U_{r,k}|^2`` over the identified set and ``df``
+the grid spacing in Hz: the penalty is the discretised integral of
+``|d^2 G_k / df^2|^2``, so ``alpha`` (Hz^4) means the same smoothness on any
+grid. Unknowns exist only where the input has energy,
+``|w_n - k wp| <= 2 pi band_hz``; elsewhere ``G_k`` is 0 and unidentified.
+The normal matrix is block-banded (a rank-R block per bin, tridiagonal
+coupling per harmonic through the penalty) and is solved sparsely.
+
+What the estimator assumes: each window's output is the LTP response to that
+window's input alone, with the system on its limit cycle at the window's
+start and the response over by its end. The default single window (the whole
+record trimmed to a whole number of periods, one LTP experiment) meets this for a record that starts on the cycle
+and ends with a quiet tail, whatever the transients between chirp copies; only
+the response that outlives the record leaks. Splitting a gap-free record
+into per-copy windows (``windows=n``) breaks it: each window then carries
+the previous copy's free response (SPEC section 8), which this
+estimator does not model.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .htf import HTF
+from .record import Record, RecordError
+
+
+@dataclass
+class EstimateInfo:
+    """How an estimate was made: grid, sizes, the ``alpha`` used and any CV scores."""
+
+    alpha: float
+    band_hz: float
+    n_windows: int
+    window_s: float
+    df_hz: float
+    n_unknowns: int
+    solver: str
+    cv_alphas: list = field(default_factory=list)
+    cv_scores: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {k: (v if not isinstance(v, np.ndarray) else v.tolist()) for k, v in self.__dict__.items()}
+
+
+def detect_band_hz(record: Record, energy_fraction: float = 1 - 1e-4) -> float:
+    """Input frequency (Hz) below which ``energy_fraction`` of the input energy lies."""
+    U = np.abs(np.fft.rfft(record.u)) ** 2
+    f = np.fft.rfftfreq(len(record.u), record.dt)
+    c = np.cumsum(U)
+    if c[-1] == 0:
+        raise RecordError("the input u is identically zero: nothing to identify")
+    return float(f[np.searchsorted(c, energy_fraction * c[-1])])
+
+
+def _whole_periods(n_samples: int, record: Record) -> int:
+    """Largest length <= n_samples that is (to the nearest sample) a whole number of periods."""
+    per = record.period * record.fs
+    m = int(np.floor((n_samples + 0.5) / per))
+    if m < 1:
+        raise RecordError(f"a window of {n_samples} samples is shorter than one period "
+                          f"({per:.1f} samples)")
+    return int(round(m * per))
+
+
+def _windows(record: Record, windows) -> list:
+    n = len(record.t)
+    if windows is None:
+        return [(0, _whole_periods(n, record))]
+    if isinstance(windows, (int, np.integer)):
+        if windows < 1:
+            raise ValueError(f"windows={windows} must be >= 1")
+        L = n // int(windows)
+        return [(i * L, (i + 1) * L) for i in range(int(windows))]
+    out = []
+    for a, b in windows:
+        i0 = int(np.searchsorted(record.t, a - 0.5 * record.dt))
+        out.append((i0, i0 + int(round((b - a) * record.fs))))
+    lengths = {b - a for a, b in out}
+    if len(lengths) != 1 or out[-1][1] > n:
+        raise ValueError(f"windows must all have the same length inside the record, got {windows}")
+    return out
+
+
+class _Problem:
+    """The spectra, the unknown set and the assembled normal equations."""
+
+    def __init__(self, record: Record, n_harmonics: int, band_hz: float, windows):
+        self.record = record
+        N = (n_harmonics - 1) // 2
+        self.harmonics = np.arange(-N, N + 1)
+        wins = _windows(record, windows)
+        L = wins[0][1] - wins[0][0]
+        fs = record.fs
+        self.df_hz = fs / L
+        wp = record.omega_p
+        f_top = N / record.period + band_hz
+        n_bins = int(np.floor(f_top / self.df_hz)) + 1
+        self.omega = 2 * np.pi * self.df_hz * np.arange(n_bins)
+        # active[i, n]: harmonic i has input energy at bin n
+        nu = self.omega[None, :] - self.harmonics[:, None] * wp
+        self.active = np.abs(nu) <= 2 * np.pi * band_hz
+        self.index = -np.ones(self.active.shape, dtype=np.int64)
+        # bin-major ordering keeps the normal matrix banded
+        order = np.argwhere(self.active.T)  # rows (n, i)
+        self.index[order[:, 1], order[:, 0]] = np.arange(len(order))
+        self.n_unknowns = len(order)
+        R = len(wins)
+        self.U = np.empty((R, n_harmonics, n_bins), dtype=complex)
+        self.Y = np.empty((R, n_bins), dtype=complex)
+        for r, (a, b) in enumerate(wins):
+            t = record.t[a:b]
+            for i, k in enumerate(self.harmonics):
+                self.U[r, i] = np.fft.fft(record.u[a:b] * np.exp(1j * k * wp * t))[:n_bins]
+            self.Y[r] = np.fft.fft(record.y[a:b])[:n_bins]
+        self.U *= self.active[None]
+        self.scale = float(np.mean(np.abs(self.U[:, self.active]) ** 2))
+        if self.scale == 0:
+            raise RecordError("the input has no energy in the band asked for")
+        self.n_windows = R
+        self.window_s = L / fs
+        self._P = self._symmetry_map()
+        self._penalty = self._P.T @ self._curvature() @ self._P
+
+    # Real form: unknown j of the complex set is (Re, Im) at rows 2j, 2j+1.
+    def _symmetry_map(self):
+        """``z = P theta``: at w = 0, ``G_-k = conj(G_k)`` and ``G_0`` is real."""
+        n_h = len(self.harmonics)
+        c = n_h // 2
+        rows, cols, vals = [], [], []
+        idx0 = self.index[:, 0]
+        # free parameters: every unknown off bin 0; at bin 0, k > 0 and Re of k = 0
+        free = np.ones(2 * self.n_unknowns, dtype=bool)
+        mirror = {}
+        for i in range(n_h):
+            if idx0[i] < 0:
+                continue
+            if i < c:  # k < 0: the mirror of k > 0
+                free[2 * idx0[i]] = free[2 * idx0[i] + 1] = False
+                mirror[2 * idx0[i]] = (2 * idx0[n_h - 1 - i], 1.0)
+                mirror[2 * idx0[i] + 1] = (2 * idx0[n_h - 1 - i] + 1, -1.0)
+            elif i == c:
+                free[2 * idx0[i] + 1] = False
+        theta_of = -np.ones(2 * self.n_unknowns, dtype=np.int64)
+        theta_of[free] = np.arange(int(free.sum()))
+        z = np.flatnonzero(free)
+        rows.append(z)
+        cols.append(theta_of[z])
+        vals.append(np.ones(len(z)))
+        for zr, (src, sign) in mirror.items():
+            rows.append([zr])
+            cols.append([theta_of[src]])
+            vals.append([sign])
+        return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(2 * self.n_unknowns, int(free.sum())))
+
+    def _curvature(self):
+        """``D2^T D2 / df^4`` in real form, stencils crossing w = 0 through the mirror."""
+        n_h = len(self.harmonics)
+        n_bins = len(self.omega)
+        rows, cols, vals = [], [], []
+        r = 0
+        for i in range(n_h):
+            # value of harmonic i at bin m < 0 is conj of harmonic n_h-1-i at -m
+            ext = np.concatenate([self.index[n_h - 1 - i, 2:0:-1], self.index[i]])
+            sgn = np.concatenate([-np.ones(2), np.ones(n_bins)])
+            ok = (ext[:-2] >= 0) & (ext[1:-1] >= 0) & (ext[2:] >= 0)
+            n = np.flatnonzero(ok)
+            m = len(n)
+            for part in (0, 1):
+                rr = r + np.arange(m)
+                for off, coef in ((0, 1.0), (1, -2.0), (2, 1.0)):
+                    rows.append(rr)
+                    cols.append(2 * ext[n + off] + part)
+                    vals.append(coef * (sgn[n + off] if part else np.ones(m)))
+                r += m
+        D2 = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                           shape=(r, 2 * self.n_unknowns))
+        return (D2.T @ D2).tocsr() / self.df_hz ** 4
+
+    def normal(self, bin_weight=None):
+        """Data part of the reduced real normal matrix and right-hand side."""
+        w = np.ones(len(self.omega)) if bin_weight is None else bin_weight
+        norm = 1.0 / (self.n_windows * self.scale)
+        rows, cols, vals = [], [], []
+        b = np.zeros(self.n_unknowns, dtype=complex)
+        n_h = len(self.harmonics)
+        for i in range(n_h):
+            ai = self.active[i]
+            b_i = norm * w * np.sum(np.conj(self.U[:, i]) * self.Y, axis=0)
+            b[self.index[i, ai]] = b_i[ai]
+            for j in range(n_h):
+                both = ai & self.active[j] & (w > 0)
+                if not both.any():
+                    continue
+                v = norm * np.sum(np.conj(self.U[:, i, both]) * self.U[:, j, both], axis=0)
+                p, q = self.index[i, both], self.index[j, both]
+                # Hermitian A g = b  <=>  [[Ar, -Ai], [Ai, Ar]] [gr; gi] = [br; bi]
+                rows += [2 * p, 2 * p, 2 * p + 1, 2 * p + 1]
+                cols += [2 * q, 2 * q + 1, 2 * q, 2 * q + 1]
+                vals += [v.real, -v.imag, v.imag, v.real]
+        K = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(2 * self.n_unknowns,) * 2)
+        rhs = np.empty(2 * self.n_unknowns)
+        rhs[0::2], rhs[1::2] = b.real, b.imag
+        return (self._P.T @ K @ self._P).tocsc(), self._P.T @ rhs
+
+    def solve(self, alpha, A=None, b=None, solver="scipy"):
+        if A is None:
+            A, b = self.normal()
+        K = (A + alpha * self._penalty).tocsc()
+        if solver == "scipy":
+            theta = spla.spsolve(K, b)
+        elif solver == "casadi":
+            theta = _casadi_solve(K, b)
+        else:
+            raise ValueError(f"solver={solver!r} must be 'scipy' or 'casadi'")
+        z = self._P @ theta
+        g = z[0::2] + 1j * z[1::2]
+        G = np.zeros(self.active.shape, dtype=complex)
+        G[self.active] = g[self.index[self.active]]
+        return G
+
+    def residual_power(self, G, bin_weight):
+        """``sum |Y - sum_k G_k U_k|^2 / sum |Y|^2`` over the bins with weight 1."""
+        pred = np.einsum("in,rin->rn", G, self.U)
+        e = np.abs(self.Y - pred) ** 2
+        sel = bin_weight > 0
+        return float(np.sum(e[:, sel]) / np.sum(np.abs(self.Y[:, sel]) ** 2))
+
+
+def _casadi_solve(K, b):
+    """Solve the real sparse system ``K x = b`` with CasADi's sparse LU (csparse)."""
+    import casadi as ca
+
+    K = K.tocsc()
+    K.sort_indices()
+    n = K.shape[0]
+    sparsity = ca.Sparsity(n, n, K.indptr.tolist(), K.indices.tolist())
+    solver = ca.Linsol("htf", "csparse", sparsity)
+    x = solver.solve(ca.DM(sparsity, K.data), ca.DM(b))
+    return np.asarray(x).ravel()
+
+
+def estimate_htf(record: Record, n_harmonics: int, *, alpha: float | str = "auto",
+                 band_hz: float | None = None, windows=None, solver: str = "scipy",
+                 alphas=None, n_folds: int = 5, seed: int = 0):
+    """Estimate the HTF of ``record`` (see the module docstring for the QP).
+
+    Parameters
+    ----------
+    record : Record
+    n_harmonics : int
+        ``n_h = 2 N + 1`` (odd).
+    alpha : float >= 0 or "auto"
+        Curvature weight (Hz^4). ``"auto"`` picks it from ``alphas`` by
+        ``n_folds``-fold cross-validation over frequency bins (bins assigned
+        to folds at random with ``seed``; each fold's held-out output spectrum
+        is predicted from the estimate made without it).
+    band_hz : float, optional
+        Input band (Hz) on which ``G_k`` is identified, margin included.
+        Default: where 99.99 % of the input energy lies.
+    windows : None, int or list of (start_s, stop_s)
+        None: the whole record as one window (recommended), trimmed at its
+        end to a whole number of periods so that the harmonic shifts fall on
+        whole bins and the DFT of the response is that of the periodic
+        extension. An int splits it
+        into that many equal windows; a list gives equal-length windows.
+    solver : {"scipy", "casadi"}
+        Sparse solver of the normal equations (SuperLU, or CasADi csparse).
+
+    Returns
+    -------
+    htf : HTF
+    info : EstimateInfo
+    """
+    if not (isinstance(n_harmonics, (int, np.integer)) and n_harmonics >= 1 and n_harmonics % 2 == 1):
+        raise ValueError(f"n_harmonics={n_harmonics!r} must be an odd integer >= 1 (n_h = 2N + 1)")
+    if band_hz is None:
+        band_hz = detect_band_hz(record)
+    if not (np.isfinite(band_hz) and band_hz > 0):
+        raise ValueError(f"band_hz={band_hz!r} must be > 0 (Hz)")
+    record.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
+    prob = _Problem(record, int(n_harmonics), float(band_hz), windows)
+    A, b = prob.normal()
+    cv_alphas, cv_scores = [], []
+    if isinstance(alpha, str):
+        if alpha != "auto":
+            raise ValueError(f"alpha={alpha!r} must be a number >= 0 or 'auto'")
+        cv_alphas = list(np.logspace(-8, -3, 6) if alphas is None else alphas)
+        rng = np.random.default_rng(seed)
+        fold = rng.integers(0, n_folds, len(prob.omega))
+        folds = []
+        for f in range(n_folds):
+            keep = (fold != f).astype(float)
+            folds.append((keep, prob.normal(keep)))
+        for a in cv_alphas:
+            score = 0.0
+            for keep, (Af, bf) in folds:
+                G = prob.solve(a, Af, bf, solver)
+                score += prob.residual_power(G, 1.0 - keep) / n_folds
+            cv_scores.append(score)
+        alpha = float(cv_alphas[int(np.argmin(cv_scores))])
+    if not (np.isfinite(alpha) and alpha >= 0):
+        raise ValueError(f"alpha={alpha!r} must be >= 0")
+    G = prob.solve(float(alpha), A, b, solver)
+    info = EstimateInfo(float(alpha), float(band_hz), prob.n_windows, prob.window_s, prob.df_hz,
+                        prob.n_unknowns, solver, [float(a) for a in cv_alphas],
+                        [float(s) for s in cv_scores])
+    htf = HTF(prob.harmonics, prob.omega, G, record.period, prob.active,
+              {"estimate": info.to_dict()})
+    return htf, info

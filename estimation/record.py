@@ -1,0 +1,150 @@
+"""One input-output experiment on a hopping system: ``t``, ``u``, ``y``, period ``T``.
+
+Stored as ``.npz`` with keys ``t`` (s), ``u``, ``y``, ``period`` (s) and a
+JSON sidecar (same stem, ``.json``) holding the metadata; read from CSV with
+columns ``t,u,y`` (the period given separately).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+class RecordError(ValueError):
+    """A record that cannot be used; the message names the problem."""
+
+
+@dataclass
+class Record:
+    """A uniformly sampled experiment.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Sample times (s), uniform and increasing.
+    u : ndarray, shape (n,)
+        Input ``uc`` (N for the VHOP).
+    y : ndarray, shape (n,)
+        Output relative to the limit cycle (m for the VHOP).
+    period : float
+        Period ``T`` of the limit cycle (s); time 0 is cycle phase 0.
+    metadata : dict
+        JSON-serialisable extra information (design, source, ...).
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    period: float
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.t = np.asarray(self.t, dtype=float)
+        self.u = np.asarray(self.u, dtype=float)
+        self.y = np.asarray(self.y, dtype=float)
+        self.period = float(self.period)
+        for name in ("t", "u", "y"):
+            a = getattr(self, name)
+            if a.ndim != 1:
+                raise RecordError(f"{name} must be one-dimensional, got shape {a.shape}")
+            bad = np.flatnonzero(~np.isfinite(a))
+            if bad.size:
+                raise RecordError(f"{name} has {bad.size} NaN/inf values, first at index {bad[0]}")
+        if not (len(self.t) == len(self.u) == len(self.y)):
+            raise RecordError(f"lengths differ: t {len(self.t)}, u {len(self.u)}, y {len(self.y)}")
+        if len(self.t) < 2:
+            raise RecordError(f"a record needs at least 2 samples, got {len(self.t)}")
+        if not (np.isfinite(self.period) and self.period > 0):
+            raise RecordError(f"period={self.period!r} must be > 0 (s)")
+        dt = np.diff(self.t)
+        if np.any(dt <= 0):
+            i = int(np.flatnonzero(dt <= 0)[0])
+            raise RecordError(f"time is not increasing at index {i + 1}: t={self.t[i + 1]!r} "
+                              f"after {self.t[i]!r}")
+        h = (self.t[-1] - self.t[0]) / (len(self.t) - 1)
+        dev = np.max(np.abs(dt - h))
+        if dev > 1e-6 * h + 1e-9 * max(1.0, abs(self.t[-1])):
+            i = int(np.argmax(np.abs(dt - h)))
+            raise RecordError(f"time is not uniform: step {dt[i]!r} s at index {i} against "
+                              f"the mean {h!r} s; resample onto a uniform grid first")
+
+    @classmethod
+    def from_arrays(cls, u, y, *, fs: float, period: float, t0: float = 0.0, metadata=None):
+        """A record from samples at rate ``fs`` (Hz) starting at ``t0`` (s)."""
+        if not (np.isfinite(fs) and fs > 0):
+            raise RecordError(f"fs={fs!r} must be > 0 (Hz)")
+        u = np.asarray(u, dtype=float)
+        return cls(t0 + np.arange(len(u)) / fs, u, y, period, dict(metadata or {}))
+
+    @property
+    def fs(self) -> float:
+        """Sample rate (Hz)."""
+        return (len(self.t) - 1) / (self.t[-1] - self.t[0])
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.fs
+
+    @property
+    def duration_s(self) -> float:
+        return len(self.t) / self.fs
+
+    @property
+    def omega_p(self) -> float:
+        return 2 * np.pi / self.period
+
+    def check_for(self, *, n_harmonics: int, band_hz: float):
+        """Refuse a record too short or too coarsely sampled for an estimate."""
+        N = (n_harmonics - 1) // 2
+        f_top = N / self.period + band_hz
+        if self.fs / 2 <= f_top:
+            raise RecordError(
+                f"sample rate {self.fs:g} Hz is too low for n_harmonics={n_harmonics}: output "
+                f"frequencies reach {f_top:g} Hz (N/T + band), Nyquist is {self.fs / 2:g} Hz")
+        if self.duration_s < 2 * self.period:
+            raise RecordError(f"record of {self.duration_s:g} s is shorter than two periods "
+                              f"(2 T = {2 * self.period:g} s)")
+
+    def window(self, start_s: float, stop_s: float) -> "Record":
+        """The samples with ``start_s <= t < stop_s`` (times kept absolute)."""
+        sel = (self.t >= start_s) & (self.t < stop_s)
+        return Record(self.t[sel], self.u[sel], self.y[sel], self.period, dict(self.metadata))
+
+    def save(self, path) -> Path:
+        """Write ``path`` (``.npz``) and its JSON sidecar; returns the npz path."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(".npz")
+        np.savez(path, t=self.t, u=self.u, y=self.y, period=self.period)
+        path.with_suffix(".json").write_text(json.dumps(self.metadata, indent=1, default=float))
+        return path
+
+    @classmethod
+    def load(cls, path, *, period: float | None = None) -> "Record":
+        """Read a ``.npz`` record (with optional sidecar) or a ``.csv`` with columns t,u,y."""
+        path = Path(path)
+        if not path.exists():
+            raise RecordError(f"no such record file: {path}")
+        if path.suffix == ".csv":
+            if period is None:
+                raise RecordError(f"{path}: a CSV record needs the period (--period T, s)")
+            try:
+                data = np.genfromtxt(path, delimiter=",", names=True)
+                t, u, y = data["t"], data["u"], data["y"]
+            except (ValueError, KeyError) as err:
+                raise RecordError(f"{path}: expected a header row with columns t,u,y ({err})") from None
+            return cls(t, u, y, period, {"source": str(path)})
+        if path.suffix != ".npz":
+            raise RecordError(f"{path}: a record is a .npz or a .csv file")
+        with np.load(path) as f:
+            missing = {"t", "u", "y", "period"} - set(f.files)
+            if missing - ({"period"} if period is not None else set()):
+                raise RecordError(f"{path} lacks keys {sorted(missing)}")
+            T = float(f["period"]) if period is None else float(period)
+            t, u, y = f["t"], f["u"], f["y"]
+        side = path.with_suffix(".json")
+        meta = json.loads(side.read_text()) if side.exists() else {}
+        return cls(t, u, y, T, meta)

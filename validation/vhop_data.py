@@ -1,0 +1,44 @@
+"""Records from the simulated VHOP: the model side of an experiment.
+
+The system sits on its limit cycle at ``t = 0`` (cycle phase 0), the input
+``uc`` is applied from there, and the output is ``y = h - h_lc``.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from estimation.record import Record
+from vhop_casadi import Simulator, VhopParams, vhop_model
+from vhop_casadi.limit_cycle import find_limit_cycle, output_deviation
+
+
+@lru_cache(maxsize=8)
+def _orbit(params: VhopParams):
+    model = vhop_model(params)
+    lc = find_limit_cycle(model)
+    if lc.orbit != "hopping":
+        raise ValueError(f"the VHOP with {params} has no hopping orbit (found {lc.orbit})")
+    return model, lc
+
+
+def vhop_response(u, *, fs: float, params: VhopParams | None = None):
+    """Simulate the VHOP from its limit cycle under input samples ``u`` at ``fs`` (Hz).
+
+    Returns ``(y, trajectory)`` with ``y = h - h_lc`` (m).
+    """
+    params = VhopParams() if params is None else params
+    model, lc = _orbit(params)
+    x0, mode = lc.state_at(0.0)
+    traj = Simulator(model, fs).simulate(x0, mode, len(u), np.asarray(u, dtype=float))
+    return output_deviation(lc, traj), traj
+
+
+def vhop_record(u, *, fs: float, params: VhopParams | None = None, metadata=None) -> Record:
+    """A :class:`~estimation.record.Record` of the VHOP's response to ``u``."""
+    params = VhopParams() if params is None else params
+    y, traj = vhop_response(u, fs=fs, params=params)
+    meta = {"source": "vhop simulation", "params": params.to_dict(), "n_events": len(traj.events)}
+    meta.update(metadata or {})
+    return Record(traj.t, traj.uc, y, params.period, meta)
