@@ -33,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -100,7 +101,8 @@ def _windows(record: Record, windows) -> list:
 class _Problem:
     """The spectra, the unknown set and the assembled normal equations."""
 
-    def __init__(self, record: Record, n_harmonics: int, band_hz: float, windows):
+    def __init__(self, record: Record, n_harmonics: int, band_hz: float, windows,
+                 transient_poles=None):
         self.record = record
         N = (n_harmonics - 1) // 2
         self.harmonics = np.arange(-N, N + 1)
@@ -136,6 +138,22 @@ class _Problem:
         self.window_s = L / fs
         self._P = self._symmetry_map()
         self._penalty = self._P.T @ self._curvature() @ self._P
+        # Free response of each window, sum_p c_{r,p} exp(p t): its DFT on the
+        # window grid in closed form (a geometric sum; exp(-j w_n L dt) = 1).
+        poles = np.zeros(0, complex) if transient_poles is None else np.asarray(transient_poles, complex)
+        # Poles far outside the grid give nearly collinear, smooth columns:
+        # keep those within 1 Hz of [0, f_top] (the conjugate relaxation covers
+        # the mirror images, since only w >= 0 is fitted).
+        margin = 2 * np.pi * 1.0
+        poles = poles[(poles.imag >= -margin) & (poles.imag <= self.omega[-1] + margin)]
+        self.poles = poles
+        dt = record.dt
+        if len(poles):
+            num = 1 - np.exp(poles * L * dt)
+            self.Phi = num[:, None] / (1 - np.exp((poles[:, None] - 1j * self.omega[None, :]) * dt))
+        else:
+            self.Phi = np.zeros((0, n_bins), complex)
+        self.n_c = len(poles) * R
 
     # Real form: unknown j of the complex set is (Re, Im) at rows 2j, 2j+1.
     def _symmetry_map(self):
@@ -218,27 +236,69 @@ class _Problem:
                           shape=(2 * self.n_unknowns,) * 2)
         rhs = np.empty(2 * self.n_unknowns)
         rhs[0::2], rhs[1::2] = b.real, b.imag
-        return (self._P.T @ K @ self._P).tocsc(), self._P.T @ rhs
+        A = (self._P.T @ K @ self._P).tocsc()
+        rhs = self._P.T @ rhs
+        if not self.n_c:
+            return A, rhs, None
+        # transient unknowns c_{r,p}: dense coupling to G of the same window
+        n_p = len(self.poles)
+        Kgc = np.zeros((self.n_unknowns, self.n_c), complex)
+        Kcc = np.zeros((self.n_c, self.n_c), complex)
+        bc = np.zeros(self.n_c, complex)
+        Phw = self.Phi * w[None, :]
+        for r in range(self.n_windows):
+            cols = slice(r * n_p, (r + 1) * n_p)
+            for i in range(n_h):
+                ai = self.active[i] & (w > 0)
+                Kgc[self.index[i, ai], cols] = norm * (np.conj(self.U[r, i, ai])[:, None] * Phw[:, ai].T)
+            Kcc[cols, cols] = norm * (np.conj(self.Phi) @ Phw.T)
+            bc[cols] = norm * (np.conj(Phw) @ self.Y[r])
+        Kgc_real = np.empty((2 * self.n_unknowns, 2 * self.n_c))
+        Kgc_real[0::2, 0::2], Kgc_real[0::2, 1::2] = Kgc.real, -Kgc.imag
+        Kgc_real[1::2, 0::2], Kgc_real[1::2, 1::2] = Kgc.imag, Kgc.real
+        Kcc_real = np.empty((2 * self.n_c, 2 * self.n_c))
+        Kcc_real[0::2, 0::2], Kcc_real[0::2, 1::2] = Kcc.real, -Kcc.imag
+        Kcc_real[1::2, 0::2], Kcc_real[1::2, 1::2] = Kcc.imag, Kcc.real
+        bc_real = np.empty(2 * self.n_c)
+        bc_real[0::2], bc_real[1::2] = bc.real, bc.imag
+        return A, rhs, (np.asarray(self._P.T @ Kgc_real), Kcc_real, bc_real)
 
-    def solve(self, alpha, A=None, b=None, solver="scipy"):
-        if A is None:
-            A, b = self.normal()
+    def solve(self, alpha, normal=None, solver="scipy"):
+        """``(G, c)``: the HTF on the grid and the transient coefficients (n_windows, n_poles)."""
+        A, b, tr = self.normal() if normal is None else normal
         K = (A + alpha * self._penalty).tocsc()
         if solver == "scipy":
-            theta = spla.spsolve(K, b)
+            lu = spla.splu(K)
+            solve = lu.solve
         elif solver == "casadi":
-            theta = _casadi_solve(K, b)
+            def solve(rhs):
+                return _casadi_solve(K, rhs)
         else:
             raise ValueError(f"solver={solver!r} must be 'scipy' or 'casadi'")
+        c = np.zeros(self.n_c, complex)
+        if tr is None:
+            theta = solve(b)
+        else:
+            # Schur complement on the few dense transient unknowns
+            Kgc, Kcc, bc = tr
+            Z = solve(Kgc)
+            zb = solve(b)
+            S = Kcc - Kgc.T @ Z
+            # a relative ridge of 1e-12 keeps nearly collinear free-response
+            # columns from making S singular; it moves c by ~1e-12
+            S = S + 1e-12 * np.trace(S) / len(S) * np.eye(len(S))
+            cr = scipy.linalg.solve(S, bc - Kgc.T @ zb, assume_a="sym")
+            theta = zb - Z @ cr
+            c = cr[0::2] + 1j * cr[1::2]
         z = self._P @ theta
         g = z[0::2] + 1j * z[1::2]
         G = np.zeros(self.active.shape, dtype=complex)
         G[self.active] = g[self.index[self.active]]
-        return G
+        return G, c.reshape(self.n_windows, len(self.poles))
 
-    def residual_power(self, G, bin_weight):
-        """``sum |Y - sum_k G_k U_k|^2 / sum |Y|^2`` over the bins with weight 1."""
-        pred = np.einsum("in,rin->rn", G, self.U)
+    def residual_power(self, G, c, bin_weight):
+        """``sum |Y - sum_k G_k U_k - T|^2 / sum |Y|^2`` over the bins with weight 1."""
+        pred = np.einsum("in,rin->rn", G, self.U) + c @ self.Phi
         e = np.abs(self.Y - pred) ** 2
         sel = bin_weight > 0
         return float(np.sum(e[:, sel]) / np.sum(np.abs(self.Y[:, sel]) ** 2))
@@ -253,13 +313,27 @@ def _casadi_solve(K, b):
     n = K.shape[0]
     sparsity = ca.Sparsity(n, n, K.indptr.tolist(), K.indices.tolist())
     solver = ca.Linsol("htf", "csparse", sparsity)
-    x = solver.solve(ca.DM(sparsity, K.data), ca.DM(b))
-    return np.asarray(x).ravel()
+    x = np.asarray(solver.solve(ca.DM(sparsity, K.data), ca.DM(b)))
+    return x.ravel() if np.ndim(b) == 1 else x
+
+
+def floquet_poles(multipliers, period: float, n_harmonics: int) -> np.ndarray:
+    """Exponents ``log(mu) / T + j m wp`` (rad/s), ``|m| <= n_harmonics``, of the
+    non-zero multipliers and their conjugates."""
+    mu = np.atleast_1d(np.asarray(multipliers, dtype=complex))
+    bad = mu[(np.abs(mu) >= 1) | (np.abs(mu) == 0)]
+    if bad.size:
+        raise ValueError(f"floquet_multipliers {bad} must have 0 < |mu| < 1 (a stable orbit)")
+    lam = np.log(np.concatenate([mu, np.conj(mu[mu.imag != 0])])) / period
+    lam = np.unique(np.round(lam, 12))
+    m = np.arange(-n_harmonics, n_harmonics + 1)
+    return (lam[:, None] + 1j * m[None, :] * 2 * np.pi / period).ravel()
 
 
 def estimate_htf(record: Record, n_harmonics: int, *, alpha: float | str = "auto",
                  band_hz: float | None = None, windows=None, solver: str = "scipy",
-                 alphas=None, n_folds: int = 5, seed: int = 0):
+                 alphas=None, holdout_fraction: float = 0.1, floquet_multipliers=None,
+                 transient_harmonics: int = 10):
     """Estimate the HTF of ``record`` (see the module docstring for the QP).
 
     Parameters
@@ -268,10 +342,12 @@ def estimate_htf(record: Record, n_harmonics: int, *, alpha: float | str = "auto
     n_harmonics : int
         ``n_h = 2 N + 1`` (odd).
     alpha : float >= 0 or "auto"
-        Curvature weight (Hz^4). ``"auto"`` picks it from ``alphas`` by
-        ``n_folds``-fold cross-validation over frequency bins (bins assigned
-        to folds at random with ``seed``; each fold's held-out output spectrum
-        is predicted from the estimate made without it).
+        Curvature weight (Hz^4). ``"auto"`` picks it from ``alphas`` (default
+        1e-10..1e-6) by hold-out in time: each candidate is estimated on the
+        first ``1 - holdout_fraction`` of the record and scored by the E_rms
+        (%) of its prediction of the rest, from the whole input. (Leaving out
+        frequency bins instead was tried: it cannot see the spurious narrow
+        peaks a too small ``alpha`` leaves, which ring in predictions.)
     band_hz : float, optional
         Input band (Hz) on which ``G_k`` is identified, margin included.
         Default: where 99.99 % of the input energy lies.
@@ -296,29 +372,32 @@ def estimate_htf(record: Record, n_harmonics: int, *, alpha: float | str = "auto
     if not (np.isfinite(band_hz) and band_hz > 0):
         raise ValueError(f"band_hz={band_hz!r} must be > 0 (Hz)")
     record.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
-    prob = _Problem(record, int(n_harmonics), float(band_hz), windows)
-    A, b = prob.normal()
+    poles = None
+    if floquet_multipliers is not None:
+        poles = floquet_poles(floquet_multipliers, record.period, transient_harmonics)
+    prob = _Problem(record, int(n_harmonics), float(band_hz), windows, poles)
+    normal = prob.normal()
     cv_alphas, cv_scores = [], []
     if isinstance(alpha, str):
         if alpha != "auto":
             raise ValueError(f"alpha={alpha!r} must be a number >= 0 or 'auto'")
-        cv_alphas = list(np.logspace(-8, -3, 6) if alphas is None else alphas)
-        rng = np.random.default_rng(seed)
-        fold = rng.integers(0, n_folds, len(prob.omega))
-        folds = []
-        for f in range(n_folds):
-            keep = (fold != f).astype(float)
-            folds.append((keep, prob.normal(keep)))
+        if not 0 < holdout_fraction < 0.5:
+            raise ValueError(f"holdout_fraction={holdout_fraction!r} must be in (0, 0.5)")
+        cv_alphas = list(np.logspace(-10, -6, 5) if alphas is None else alphas)
+        n_fit = int(round((1 - holdout_fraction) * len(record.t)))
+        fit = Record(record.t[:n_fit], record.u[:n_fit], record.y[:n_fit], record.period)
+        fit_prob = _Problem(fit, int(n_harmonics), float(band_hz), None, poles)
+        fit_normal = fit_prob.normal()
         for a in cv_alphas:
-            score = 0.0
-            for keep, (Af, bf) in folds:
-                G = prob.solve(a, Af, bf, solver)
-                score += prob.residual_power(G, 1.0 - keep) / n_folds
-            cv_scores.append(score)
+            G_fit, _ = fit_prob.solve(float(a), fit_normal, solver)
+            htf_fit = HTF(fit_prob.harmonics, fit_prob.omega, G_fit, record.period, fit_prob.active)
+            yhat = htf_fit.predict(record.u, fs=record.fs, t0=record.t[0])
+            e = record.y[n_fit:] - yhat[n_fit:]
+            cv_scores.append(float(100 * np.sqrt(np.mean(e ** 2) / np.mean(record.y[n_fit:] ** 2))))
         alpha = float(cv_alphas[int(np.argmin(cv_scores))])
     if not (np.isfinite(alpha) and alpha >= 0):
         raise ValueError(f"alpha={alpha!r} must be >= 0")
-    G = prob.solve(float(alpha), A, b, solver)
+    G, c = prob.solve(float(alpha), normal, solver)
     info = EstimateInfo(float(alpha), float(band_hz), prob.n_windows, prob.window_s, prob.df_hz,
                         prob.n_unknowns, solver, [float(a) for a in cv_alphas],
                         [float(s) for s in cv_scores])

@@ -1,0 +1,80 @@
+import numpy as np
+import pytest
+
+import ltp_reference as L
+from estimation import Record, chirp_train, estimate_htf
+from estimation.record import RecordError
+
+MU = np.exp(-L.A0 * L.T)  # Floquet multiplier of the scalar test system
+
+
+@pytest.fixture(scope="module")
+def ltp_record():
+    c = chirp_train(period=L.T, f1_hz=5.0)
+    return Record(c.t, c.u, L.simulate(c.t, c.u), L.T)
+
+
+def _errors(htf, f1=5.0):
+    nu = 2 * np.pi * np.linspace(-f1, f1, 1001)
+    out = {}
+    for k in range(-2, 3):
+        ref = L.htf_harmonic_balance(k, nu + k * L.WP)
+        out[k] = np.max(np.abs(htf.evaluate(k, nu + k * L.WP) - ref)) / np.max(np.abs(ref))
+    return out
+
+
+def test_recovers_harmonic_balance_htf(ltp_record):
+    htf, info = estimate_htf(ltp_record, 5, alpha=1e-6, band_hz=10.0, floquet_multipliers=[MU])
+    err = _errors(htf)
+    # issue 3: every |k| <= 2 within 2 % of its peak over the excited band
+    assert max(err.values()) < 0.02, err
+    assert info.n_windows == 1
+
+
+def test_invariances(ltp_record):
+    kw = dict(alpha=1e-6, band_hz=8.0, floquet_multipliers=[MU])
+    base, _ = estimate_htf(ltp_record, 5, **kw)
+    r = ltp_record
+    # a delay of exactly one period: exp(j k wp T) = 1
+    delayed, _ = estimate_htf(Record(r.t + L.T, r.u, r.y, L.T), 5, **kw)
+    np.testing.assert_allclose(delayed.G, base.G, rtol=0, atol=1e-9 * np.abs(base.G).max())
+    same, _ = estimate_htf(Record(r.t, 3.0 * r.u, 3.0 * r.y, L.T), 5, **kw)
+    np.testing.assert_allclose(same.G, base.G, rtol=0, atol=1e-9 * np.abs(base.G).max())
+    scaled, _ = estimate_htf(Record(r.t, r.u, 7.0 * r.y, L.T), 5, **kw)
+    np.testing.assert_allclose(scaled.G, 7.0 * base.G, rtol=0, atol=1e-8 * np.abs(base.G).max())
+
+
+def test_scipy_and_casadi_solvers_agree():
+    c = chirp_train(period=L.T, f1_hz=2.0, duration_s=5.0, n_copies=5, fs=50.0)
+    rec = Record(c.t, c.u, L.simulate(c.t, c.u), L.T)
+    a, _ = estimate_htf(rec, 3, alpha=1e-6, band_hz=3.0, solver="scipy", floquet_multipliers=[MU])
+    b, _ = estimate_htf(rec, 3, alpha=1e-6, band_hz=3.0, solver="casadi", floquet_multipliers=[MU])
+    np.testing.assert_allclose(a.G, b.G, rtol=0, atol=1e-9 * np.abs(a.G).max())
+
+
+def test_auto_alpha_reports_choice(ltp_record):
+    htf, info = estimate_htf(ltp_record, 5, alpha="auto", alphas=[1e-9, 1e-6, 1e-2], band_hz=8.0,
+                             floquet_multipliers=[MU])
+    assert info.alpha in (1e-9, 1e-6, 1e-2) and len(info.cv_scores) == 3
+    # a huge penalty flattens G: its hold-out error is the worst of the three
+    assert info.cv_scores[2] == max(info.cv_scores)
+    assert htf.metadata["estimate"]["alpha"] == info.alpha
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(n_harmonics=4), "odd integer"), (dict(n_harmonics=5, alpha=-1.0), "alpha=-1.0"),
+    (dict(n_harmonics=5, alpha="gcv"), "alpha='gcv'"), (dict(n_harmonics=5, band_hz=-2.0), "band_hz"),
+    (dict(n_harmonics=5, floquet_multipliers=[1.2]), "0 < |mu| < 1"),
+])
+def test_bad_arguments(ltp_record, kw, msg):
+    n_h = kw.pop("n_harmonics")
+    kw.setdefault("band_hz", 8.0)
+    with pytest.raises(ValueError, match=msg.replace("|", r"\|")):
+        estimate_htf(ltp_record, n_h, **kw)
+
+
+def test_sample_rate_too_low_for_harmonics():
+    c = chirp_train(period=L.T, f1_hz=2.0, duration_s=5.0, n_copies=3, fs=50.0)
+    rec = Record(c.t, c.u, c.u, L.T)
+    with pytest.raises(RecordError, match="too low"):
+        estimate_htf(rec, 21, alpha=1.0, band_hz=3.0)

@@ -1,0 +1,62 @@
+import numpy as np
+import pytest
+
+import ltp_reference as L
+from estimation.htf import HTF
+
+
+@pytest.fixture(scope="module")
+def balance_htf():
+    """The test system's HTF by harmonic balance on a 0.0025 Hz grid, |k| <= 4."""
+    f = np.arange(-14.0, 14.0 + 1e-9, 0.0025)
+    ks = np.arange(-4, 5)
+    G = np.array([L.htf_harmonic_balance(k, 2 * np.pi * f, n_trunc=12) for k in ks])
+    return HTF(ks, 2 * np.pi * f, G, L.T)
+
+
+def test_predict_matches_simulation(balance_htf):
+    # The convention Y(w) = sum_k G_k(w) U(w - k wp): predicting the steady
+    # response to a 1.3 Hz sinusoid must match an independent time-domain
+    # simulation once the start transient (time constant 0.5 s) has died.
+    fs = 1000.0  # the simulation holds u first-order: gain error (pi f / fs)^2 / 3 = 6e-6
+    t = np.arange(int(40 * fs)) / fs
+    # a smooth 5 s fade in and out keeps u inside the grid's +-14 Hz, where G
+    # is known: an abrupt start or end would ring through the grid's edge
+    fade = np.clip(np.minimum(t, t[-1] - t) / 5, 0, 1)
+    fade = 0.5 - 0.5 * np.cos(np.pi * fade)
+    u = 0.1 * fade * np.sin(2 * np.pi * 1.3 * t)
+    y = L.simulate(t, u)
+    yhat = balance_htf.predict(u, fs=fs)
+    win = (t > 15) & (t < 25)
+    err = np.sqrt(np.mean((y[win] - yhat[win]) ** 2) / np.mean(y[win] ** 2))
+    # harmonics |k| > 4 carry ~(a1 / 2 wp)^5 ~ 1e-8 of the output; linear
+    # interpolation on a 0.0025 Hz grid errs by dw^2 |G''| / 8 ~ 1e-5 of |G|
+    assert err < 3e-5
+
+
+def test_real_symmetry_and_evaluate(balance_htf):
+    w = 2 * np.pi * np.array([0.7, 3.1])
+    for k in (-2, 1, 3):
+        np.testing.assert_allclose(balance_htf.evaluate(-k, -w), np.conj(balance_htf.evaluate(k, w)),
+                                   rtol=1e-9)
+        np.testing.assert_allclose(balance_htf.evaluate(k, w), L.htf_harmonic_balance(k, w), rtol=1e-3)
+    # outside the grid and its mirror: zero (not identified)
+    assert balance_htf.evaluate(0, 2 * np.pi * 50.0) == 0
+    with pytest.raises(ValueError, match="k=9"):
+        balance_htf.evaluate(9, w)
+
+
+def test_save_load_roundtrip(tmp_path, balance_htf):
+    p = balance_htf.save(tmp_path / "h.npz")
+    with np.load(p) as f:
+        assert {"omega", "harmonics", "G", "period"} <= set(f.files)
+    back = HTF.load(p)
+    np.testing.assert_array_equal(back.G, balance_htf.G)
+    assert back.period == L.T
+
+
+def test_plot(balance_htf):
+    import matplotlib
+    matplotlib.use("Agg")
+    axes = balance_htf.plot()
+    assert axes.shape == (2, 5)

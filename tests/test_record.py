@@ -1,0 +1,54 @@
+import numpy as np
+import pytest
+
+from estimation.record import Record, RecordError
+
+
+def _rec(n=1000, fs=100.0):
+    t = np.arange(n) / fs
+    return Record(t, np.sin(t), np.cos(t), 0.33, {"note": "test"})
+
+
+def test_npz_roundtrip_with_sidecar(tmp_path):
+    rec = _rec()
+    path = rec.save(tmp_path / "r.npz")
+    assert (tmp_path / "r.json").exists()
+    with np.load(path) as f:
+        assert set(f.files) == {"t", "u", "y", "period"}
+    back = Record.load(path)
+    np.testing.assert_array_equal(back.u, rec.u)
+    assert back.period == 0.33 and back.metadata == {"note": "test"}
+    assert back.fs == pytest.approx(100.0)
+
+
+def test_csv_needs_period(tmp_path):
+    rec = _rec(50)
+    p = tmp_path / "r.csv"
+    np.savetxt(p, np.c_[rec.t, rec.u, rec.y], delimiter=",", header="t,u,y", comments="")
+    with pytest.raises(RecordError, match="needs the period"):
+        Record.load(p)
+    back = Record.load(p, period=0.33)
+    np.testing.assert_allclose(back.y, rec.y, rtol=1e-15)
+
+
+@pytest.mark.parametrize("change, msg", [
+    (dict(u=np.r_[np.nan, np.zeros(9)]), "u has 1 NaN/inf"),
+    (dict(y=np.zeros(9)), "lengths differ"),
+    (dict(t=np.r_[0.0, 0.2, 0.1, np.arange(3, 10) / 10]), "not increasing at index 2"),
+    (dict(t=np.r_[np.arange(9) / 10, 1.5]), "not uniform"),
+    (dict(period=-1.0), "period=-1.0"),
+])
+def test_bad_records_are_refused(change, msg):
+    kw = dict(t=np.arange(10) / 10, u=np.zeros(10), y=np.zeros(10), period=0.33)
+    kw.update(change)
+    with pytest.raises(RecordError, match=msg):
+        Record(**kw)
+
+
+def test_checks_for_the_estimator():
+    rec = _rec(1000, fs=100.0)
+    with pytest.raises(RecordError, match="too low for n_harmonics=31"):
+        rec.check_for(n_harmonics=31, band_hz=5.0)  # 15 / 0.33 + 5 Hz > 50 Hz Nyquist
+    short = _rec(50, fs=100.0)
+    with pytest.raises(RecordError, match="shorter than two periods"):
+        short.check_for(n_harmonics=3, band_hz=1.0)

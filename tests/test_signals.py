@@ -1,0 +1,70 @@
+import numpy as np
+import pytest
+
+from estimation.signals import chirp, chirp_train, sinusoid, step
+
+T = 0.33
+
+
+def test_chirp_is_the_papers_signal():
+    # f1 = 5 Hz, D = 20 s gives the paper's 0.1 sin(0.25 pi t^2) (eq. 18)
+    t = np.linspace(0, 19.99, 2000)
+    np.testing.assert_allclose(chirp(t, 5.0, 20.0), 0.1 * np.sin(0.25 * np.pi * t ** 2), atol=1e-15)
+    assert chirp(np.array([-0.1, 20.0]), 5.0, 20.0).tolist() == [0.0, 0.0]
+
+
+def test_jump_free_layout_phases_and_length():
+    c = chirp_train(period=T)
+    np.testing.assert_allclose(c.phases, np.arange(21) / 21, atol=1e-12)
+    # SPEC section 8: the shortest pause is 0.44 T
+    pause = c.starts_s[1] - c.starts_s[0] - 20.0
+    assert pause / T == pytest.approx(0.4416, abs=1e-3)
+    # 21 slots of D + pause are a whole number of periods
+    n_per = c.duration_s / T
+    assert abs(n_per - round(n_per)) < 1e-6
+    # no jumps: the largest step is the chirp's slope times dt (2 pi f1 A / fs)
+    assert np.max(np.abs(np.diff(c.u))) < 2 * np.pi * 5 * 0.1 / 1000 * 1.01
+
+
+def test_paper_layout_is_eq_19():
+    c = chirp_train(period=T, layout="paper")
+    assert c.duration_s == pytest.approx(420.0)
+    i = np.arange(21)
+    np.testing.assert_allclose(c.starts_s, 20.0 * i)
+    np.testing.assert_allclose(c.origins_s, 20.0 * i - i * T / 21)
+    # inside slot 2 the local time is t - (D - T/21)
+    t = c.t[25000]
+    assert c.u[25000] == pytest.approx(0.1 * np.sin(0.25 * np.pi * (t - (20 - T / 21)) ** 2), abs=1e-12)
+    assert np.max(np.abs(np.diff(c.u))) > 0.01  # the jumps at slot edges
+
+
+def test_options_taper_sign_gap():
+    c = chirp_train(period=T, taper_s=0.5, alternate_sign=True, gap_s=5.0)
+    assert np.all(np.diff(c.starts_s) - 20.0 >= 5.0)
+    np.testing.assert_allclose(c.phases, np.arange(21) / 21, atol=1e-9)
+    i1 = int(round(c.starts_s[1] * 1000))
+    # copy 2 is copy 1 negated (same start phase modulo the grid)
+    seg0 = c.u[:20000]
+    seg1 = c.u[i1:i1 + 20000]
+    assert np.corrcoef(seg0, seg1)[0, 1] < -0.99
+    # taper: the copy starts and ends at zero with zero slope
+    assert abs(c.u[1]) < 1e-6 and abs(c.u[19999]) < 1e-5
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(period=0.0), "period=0.0"), (dict(period=T, f1_hz=600.0), "Nyquist"),
+    (dict(period=T, layout="zigzag"), "layout="), (dict(period=T, gap_s=-1.0), "gap_s=-1.0"),
+    (dict(period=T, layout="paper", gap_s=1.0), "paper layout has no gaps"),
+    (dict(period=T, n_copies=0), "n_copies=0"), (dict(period=T, taper_s=11.0), "taper_s="),
+])
+def test_bad_designs_are_refused(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        chirp_train(**kw)
+
+
+def test_sinusoid_and_step():
+    t = np.arange(10) / 10
+    np.testing.assert_allclose(sinusoid(t, 1.0, 0.1), 0.1 * np.sin(2 * np.pi * t))
+    assert step(t, 0.45, 0.01).tolist() == [0.0] * 5 + [0.01] * 5
+    with pytest.raises(ValueError, match="f_hz=0"):
+        sinusoid(t, 0)
