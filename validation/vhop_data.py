@@ -1,7 +1,10 @@
 """Records from the simulated VHOP: the model side of an experiment.
 
 The system sits on its limit cycle at ``t = 0`` (cycle phase 0), the input
-``uc`` is applied from there, and the output is ``y = h - h_lc``.
+``uc`` is applied from there, and the output is ``y = h - h_lc``, with
+``h_lc`` recorded as the paper does: the same simulation with ``uc = 0``.
+Against the shooting orbit instead, the simulator's own orbit differs by
+~1e-11 m, which is 1e-8 of the response to an input of 1e-3 N.
 """
 from __future__ import annotations
 
@@ -11,7 +14,7 @@ import numpy as np
 
 from estimation.record import Record
 from vhop_casadi import Simulator, VhopParams, vhop_model
-from vhop_casadi.limit_cycle import find_limit_cycle, output_deviation
+from vhop_casadi.limit_cycle import find_limit_cycle
 
 
 @lru_cache(maxsize=8)
@@ -31,8 +34,19 @@ def vhop_response(u, *, fs: float, params: VhopParams | None = None):
     params = VhopParams() if params is None else params
     model, lc = _orbit(params)
     x0, mode = lc.state_at(0.0)
-    traj = Simulator(model, fs).simulate(x0, mode, len(u), np.asarray(u, dtype=float))
-    return output_deviation(lc, traj), traj
+    sim = Simulator(model, fs)
+    traj = sim.simulate(x0, mode, len(u), np.asarray(u, dtype=float))
+    h_lc = _reference(params, float(fs), len(u))
+    return traj.x @ model.output_row - h_lc, traj
+
+
+@lru_cache(maxsize=4)
+def _reference(params, fs, n):
+    model, lc = _orbit(params)
+    x0, mode = lc.state_at(0.0)
+    h = Simulator(model, fs).simulate(x0, mode, n).x @ model.output_row
+    h.setflags(write=False)
+    return h
 
 
 def vhop_record(u, *, fs: float, params: VhopParams | None = None, metadata=None) -> Record:

@@ -69,3 +69,103 @@ def event_jump(model: HybridModel, tr: Transition, time: float, x_minus) -> Even
     S = Rx + np.outer(jump, gx) / gdot
     J = jump * float(gu.ravel()[0]) / gdot
     return EventJump(tr.kind, float(time), S, J, np.concatenate([gx, gu.ravel()]) / gdot)
+
+
+@dataclass
+class SegmentLinearization:
+    """``A``, ``B`` of one segment on a uniform grid of nodes.
+
+    Attributes
+    ----------
+    mode : str
+    t : ndarray, shape (M + 1,)
+        Node times (s), from the segment's start to its end.
+    E : ndarray, shape (M, n_x, n_x)
+        ``Phi(t[m+1], t[m])`` of each step.
+    B : ndarray, shape (M + 1, n_x)
+        ``df/duc`` at the nodes (left limit at the segment's end).
+    """
+
+    mode: str
+    t: np.ndarray
+    E: np.ndarray
+    B: np.ndarray
+
+
+@dataclass
+class OrbitLinearization:
+    """The saltation-aware linearisation of a limit cycle over one period.
+
+    ``d(dx)/dt = A(t) dx + B(t) uc`` on each segment, ``dx+ = S dx- + J uc``
+    at each event, output ``dy = C dx``.
+    """
+
+    period: float
+    segments: list
+    jumps: list
+    C: np.ndarray
+
+    @property
+    def n_x(self) -> int:
+        return len(self.C)
+
+
+def orbit_linearization(lc, max_step: float = 1e-4) -> OrbitLinearization:
+    """Linearise ``lc`` along the orbit on grids of step at most ``max_step`` (s).
+
+    Affine modes have constant ``A`` and ``B`` and exact step matrices
+    ``expm(A h)``. Other modes take ``A`` at each step's midpoint on the
+    orbit (a second-order Magnus step, error ~h^3 |A'| per step).
+    """
+    import scipy.linalg
+
+    from .hybrid import affine_mode
+
+    if not max_step > 0:
+        raise ValueError(f"max_step={max_step} must be > 0 (s)")
+    model = lc.model
+    n = model.n_x
+    segments = []
+    for j, mode in enumerate(lc.modes):
+        ta, tb = lc.segment_bounds[j]
+        M = max(2, int(np.ceil((tb - ta) / max_step)))
+        t = np.linspace(ta, tb, M + 1)
+        h = (tb - ta) / M
+        jac = flow_jacobians(model, mode)
+        aff = affine_mode(model.mode(mode), n)
+        if aff is not None:
+            E1 = scipy.linalg.expm(aff.A * h)
+            E = np.broadcast_to(E1, (M, n, n)).copy()
+            B = np.broadcast_to(aff.b_u, (M + 1, n)).copy()
+        else:
+            x_half = _orbit_states(lc, j, np.linspace(ta, tb, 2 * M + 1))
+            c = np.array([model.clock(tt) for tt in np.linspace(ta, tb, 2 * M + 1)]).T
+            fj = jac.map(2 * M + 1)
+            _, A_all, B_all = fj(x_half.T, np.zeros((1, 2 * M + 1)), c)
+            A_all = np.asarray(A_all).reshape(n, 2 * M + 1, n).transpose(1, 0, 2)
+            B_all = np.asarray(B_all).reshape(n, 2 * M + 1).T
+            E = np.array([scipy.linalg.expm(A_all[2 * m + 1] * h) for m in range(M)])
+            B = B_all[0::2]
+        segments.append(SegmentLinearization(mode, t, E, B))
+    jumps = []
+    for j, (kind, t_e) in enumerate(lc.events):
+        tr = [tr for tr in model.transitions_from(lc.modes[j]) if tr.target == lc.modes[j + 1]][0]
+        jumps.append(event_jump(model, tr, t_e, lc.pre_event_states[j]))
+    return OrbitLinearization(lc.period, segments, jumps, model.output_row.copy())
+
+
+def _orbit_states(lc, j, times):
+    """States of segment ``j`` of the orbit at ``times`` (s), by CVODES."""
+    model = lc.model
+    ta, tb = lc.segment_bounds[j]
+    x = ca.SX.sym("x", model.n_x)
+    tau = ca.SX.sym("tau")
+    wp = model.omega_p
+    t_abs = ta + tau * (tb - ta)
+    c = ca.vertcat(ca.cos(wp * t_abs), ca.sin(wp * t_abs))
+    ode = (tb - ta) * model.mode(lc.modes[j]).flow(x, 0.0, c)
+    grid = (np.asarray(times) - ta) / (tb - ta)
+    F = ca.integrator("orbit_states", "cvodes", {"x": x, "t": tau, "ode": ode}, 0.0,
+                      grid[1:].tolist(), {"abstol": 1e-12, "reltol": 1e-12})
+    xs = np.asarray(F(x0=lc.segment_states[j])["xf"]).T
+    return np.vstack([lc.segment_states[j], xs])
