@@ -1,0 +1,54 @@
+"""Identified against model-based HTF, harmonic by harmonic."""
+from __future__ import annotations
+
+import numpy as np
+
+from estimation import HTF
+
+
+def compare_htfs(identified: HTF, reference: HTF, *, band_hz: float, n_points: int = 2001) -> dict:
+    """Relative error ``|G_id - G_ref| / |G_ref|`` over input frequencies ``|nu| <= band_hz``.
+
+    Returns ``{"band_hz", "per_harmonic": [{"k", "median_relative_error",
+    "error_over_peak"}]}`` for the harmonics both HTFs hold; ``error_over_peak``
+    is the largest error divided by the peak of ``|G_ref,k|``.
+    """
+    wp = 2 * np.pi / reference.period
+    nu = 2 * np.pi * np.linspace(-band_hz, band_hz, n_points)
+    N = min(identified.n_harmonics, reference.n_harmonics) // 2
+    rows = []
+    for k in range(-N, N + 1):
+        w = nu + k * wp
+        g_ref = reference.evaluate(k, w)
+        g_id = identified.evaluate(k, w)
+        ok = np.abs(g_ref) > 0
+        err = np.abs(g_id - g_ref)
+        rows.append({"k": k,
+                     "median_relative_error": float(np.median(err[ok] / np.abs(g_ref[ok]))),
+                     "error_over_peak": float(err.max() / np.abs(g_ref).max())})
+    return {"band_hz": band_hz, "per_harmonic": rows}
+
+
+def plot_comparison(identified: HTF, reference: HTF, *, band_hz: float, harmonics=(-1, 0, 1, 2),
+                    axes=None, label="identified"):
+    """``|G_k|`` of both over output frequency, and the relative error, per harmonic."""
+    import matplotlib.pyplot as plt
+
+    if axes is None:
+        _, axes = plt.subplots(2, len(harmonics), figsize=(3.4 * len(harmonics), 5.5), squeeze=False)
+    wp = 2 * np.pi / reference.period
+    nu = 2 * np.pi * np.linspace(-band_hz, band_hz, 2001)
+    for c, k in enumerate(harmonics):
+        w = nu + k * wp
+        g_ref = reference.evaluate(k, w)
+        g_id = identified.evaluate(k, w)
+        f = w / (2 * np.pi)
+        axes[0, c].semilogy(f, np.abs(g_ref), "k", lw=1.2, label="model-based")
+        axes[0, c].semilogy(f, np.abs(g_id), "--", lw=1, label=label)
+        axes[1, c].semilogy(f, np.abs(g_id - g_ref) / np.abs(g_ref), lw=0.8)
+        axes[0, c].set_title(f"G_{k}")
+        axes[1, c].set_xlabel("output frequency (Hz)")
+    axes[0, 0].set_ylabel("|G_k| (m/N)")
+    axes[1, 0].set_ylabel("relative error")
+    axes[0, 0].legend(fontsize=8)
+    return axes

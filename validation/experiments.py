@@ -1,0 +1,187 @@
+"""Identification and prediction experiments on the simulated VHOP (SPEC section 6).
+
+Protocol: the hopper is on its limit cycle when the test input starts at
+``t = 0``; sinusoids are judged after ``settle_s`` (10 slow time constants)
+over a window of whole hopping periods that is also (nearly) a whole number
+of input periods; every record runs ``tail_s`` past its window, so the
+prediction inside it does not see the record's end.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from estimation import HTF, Record, chirp_train, estimate_htf
+from estimation.signals import sinusoid, step
+from vhop_casadi import VhopParams
+
+from .metrics import e_rms, steady_window_periods
+from .vhop_data import _orbit, vhop_record, vhop_response
+
+
+@dataclass(frozen=True)
+class IdentConfig:
+    """One identification run: the chirp design and the estimator settings.
+
+    Frequencies in Hz, times in s. ``band_hz=None`` uses ``f1_hz + 10``: the
+    unknowns reach past the chirp so that the input's leakage and the
+    jumps' broadband content have somewhere to go. The defaults (``alpha``
+    1e-7 Hz^4, band ``f1 + 10``) were chosen on the VHOP from alpha in
+    1e-9..1e-7 and band f1 + 5 or f1 + 10, for the paper's, the jump-free and
+    the gapped layouts (1 Hz E_rms 2.6 %, 0.87 %, 0.36 %).
+    """
+
+    f1_hz: float = 5.0
+    duration_s: float = 20.0
+    n_copies: int = 21
+    layout: str = "paper"
+    gap_s: float = 0.0
+    taper_s: float = 0.0
+    alternate_sign: bool = False
+    n_harmonics: int = 21
+    alpha: float = 1e-7
+    band_hz: float | None = None
+    transient: bool = True
+    windows: int | None = None
+    fs: float = 1000.0
+    input_snr: float | None = None
+    output_snr: float | None = None
+    seed: int = 0
+
+    @property
+    def band(self) -> float:
+        return self.f1_hz + 10.0 if self.band_hz is None else float(self.band_hz)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _noisy(x, snr, rng):
+    """``x`` plus white Gaussian noise at ``SNR = (rms x / rms noise)^2``."""
+    if snr is None:
+        return x
+    if not snr > 0:
+        raise ValueError(f"snr={snr!r} must be > 0")
+    sigma = np.sqrt(np.mean(x ** 2) / snr)
+    return x + rng.normal(0.0, sigma, size=x.shape)
+
+
+def identification_record(cfg: IdentConfig, params: VhopParams | None = None) -> Record:
+    """The VHOP's response to the chirp train of ``cfg`` (noise added if asked)."""
+    params = VhopParams() if params is None else params
+    train = chirp_train(period=params.period, f1_hz=cfg.f1_hz, fs=cfg.fs, layout=cfg.layout,
+                        duration_s=cfg.duration_s, n_copies=cfg.n_copies,
+                        gap_s=cfg.gap_s, taper_s=cfg.taper_s, alternate_sign=cfg.alternate_sign)
+    rec = vhop_record(train.u, fs=cfg.fs, params=params,
+                      metadata={"chirp": train.settings, "copy_starts_s": train.starts_s.tolist(),
+                                "copy_phases": train.phases.tolist()})
+    if cfg.input_snr is None and cfg.output_snr is None:
+        return rec
+    # Noise on the measurements only: the hopper was driven by the clean input.
+    rng = np.random.default_rng(cfg.seed)
+    u = _noisy(rec.u, cfg.input_snr, rng)
+    y = _noisy(rec.y, cfg.output_snr, rng)
+    meta = dict(rec.metadata, input_snr=cfg.input_snr, output_snr=cfg.output_snr, seed=cfg.seed)
+    return Record(rec.t, u, y, rec.period, meta)
+
+
+def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record | None = None):
+    """Identify the VHOP's HTF with ``cfg``; returns ``(htf, info, record)``.
+
+    With ``cfg.transient`` the free response at the record's wrap is
+    modelled on the orbit's Floquet multipliers (from the monodromy).
+    ``cfg.windows = n`` with ``transient=False`` is the naive estimate that
+    treats ``n`` equal segments as independent realisations.
+    """
+    from vhop_casadi.stability import stability
+
+    params = VhopParams() if params is None else params
+    rec = identification_record(cfg, params) if record is None else record
+    mu = None
+    if cfg.transient:
+        _, lc = _orbit(params)
+        m = stability(lc).multipliers
+        mu = m[np.abs(m) > 1e-9]
+    htf, info = estimate_htf(rec, cfg.n_harmonics, alpha=cfg.alpha, band_hz=cfg.band,
+                             floquet_multipliers=mu, windows=cfg.windows)
+    htf.metadata["ident"] = cfg.to_dict()
+    return htf, info, rec
+
+
+@dataclass
+class PredictionResult:
+    """Measured and predicted output of one test, and E_rms over its window."""
+
+    name: str
+    t: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    yhat: np.ndarray
+    window: tuple
+    e_rms_percent: float
+    extra: dict = field(default_factory=dict)
+
+    def plot(self, ax=None):
+        import matplotlib.pyplot as plt
+
+        if ax is None:
+            _, ax = plt.subplots(figsize=(8, 3.5))
+        a, b = self.window
+        sel = (self.t >= a) & (self.t < min(b, a + 6.0))
+        ax.plot(self.t[sel], 1e3 * self.y[sel], label="measured (simulation)")
+        ax.plot(self.t[sel], 1e3 * self.yhat[sel], "--", label="HTF prediction")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("y = h - h_lc (mm)")
+        ax.set_title(f"{self.name}: E_rms = {self.e_rms_percent:.2f} %")
+        ax.legend()
+        return ax
+
+
+@lru_cache(maxsize=256)
+def _sinusoid_test(f_hz, amplitude, params, fs, settle_s, tail_s):
+    n_per = steady_window_periods(f_hz, params.period)
+    a = settle_s
+    b = a + n_per * params.period
+    t = np.arange(int(round((b + tail_s) * fs))) / fs
+    u = sinusoid(t, f_hz, amplitude)
+    y, _ = vhop_response(u, fs=fs, params=params)
+    return t, u, y, (a, b)
+
+
+def sinusoid_test(htf: HTF, f_hz: float, *, amplitude: float = 0.1,
+                  params: VhopParams | None = None, fs: float = 1000.0, settle_s: float = 20.0,
+                  tail_s: float = 10.0) -> PredictionResult:
+    """Steady-state response to ``amplitude sin(2 pi f t)`` against the HTF's prediction."""
+    params = VhopParams() if params is None else params
+    t, u, y, (a, b) = _sinusoid_test(float(f_hz), float(amplitude), params, float(fs),
+                                     float(settle_s), float(tail_s))
+    yhat = htf.predict(u, fs=fs)
+    sel = (t >= a) & (t < b)
+    return PredictionResult(f"sinusoid {f_hz:g} Hz", t, u, y, yhat, (a, b), e_rms(y[sel], yhat[sel]),
+                            {"f_hz": float(f_hz)})
+
+
+def step_test(htf: HTF, *, amplitude: float = 0.01, after_cycles: int = 200,
+              judge_periods: int = 100, params: VhopParams | None = None, fs: float = 1000.0,
+              tail_s: float = 10.0) -> PredictionResult:
+    """The step applied after the 200th cycle, judged over the 100 periods from it on."""
+    params = VhopParams() if params is None else params
+    a = after_cycles * params.period
+    b = a + judge_periods * params.period
+    t = np.arange(int(round((b + tail_s) * fs))) / fs
+    u = step(t, a, amplitude)
+    y, _ = vhop_response(u, fs=fs, params=params)
+    yhat = htf.predict(u, fs=fs)
+    sel = (t >= a) & (t < b)
+    return PredictionResult(f"step {amplitude:g} after cycle {after_cycles}", t, u, y, yhat, (a, b),
+                            e_rms(y[sel], yhat[sel]))
+
+
+def training_fit(htf: HTF, record: Record) -> PredictionResult:
+    """The HTF's prediction of its own identification record (Fig. 7)."""
+    yhat = htf.predict(record.u, fs=record.fs, t0=record.t[0])
+    return PredictionResult("training fit", record.t, record.u, record.y, yhat,
+                            (record.t[0], record.t[-1] + record.dt), e_rms(record.y, yhat))

@@ -1,0 +1,123 @@
+"""The figures of ``vhop reproduce`` (PNG), drawn from what the run saved."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from estimation import HTF
+from vhop_casadi import VhopParams
+
+from .compare import plot_comparison
+from .experiments import IdentConfig, sinusoid_test, step_test, training_fit, identification_record
+
+
+def make_figures(out, summary, store, *, settings):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .orbit_plot import plot_orbit
+    from .vhop_data import _orbit
+
+    _, lc = _orbit(VhopParams())
+    ax = plot_orbit(lc)
+    ax[0].figure.savefig(out / "fig5_orbit.png", dpi=110, bbox_inches="tight")
+    plt.close("all")
+
+    key = "paper_f5_nh21" if store.htf_path("paper_f5_nh21").exists() else None
+    key = key or sorted(p.stem for p in (out / "htf").glob("paper_*.npz"))[0]
+    htf = HTF.load(store.htf_path(key))
+    cfg = IdentConfig(**json.loads((out / "cases" / f"ident_{key}.json").read_text())["config"])
+    rec = identification_record(cfg)
+    fit = training_fit(htf, rec)
+    fig, axs = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    sel = (rec.t > 100) & (rec.t < 103)
+    axs[0].plot(rec.t[sel], 1e3 * rec.y[sel], label="y (simulation)")
+    axs[0].plot(rec.t[sel], 1e3 * fit.yhat[sel], "--", label="HTF prediction")
+    axs[1].plot(rec.t[sel], 1e3 * (rec.y - fit.yhat)[sel], color="tab:red")
+    from .vhop_data import vhop_response
+    _, traj = vhop_response(rec.u, fs=rec.fs)
+    stance = traj.mode == traj.mode_names.index("stance")
+    for a in axs:
+        a.fill_between(rec.t[sel], 0, 1, where=stance[sel], transform=a.get_xaxis_transform(),
+                       color="0.9", label="stance")
+    axs[0].set_ylabel("y (mm)")
+    axs[1].set_ylabel("error (mm)")
+    axs[1].set_xlabel("time (s)")
+    axs[0].set_title(f"Fig. 7: training fit, E_rms = {fit.e_rms_percent:.2f} % ({key}; stance shaded)")
+    axs[0].legend(loc="upper right")
+    fig.savefig(out / "fig7_training_fit.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    rows = summary["sinusoid_sweep"]
+    f1s = sorted({r["chirp_max_hz"] for r in rows})
+    fig, axs = plt.subplots(1, len(f1s), figsize=(6 * len(f1s), 4), squeeze=False)
+    theory = summary["theory"]["sinusoid_sweep"]
+    for c, f1 in enumerate(f1s):
+        for nh in sorted({r["n_harmonics"] for r in rows}):
+            pts = sorted((r["f_hz"], r["e_rms_percent"]) for r in rows
+                         if r["chirp_max_hz"] == f1 and r["n_harmonics"] == nh)
+            axs[0, c].loglog(*zip(*pts), "o-", ms=3, label=f"n_h = {nh}")
+        axs[0, c].loglog(*zip(*sorted((r["f_hz"], r["e_rms_percent"]) for r in theory)), "k:",
+                         label="model-based HTF")
+        axs[0, c].axvline(1 / 0.33, color="0.7", lw=0.8)
+        axs[0, c].set_title(f"Fig. 8{'AB'[c]}: 0-{f1:g} Hz chirp, paper layout")
+        axs[0, c].set_xlabel("sinusoid frequency (Hz)")
+        axs[0, c].set_ylabel("E_rms (%)")
+        axs[0, c].legend(fontsize=8)
+    fig.savefig(out / "fig8_sinusoid_sweep.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, axs = plt.subplots(2, 1, figsize=(9, 6))
+    sinusoid_test(htf, 1.0).plot(axs[0])
+    st = step_test(htf)
+    a, b = st.window
+    sel = (st.t > a - 1) & (st.t < a + 8)
+    axs[1].plot(st.t[sel], 1e3 * st.y[sel], label="measured (simulation)")
+    axs[1].plot(st.t[sel], 1e3 * st.yhat[sel], "--", label="HTF prediction")
+    axs[1].set_title(f"Fig. 9B: step 0.01 after cycle 200, E_rms = {st.e_rms_percent:.1f} % over 100 periods")
+    axs[1].set_xlabel("time (s)")
+    axs[1].legend()
+    axs[0].set_title("Fig. 9A: " + axs[0].get_title())
+    fig.tight_layout()
+    fig.savefig(out / "fig9_sinusoid_and_step.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    noise = summary["noise"]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for case in sorted({r["case"] for r in noise}):
+        fr = sorted({r["f_hz"] for r in noise})
+        med = [np.median([r["e_rms_percent"] for r in noise if r["case"] == case and r["f_hz"] == f]) for f in fr]
+        lo = [np.min([r["e_rms_percent"] for r in noise if r["case"] == case and r["f_hz"] == f]) for f in fr]
+        hi = [np.max([r["e_rms_percent"] for r in noise if r["case"] == case and r["f_hz"] == f]) for f in fr]
+        ax.plot(fr, med, "o-", ms=3, label=case)
+        ax.fill_between(fr, lo, hi, alpha=0.2)
+    ax.set_xlabel("sinusoid frequency (Hz)")
+    ax.set_ylabel("E_rms (%)")
+    ax.set_title("Fig. 11: noise on the identification data, SNR 12.5")
+    ax.legend()
+    fig.savefig(out / "fig11_noise.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    sweep = json.loads((out / "cases" / "sinusoid_sweep.json").read_text())
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for r in summary["layouts"]:
+        name = "layout_" + r["name"]
+        pts = sorted((x["f_hz"], x["e_rms_percent"]) for x in sweep if x["htf"] == name and x["f_hz"] <= 5)
+        ax.semilogy(*zip(*pts), "o-", ms=3, label=r["name"])
+    ax.set_xlabel("sinusoid frequency (Hz)")
+    ax.set_ylabel("E_rms (%)")
+    ax.set_title("Chirp layouts and estimators, n_h = 21, 0-5 Hz chirp")
+    ax.legend(fontsize=8)
+    fig.savefig(out / "layouts.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    th = HTF.load(store.htf_path("theory"))
+    fig, axs = plt.subplots(2, 4, figsize=(14, 6))
+    for name, style in (("layout_paper", "paper layout"), ("layout_jump-free", "jump-free")):
+        if store.htf_path(name).exists():
+            plot_comparison(HTF.load(store.htf_path(name)), th, band_hz=5.0, axes=axs, label=style)
+    fig.suptitle("Identified against model-based G_k over |nu| <= 5 Hz")
+    fig.savefig(out / "theory_comparison.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)

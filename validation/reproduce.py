@@ -1,0 +1,268 @@
+"""``vhop reproduce``: the paper's validation (Figures 5, 7-11) and ours, on the built-in VHOP.
+
+Every case is written to ``DIR/cases/<key>.json`` (and its HTF to
+``DIR/htf/<key>.npz``) as soon as it is done; ``resume=True`` skips the cases
+already on disk, so an interrupted run loses nothing.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from estimation import HTF
+from vhop_casadi import VhopParams
+
+from .experiments import IdentConfig, identify, sinusoid_test, step_test, training_fit
+from .sweeps import noise_sweep, sinusoid_sweep
+
+PAPER = {"sinusoid_1hz_percent": 3.3, "step_percent": 68.0}
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """What a reproduction runs; ``quick()`` is the small version for CI."""
+
+    f1s_hz: tuple = (5.0, 10.0)
+    n_harmonics: tuple = (11, 15, 21, 31)
+    sweep_hz: tuple = tuple(sorted(set(np.round(np.logspace(-1, np.log10(20), 40), 4).tolist()
+                                       + [1.0, 2.0, 3.03, 6.06])))
+    duration_s: float = 20.0
+    n_copies: int = 21
+    gap_s: float = 15.0
+    taper_s: float = 0.5
+    noise_snr: float = 12.5
+    noise_seeds: tuple = (0, 1, 2)
+    noise_cases: tuple = ("input", "output", "both")
+    noise_hz: tuple = tuple(np.round(np.linspace(0.1, 1.0, 10), 3).tolist())
+    theory_n_harmonics: int = 21
+    theory_band_hz: float = 20.0
+    theory_df_hz: float = 0.01
+    alpha: float = IdentConfig.alpha
+
+    @classmethod
+    def quick(cls):
+        return cls(f1s_hz=(5.0,), n_harmonics=(11, 21), sweep_hz=(0.5, 1.0, 2.0, 4.0),
+                   duration_s=6.0, gap_s=6.0, noise_seeds=(0,), noise_cases=("both",),
+                   noise_hz=(0.5, 1.0), theory_n_harmonics=11, theory_band_hz=5.0,
+                   theory_df_hz=0.02)
+
+    def to_dict(self):
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
+
+
+class _Store:
+    def __init__(self, out: Path, resume: bool, log):
+        self.out = out
+        (out / "cases").mkdir(parents=True, exist_ok=True)
+        (out / "htf").mkdir(exist_ok=True)
+        self.resume = resume
+        self.log = log
+
+    def case(self, key, fn):
+        path = self.out / "cases" / f"{key}.json"
+        if self.resume and path.exists():
+            self.log(f"  {key}: done before, skipped")
+            return json.loads(path.read_text())
+        t0 = time.perf_counter()
+        value = fn()
+        path.write_text(json.dumps(value, indent=1))
+        self.log(f"  {key}: {time.perf_counter() - t0:.1f} s")
+        return value
+
+    def htf_path(self, key):
+        return self.out / "htf" / f"{key}.npz"
+
+
+def _ident_case(store, key, cfg):
+    """Identify (or reuse the saved HTF) and return its path and summary."""
+    def run():
+        htf, info, rec = identify(cfg)
+        htf.save(store.htf_path(key))
+        fit = training_fit(htf, rec)
+        return {"config": cfg.to_dict(), "estimate": info.to_dict(),
+                "training_e_rms_percent": fit.e_rms_percent}
+    return store.case(f"ident_{key}", run)
+
+
+def reproduce(out, *, settings: Settings | None = None, executor=None, resume: bool = False,
+              progress: bool = True, figures: bool = True) -> dict:
+    """Run the reproduction into directory ``out``; returns the summary dict."""
+    s = Settings() if settings is None else settings
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def log(msg):
+        if progress:
+            print(msg, file=sys.stderr, flush=True)
+
+    def bar(label):
+        return (lambda i, n: log(f"  {label} [{i}/{n}]")) if progress else None
+
+    store = _Store(out, resume, log)
+    t_start = time.perf_counter()
+    base = dict(duration_s=s.duration_s, n_copies=s.n_copies, alpha=s.alpha)
+    summary = {"settings": s.to_dict(), "paper": PAPER}
+
+    log("1/6 identification: paper layout, every chirp and n_h")
+    paper_keys = {}
+    for f1 in s.f1s_hz:
+        for nh in s.n_harmonics:
+            key = f"paper_f{f1:g}_nh{nh}"
+            _ident_case(store, key, IdentConfig(f1_hz=f1, n_harmonics=nh, **base))
+            paper_keys[key] = (f1, nh)
+    log("2/6 identification: layouts and estimators (n_h = 21, 0-5 Hz)")
+    layouts = {
+        "paper": IdentConfig(**base),
+        "jump-free": IdentConfig(layout="jump-free", **base),
+        "jump-free-taper": IdentConfig(layout="jump-free", taper_s=s.taper_s, **base),
+        "jump-free-gaps": IdentConfig(layout="jump-free", gap_s=s.gap_s, **base),
+        "paper-naive": IdentConfig(transient=False, windows=s.n_copies, **base),
+        "jump-free-naive": IdentConfig(layout="jump-free", transient=False, windows=s.n_copies, **base),
+        "jump-free-gaps-naive": IdentConfig(layout="jump-free", gap_s=s.gap_s, transient=False,
+                                            windows=s.n_copies, **base),
+    }
+    for key, cfg in layouts.items():
+        _ident_case(store, f"layout_{key}", cfg)
+
+    log("3/6 model-based HTF (saltation-aware linearisation)")
+
+    def run_theory():
+        from validation.theory_htf import theory_htf
+        from validation.vhop_data import _orbit
+        _, lc = _orbit(VhopParams())
+        h = theory_htf(lc, s.theory_n_harmonics, band_hz=s.theory_band_hz, df_hz=s.theory_df_hz)
+        h.save(store.htf_path("theory"))
+        return {"n_harmonics": s.theory_n_harmonics, "band_hz": s.theory_band_hz}
+    store.case("theory_htf", run_theory)
+
+    log("4/6 sinusoid sweeps")
+    htf_paths = {k: store.htf_path(k) for k in paper_keys}
+    htf_paths.update({f"layout_{k}": store.htf_path(f"layout_{k}") for k in layouts})
+    htf_paths["theory"] = store.htf_path("theory")
+    sweep_rows = store.case("sinusoid_sweep", lambda: sinusoid_sweep(
+        htf_paths, s.sweep_hz, executor=executor, progress=bar("frequencies")))
+
+    log("5/6 1 Hz sinusoid and step")
+
+    def run_tests():
+        rows = {}
+        for name in list(htf_paths):
+            h = HTF.load(htf_paths[name])
+            rows[name] = {"sinusoid_1hz": sinusoid_test(h, 1.0).e_rms_percent,
+                          "step": step_test(h).e_rms_percent}
+        return rows
+    tests = store.case("tests_1hz_step", run_tests)
+
+    log("6/6 noise on the identification data")
+    snr = s.noise_snr
+    cases = {"input": (snr, None), "output": (None, snr), "both": (snr, snr), "none": (None, None)}
+    cases = {k: cases[k] for k in (*s.noise_cases, "none")}
+    noise_rows = store.case("noise", lambda: noise_sweep(
+        IdentConfig(**base), cases, s.noise_seeds, s.noise_hz, executor=executor,
+        progress=bar("noise runs")))
+
+    summary.update(_summarise(s, store, paper_keys, layouts, sweep_rows, tests, noise_rows))
+    summary["elapsed_s"] = time.perf_counter() - t_start
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    (out / "summary.md").write_text(summary_markdown(summary))
+    if figures:
+        log("figures")
+        from .figures import make_figures
+        make_figures(out, summary, store, settings=s)
+    log(f"done in {summary['elapsed_s']:.0f} s: {out / 'summary.md'}")
+    return summary
+
+
+def _median(rows, name, fmax):
+    v = [r["e_rms_percent"] for r in rows if r["htf"] == name and r["f_hz"] <= fmax]
+    return float(np.median(v)) if v else float("nan")
+
+
+def _summarise(s, store, paper_keys, layouts, sweep_rows, tests, noise_rows):
+    from .compare import compare_htfs
+
+    out = {}
+    out["sinusoid_sweep"] = [
+        {"chirp_max_hz": paper_keys[r["htf"]][0], "n_harmonics": paper_keys[r["htf"]][1],
+         "f_hz": r["f_hz"], "e_rms_percent": r["e_rms_percent"]}
+        for r in sweep_rows if r["htf"] in paper_keys]
+    out["sweep_medians"] = [
+        {"chirp_max_hz": f1, "n_harmonics": nh,
+         "median_e_rms_percent": _median(sweep_rows, k, np.inf),
+         "median_above_5hz_percent": float(np.median([r["e_rms_percent"] for r in sweep_rows
+                                                     if r["htf"] == k and r["f_hz"] > 5] or [np.nan]))}
+        for k, (f1, nh) in paper_keys.items()]
+    ref = "paper_f5_nh21" if "paper_f5_nh21" in tests else next(iter(paper_keys))
+    nh_ref = paper_keys[ref][1]
+    out["sinusoid_1hz"] = {"n_harmonics": nh_ref, "e_rms_percent": tests[ref]["sinusoid_1hz"]}
+    out["step"] = {"n_harmonics": nh_ref, "e_rms_percent": tests[ref]["step"]}
+    out["layouts"] = []
+    for key, cfg in layouts.items():
+        name = f"layout_{key}"
+        ident = json.loads((store.out / "cases" / f"ident_{name}.json").read_text())
+        out["layouts"].append({
+            "layout": cfg.layout, "name": key, "estimator": "segments" if cfg.windows else "whole record",
+            "gap_s": cfg.gap_s, "taper_s": cfg.taper_s,
+            "e_rms_1hz_percent": tests[name]["sinusoid_1hz"],
+            "e_rms_median_le_5hz_percent": _median(sweep_rows, name, 5.0),
+            "e_rms_step_percent": tests[name]["step"],
+            "training_e_rms_percent": ident["training_e_rms_percent"]})
+    out["noise"] = noise_rows
+    out["noise_medians"] = {c: float(np.median([r["e_rms_percent"] for r in noise_rows if r["case"] == c]))
+                            for c in sorted({r["case"] for r in noise_rows})}
+    th = HTF.load(store.htf_path("theory"))
+    comparison = {}
+    for key in ("layout_paper", "layout_jump-free", "layout_jump-free-gaps"):
+        if key in tests:
+            cmp_ = compare_htfs(HTF.load(store.htf_path(key)), th, band_hz=5.0)
+            comparison[key.replace("layout_", "")] = cmp_
+    out["theory"] = {
+        "n_harmonics": s.theory_n_harmonics,
+        "e_rms_1hz_percent": tests["theory"]["sinusoid_1hz"],
+        "e_rms_step_percent": tests["theory"]["step"],
+        "sinusoid_sweep": [{"f_hz": r["f_hz"], "e_rms_percent": r["e_rms_percent"]}
+                           for r in sweep_rows if r["htf"] == "theory"],
+        "median_e_rms_percent": _median(sweep_rows, "theory", np.inf),
+        "identified_vs_model": comparison,
+    }
+    return out
+
+
+def summary_markdown(summary: dict) -> str:
+    L = ["# vhop reproduce: summary", ""]
+    L += ["| quantity | paper | ours |", "|---|---|---|"]
+    L.append(f"| E_rms, 1 Hz sinusoid, n_h = {summary['sinusoid_1hz']['n_harmonics']}, paper layout | "
+             f"3.3 % | {summary['sinusoid_1hz']['e_rms_percent']:.2f} % |")
+    L.append(f"| E_rms, step 0.01 after cycle 200 (100 periods) | 68 % | {summary['step']['e_rms_percent']:.1f} % |")
+    th = summary["theory"]
+    L.append(f"| model-based HTF (n_h = {th['n_harmonics']}): 1 Hz / step | not available | "
+             f"{th['e_rms_1hz_percent']:.2f} % / {th['e_rms_step_percent']:.1f} % |")
+    L += ["", "## Chirp layouts and estimators (n_h = 21, 0-5 Hz chirp)", "",
+          "| layout | estimator | gap (s) | taper (s) | 1 Hz (%) | median f <= 5 Hz (%) | step (%) | training fit (%) |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in summary["layouts"]:
+        L.append(f"| {r['layout']} | {r['estimator']} | {r['gap_s']:g} | {r['taper_s']:g} | "
+                 f"{r['e_rms_1hz_percent']:.2f} | {r['e_rms_median_le_5hz_percent']:.2f} | "
+                 f"{r['e_rms_step_percent']:.1f} | {r['training_e_rms_percent']:.2f} |")
+    L += ["", "## Sinusoid sweep (Fig. 8), paper layout: median E_rms", "",
+          "| chirp | n_h | median over all f (%) | median f > 5 Hz (%) |", "|---|---|---|---|"]
+    for r in summary["sweep_medians"]:
+        L.append(f"| 0-{r['chirp_max_hz']:g} Hz | {r['n_harmonics']} | {r['median_e_rms_percent']:.2f} | "
+                 f"{r['median_above_5hz_percent']:.2f} |")
+    L.append(f"| model-based HTF | {th['n_harmonics']} | {th['median_e_rms_percent']:.2f} | |")
+    L += ["", "## Noise on the identification data (Fig. 11), SNR 12.5, median E_rms over f <= 1 Hz", ""]
+    L += ["| case | median (%) |", "|---|---|"]
+    for c, v in summary["noise_medians"].items():
+        L.append(f"| {c} | {v:.2f} |")
+    L += ["", "## Identified against model-based G_k (median relative error over |nu| <= 5 Hz)", ""]
+    for name, cmp_ in th["identified_vs_model"].items():
+        cells = ", ".join(f"k={r['k']}: {100 * r['median_relative_error']:.1f} %" for r in cmp_["per_harmonic"]
+                          if abs(r["k"]) <= 3)
+        L.append(f"- {name}: {cells}")
+    L += ["", f"Run time: {summary.get('elapsed_s', float('nan')):.0f} s.", ""]
+    return "\n".join(L)

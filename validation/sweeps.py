@@ -1,0 +1,94 @@
+"""Sweeps that run on any ``concurrent.futures.Executor``.
+
+Tasks are plain configs (dicts, dataclasses of floats, file paths); each
+worker rebuilds the CasADi model and loads HTFs from disk itself, so a
+process pool or a Dask cluster (``Client.get_executor()``) work alike.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import Executor, ProcessPoolExecutor
+from functools import lru_cache
+
+import numpy as np
+
+from estimation import HTF
+from vhop_casadi import VhopParams
+
+from .experiments import IdentConfig, identify, sinusoid_test
+
+
+def default_executor(max_workers: int | None = None) -> Executor:
+    """A local process pool over the machine's cores."""
+    return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1)
+
+
+@lru_cache(maxsize=32)
+def _load_htf(path: str) -> HTF:
+    return HTF.load(path)
+
+
+def _sinusoid_task(task: dict) -> list:
+    """Worker: one sinusoid frequency, simulated once, predicted by several HTFs."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    params = VhopParams(**task["params"])
+    out = []
+    for name, path in task["htfs"]:
+        r = sinusoid_test(_load_htf(path), task["f_hz"], amplitude=task["amplitude"], params=params)
+        out.append({"htf": name, "f_hz": task["f_hz"], "e_rms_percent": r.e_rms_percent})
+    return out
+
+
+def sinusoid_sweep(htf_paths: dict, freqs_hz, *, executor: Executor | None = None,
+                   amplitude: float = 0.1, params: VhopParams | None = None,
+                   progress=None) -> list:
+    """E_rms of sinusoid predictions for every HTF file in ``htf_paths`` (name -> path).
+
+    Returns rows ``{"htf", "f_hz", "e_rms_percent"}`` in frequency order.
+    """
+    params = VhopParams() if params is None else params
+    pdict = {k: v for k, v in params.to_dict().items()}
+    tasks = [{"f_hz": float(f), "amplitude": float(amplitude), "params": pdict,
+              "htfs": [(n, str(p)) for n, p in htf_paths.items()]} for f in freqs_hz]
+    return _run(_sinusoid_task, tasks, executor, progress)
+
+
+def _noise_task(task: dict) -> list:
+    """Worker: identify from noisy data, then predict sinusoids."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    cfg = IdentConfig(**task["config"])
+    htf, _, _ = identify(cfg)
+    return [{"case": task["case"], "seed": cfg.seed, "f_hz": float(f),
+             "e_rms_percent": sinusoid_test(htf, f).e_rms_percent} for f in task["freqs_hz"]]
+
+
+def noise_sweep(base: IdentConfig, cases: dict, seeds, freqs_hz, *,
+                executor: Executor | None = None, progress=None) -> list:
+    """E_rms over ``freqs_hz`` for identifications with noisy data.
+
+    ``cases`` maps a name to ``(input_snr, output_snr)`` (None for no noise).
+    """
+    tasks = []
+    for case, (snr_in, snr_out) in cases.items():
+        for seed in seeds:
+            cfg = IdentConfig(**{**base.to_dict(), "input_snr": snr_in, "output_snr": snr_out,
+                                 "seed": int(seed)})
+            tasks.append({"case": case, "config": cfg.to_dict(), "freqs_hz": [float(f) for f in freqs_hz]})
+    return _run(_noise_task, tasks, executor, progress)
+
+
+def _run(fn, tasks, executor, progress):
+    if executor is None:
+        results = []
+        for i, t in enumerate(tasks):
+            results.append(fn(t))
+            if progress:
+                progress(i + 1, len(tasks))
+        return [row for r in results for row in r]
+    futures = [executor.submit(fn, t) for t in tasks]
+    results = []
+    for i, fut in enumerate(futures):
+        results.append(fut.result())
+        if progress:
+            progress(i + 1, len(tasks))
+    return [row for r in results for row in r]
