@@ -49,3 +49,52 @@ def test_bad_options_are_refused(argv, message):
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert message in proc.stderr
+
+
+def test_identify_and_predict_on_a_csv_record(tmp_path, capsys):
+    # A record of the scalar test system written as CSV, identified from the
+    # command line and predicted back: the CLI path a robot's data takes.
+    import numpy as np
+
+    import ltp_reference as L
+    from estimation import chirp_train
+
+    c = chirp_train(period=L.T, f1_hz=2.0, duration_s=5.0, n_copies=5, fs=100.0)
+    y = L.simulate(c.t, c.u)
+    csv = tmp_path / "rec.csv"
+    np.savetxt(csv, np.c_[c.t, c.u, y], delimiter=",", header="t,u,y", comments="")
+    htf = tmp_path / "htf.npz"
+    mu = f"{np.exp(-L.A0 * L.T):.12f}"
+    assert main(["identify", "--data", str(csv), "--period", str(L.T), "--n-harmonics", "3",
+                 "--alpha", "1e-6", "--band-hz", "4", "--floquet-multipliers", mu,
+                 "--out", str(htf), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "training fit E_rms" in out
+    pred = tmp_path / "pred.npz"
+    assert main(["predict", "--htf", str(htf), "--data", str(csv), "--period", str(L.T),
+                 "--out", str(pred)]) == 0
+    e = float(capsys.readouterr().out.split("E_rms = ")[1].split(" %")[0])
+    with np.load(pred) as f:
+        assert set(f.files) == {"t", "y", "yhat"}
+    # n_h = 3 leaves out harmonics |k| >= 2 (~1 % of this output)
+    assert e < 3.0
+
+
+def test_htf_theory_refuses_bad_grids():
+    for argv, msg in ((["--n-harmonics", "30"], "must be odd"), (["--band-hz", "0"], "band_hz=0"),
+                      (["--df-hz", "-0.1"], "df_hz=-0.1")):
+        proc = subprocess.run([sys.executable, "-m", "validation.cli", "htf-theory", *argv,
+                               "--out", "x.npz"], capture_output=True, text=True)
+        assert proc.returncode == 2 and msg in proc.stderr, proc.stderr
+
+
+def test_htf_theory_writes_the_htf_layout(tmp_path):
+    import numpy as np
+
+    out = tmp_path / "theory.npz"
+    assert main(["htf-theory", "--n-harmonics", "3", "--band-hz", "1", "--df-hz", "0.05",
+                 "--out", str(out), "--quiet"]) == 0
+    with np.load(out) as f:
+        assert {"omega", "harmonics", "G", "period"} <= set(f.files)
+        assert f["G"].shape == (3, len(f["omega"]))
+        np.testing.assert_allclose(np.diff(f["omega"]) / (2 * np.pi), 0.05)

@@ -9,7 +9,9 @@ import sys
 import numpy as np
 
 
-def _add_params(p):
+def _add_params(p, period_optional=False):
+    """Model options; with ``period_optional`` ``--period`` defaults to None (it
+    then also gives a CSV record's period)."""
     from vhop_casadi.vhop import VhopParams
 
     defaults = VhopParams()
@@ -17,7 +19,8 @@ def _add_params(p):
              "k": "leg stiffness (N/m)", "d": "leg damping (N s/m)", "M": "body mass (kg)",
              "m": "toe mass (kg)", "l0": "leg rest length (m)", "g": "gravity (m/s^2)"}
     for name, text in help_.items():
-        p.add_argument(f"--{name}", type=float, default=getattr(defaults, name),
+        default = None if (period_optional and name == "period") else getattr(defaults, name)
+        p.add_argument(f"--{name}", type=float, default=default,
                        help=f"{text}, default {getattr(defaults, name)}")
     p.add_argument("--liftoff-guard", choices=["reaction", "paper"], default="reaction",
                    help="liftoff when F + m g (reaction, default) or F (paper) crosses zero")
@@ -26,7 +29,8 @@ def _add_params(p):
 def _params(args):
     from vhop_casadi.vhop import VhopParams
 
-    return VhopParams(M=args.M, m=args.m, k=args.k, d=args.d, a=args.a, period=args.period,
+    period = VhopParams.period if args.period is None else args.period
+    return VhopParams(M=args.M, m=args.m, k=args.k, d=args.d, a=args.a, period=period,
                       g=args.g, l0=args.l0, liftoff_guard=args.liftoff_guard)
 
 
@@ -86,6 +90,138 @@ def cmd_limit_cycle(args) -> int:
     return 0
 
 
+def _progress(quiet):
+    def log(msg):
+        if not quiet:
+            print(msg, file=sys.stderr, flush=True)
+    return log
+
+
+def _alpha(text):
+    if text == "auto":
+        return "auto"
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--alpha {text!r} must be a number >= 0 or 'auto'") from None
+
+
+def _multipliers(text):
+    try:
+        return [complex(v.replace(" ", "")) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--floquet-multipliers {text!r} must be complex numbers separated by commas, "
+            "e.g. 0.16+0.83j") from None
+
+
+def cmd_identify(args) -> int:
+    from estimation import Record, estimate_htf
+    from validation.experiments import IdentConfig, identify, training_fit
+
+    log = _progress(args.quiet)
+    if args.data:
+        rec = Record.load(args.data, period=args.period)
+        log(f"record {args.data}: {rec.duration_s:.1f} s at {rec.fs:g} Hz, T = {rec.period:g} s")
+        band = args.band_hz
+        log(f"estimating n_h = {args.n_harmonics} ...")
+        htf, info = estimate_htf(rec, args.n_harmonics, alpha=args.alpha, band_hz=band,
+                                 floquet_multipliers=args.floquet_multipliers)
+    else:
+        cfg = IdentConfig(f1_hz=args.chirp_max_hz, layout=args.layout, gap_s=args.gap_s,
+                          taper_s=args.taper_s, alternate_sign=args.alternate_sign,
+                          n_harmonics=args.n_harmonics,
+                          alpha=IdentConfig.alpha if args.alpha is None else args.alpha,
+                          band_hz=args.band_hz, transient=not args.no_transient)
+        params = _params(args)
+        from validation.experiments import identification_record
+        log(f"simulating the VHOP under {cfg.n_copies} chirps 0-{cfg.f1_hz:g} Hz ({cfg.layout} layout) ...")
+        rec = identification_record(cfg, params)
+        if args.record_out:
+            rec.save(args.record_out)
+            log(f"record written to {args.record_out}")
+        log(f"estimating n_h = {cfg.n_harmonics} (alpha {cfg.alpha}, band {cfg.band:g} Hz) ...")
+        htf, info, _ = identify(cfg, params, record=rec)
+    htf.save(args.out)
+    fit = training_fit(htf, rec)
+    print(f"HTF written to {args.out}: n_h = {htf.n_harmonics}, {len(htf.omega)} frequencies, "
+          f"df = {info.df_hz:.5f} Hz, alpha = {info.alpha:g} Hz^4, band {info.band_hz:g} Hz")
+    if info.cv_alphas:
+        print("alpha chosen by hold-out: " + ", ".join(
+            f"{a:g}: {e:.2f} %" for a, e in zip(info.cv_alphas, info.cv_scores)))
+    print(f"training fit E_rms = {fit.e_rms_percent:.2f} %")
+    return 0
+
+
+def cmd_predict(args) -> int:
+    from estimation import HTF, Record
+    from validation.metrics import e_rms
+
+    htf = HTF.load(args.htf)
+    rec = Record.load(args.data, period=args.period if args.period else htf.period)
+    if abs(rec.period - htf.period) > 1e-9 * htf.period:
+        raise ValueError(f"the record's period {rec.period} s differs from the HTF's {htf.period} s")
+    yhat = htf.predict(rec.u, fs=rec.fs, t0=rec.t[0])
+    sel = np.ones(len(rec.t), bool)
+    if args.window:
+        a, b = (float(v) for v in args.window.split(":"))
+        sel = (rec.t >= a) & (rec.t < b)
+        if not sel.any():
+            raise ValueError(f"--window {args.window} holds no samples of the record "
+                             f"[{rec.t[0]:g}, {rec.t[-1]:g}] s")
+    np.savez(args.out, t=rec.t, y=rec.y, yhat=yhat)
+    print(f"E_rms = {e_rms(rec.y[sel], yhat[sel]):.3f} % over {sel.sum()} samples; "
+          f"written to {args.out}")
+    return 0
+
+
+def cmd_htf_theory(args) -> int:
+    from validation.theory_htf import theory_htf
+    from vhop_casadi import vhop_model
+    from vhop_casadi.limit_cycle import find_limit_cycle
+
+    if args.n_harmonics % 2 != 1 or args.n_harmonics < 1:
+        raise ValueError(f"--n-harmonics {args.n_harmonics} must be odd (n_h = 2N + 1)")
+    log = _progress(args.quiet)
+    lc = find_limit_cycle(vhop_model(_params(args)))
+    if lc.orbit != "hopping":
+        raise ValueError(f"these parameters give no hopping orbit ({lc.orbit})")
+    htf = theory_htf(lc, args.n_harmonics, band_hz=args.band_hz, df_hz=args.df_hz,
+                     progress=lambda i, n: log(f"  batch {i}/{n}"))
+    htf.save(args.out)
+    print(f"model-based HTF written to {args.out}: n_h = {htf.n_harmonics}, "
+          f"{len(htf.omega)} frequencies from {htf.f_hz[0]:.3f} to {htf.f_hz[-1]:.3f} Hz")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from validation.reproduce import Settings, reproduce
+    from validation.sweeps import default_executor
+
+    settings = Settings.quick() if args.quick else Settings()
+    client = None
+    if args.dask:
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise ValueError("--dask needs the optional extra: pip install 'vhop-htf[dask]'") from None
+        client = Client(LocalCluster(n_workers=args.workers or 2, threads_per_worker=1)) \
+            if args.dask == "local" else Client(args.dask)
+        executor = client.get_executor()
+    else:
+        executor = default_executor(args.workers)
+    try:
+        summary = reproduce(args.out, settings=settings, executor=executor, resume=args.resume,
+                            progress=not args.quiet, figures=not args.no_figures)
+    finally:
+        if client is not None:
+            client.close()
+        else:
+            executor.shutdown()
+    print((__import__("pathlib").Path(args.out) / "summary.md").read_text())
+    return 0
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="vhop", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -96,6 +232,53 @@ def build_parser():
     p.add_argument("--sweep", metavar="NAME=START:STOP:N",
                    help="continue the orbit along one parameter")
     p.set_defaults(func=cmd_limit_cycle)
+
+    p = sub.add_parser("identify", help="estimate the HTF from chirp data (simulated VHOP or a record)")
+    p.add_argument("--data", help="a measured record (.npz or .csv with columns t,u,y); "
+                   "--period gives a CSV record's period T (s)")
+    p.add_argument("--chirp-max-hz", type=float, default=5.0, help="chirp range 0..F Hz (default 5)")
+    p.add_argument("--layout", choices=["paper", "jump-free"], default="paper")
+    p.add_argument("--gap-s", type=float, default=0.0, help="quiet time between copies (s)")
+    p.add_argument("--taper-s", type=float, default=0.0, help="taper at copy ends (s)")
+    p.add_argument("--alternate-sign", action="store_true")
+    p.add_argument("--n-harmonics", type=int, default=21, help="n_h = 2N + 1 (odd)")
+    p.add_argument("--alpha", type=_alpha, default=None, help="curvature weight (Hz^4) or 'auto'")
+    p.add_argument("--band-hz", type=float, help="input band of the unknowns (Hz)")
+    p.add_argument("--no-transient", action="store_true", help="no free-response term")
+    p.add_argument("--floquet-multipliers", type=_multipliers,
+                   help="for --data: multipliers of the free-response term, e.g. 0.16+0.83j")
+    p.add_argument("--record-out", help="also write the simulated record (.npz)")
+    p.add_argument("--out", required=True, help="HTF file (.npz)")
+    p.add_argument("--quiet", action="store_true")
+    _add_params(p, period_optional=True)
+    p.set_defaults(func=cmd_identify)
+
+    p = sub.add_parser("predict", help="predict a record's output with an HTF and print E_rms")
+    p.add_argument("--htf", required=True)
+    p.add_argument("--data", required=True)
+    p.add_argument("--period", type=float)
+    p.add_argument("--window", metavar="START:STOP", help="E_rms window (s)")
+    p.add_argument("--out", required=True, help="npz with t, y, yhat")
+    p.set_defaults(func=cmd_predict)
+
+    p = sub.add_parser("htf-theory", help="the model-based HTF of the linearised VHOP")
+    p.add_argument("--n-harmonics", type=int, default=31)
+    p.add_argument("--band-hz", type=float, default=5.0)
+    p.add_argument("--df-hz", type=float, default=0.005)
+    p.add_argument("--out", required=True)
+    p.add_argument("--quiet", action="store_true")
+    _add_params(p)
+    p.set_defaults(func=cmd_htf_theory)
+
+    p = sub.add_parser("reproduce", help="the paper's validation on the built-in VHOP (main job)")
+    p.add_argument("--out", default="vhop-reproduce", help="output directory")
+    p.add_argument("--quick", action="store_true", help="small settings (about a minute)")
+    p.add_argument("--resume", action="store_true", help="skip cases already in --out")
+    p.add_argument("--dask", metavar="ADDRESS", help="run sweeps on a Dask cluster ('local' for one here)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_reproduce)
     return parser
 
 
@@ -104,7 +287,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as err:
+    except (ValueError, FileNotFoundError) as err:
         parser.exit(2, f"vhop {args.command}: error: {err}\n")
 
 

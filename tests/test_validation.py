@@ -1,0 +1,97 @@
+import json
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+
+from estimation import HTF
+from estimation.signals import step
+from validation.metrics import e_rms, steady_window_periods
+from validation.sweeps import sinusoid_sweep
+from validation.theory_htf import TheoryHTF
+from validation.vhop_data import vhop_response
+from vhop_casadi.linearize import orbit_linearization
+
+
+def test_e_rms_definition():
+    y = np.sin(np.linspace(0, 20, 1000))
+    assert e_rms(y, 0.9 * y) == pytest.approx(10.0)
+    assert e_rms(y, y) == 0.0
+    with pytest.raises(ValueError, match="rms\\(y\\) is zero"):
+        e_rms(np.zeros(3), np.zeros(3))
+
+
+def test_window_is_whole_periods_of_both():
+    n = steady_window_periods(1.0, 0.33)
+    assert n * 0.33 == pytest.approx(round(n * 0.33))  # 100 periods = 33 input cycles
+
+
+def test_step_shifts_the_orbit_by_uc_over_k(vhop_lc):
+    # SPEC section 8: a constant uc moves every force and guard by the same
+    # amount as lowering the body by uc / k, so the steady state is h_lc + uc / k.
+    fs = 1000.0
+    t = np.arange(int(40 * fs)) / fs
+    y, _ = vhop_response(step(t, 0.0, 0.01), fs=fs)
+    # after 121 periods the slow mode (0.848 per period) is down to 2e-9 of
+    # the start-up transient, which is ~10x the shift itself
+    np.testing.assert_allclose(y[-3300:], 0.01 / 6500.0, rtol=1e-7)
+    # so G_0(0) = 1/k and the other harmonics vanish at 0; the model-based HTF
+    # gets there at second order in its time step (Filon rule, linear between nodes)
+    errs = []
+    for step_s in (1e-4, 5e-5):
+        H = TheoryHTF(orbit_linearization(vhop_lc, step_s)).harmonics(np.array([0.0]), 5)[0]
+        errs.append(abs(H[2] * 6500.0 - 1))
+        np.testing.assert_allclose(H[[0, 1, 3, 4]], 0.0, atol=1e-5 / 6500.0)
+    assert errs[0] < 1e-5
+    assert errs[0] / errs[1] == pytest.approx(4.0, rel=0.2)
+
+
+@pytest.fixture(scope="module")
+def small_htf(tmp_path_factory, vhop_lc):
+    from validation.theory_htf import theory_htf
+    path = tmp_path_factory.mktemp("h") / "theory.npz"
+    theory_htf(vhop_lc, 11, band_hz=3.0, df_hz=0.02).save(path)
+    return path
+
+
+def test_sweep_same_on_process_pool_and_serially(small_htf):
+    freqs = [0.5, 1.5]
+    serial = sinusoid_sweep({"t": small_htf}, freqs)
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        pooled = sinusoid_sweep({"t": small_htf}, freqs, executor=ex)
+    assert serial == pooled
+    assert all(r["e_rms_percent"] < 5 for r in serial)
+
+
+def test_sweep_same_on_local_dask_cluster(small_htf):
+    distributed = pytest.importorskip("dask.distributed")
+    freqs = [0.5, 1.5]
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        pooled = sinusoid_sweep({"t": small_htf}, freqs, executor=ex)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        dasked = sinusoid_sweep({"t": small_htf}, freqs, executor=client.get_executor())
+    assert dasked == pooled
+
+
+def test_reproduce_quick_writes_summary_and_resumes(tmp_path):
+    from validation.reproduce import Settings, reproduce
+
+    out = tmp_path / "rep"
+    s1 = reproduce(out, settings=Settings.quick(), progress=False)
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("sinusoid_sweep", "sinusoid_1hz", "step", "layouts", "noise", "settings", "theory"):
+        assert key in summary
+    assert {r["layout"] for r in summary["layouts"]} == {"paper", "jump-free"}
+    for png in ("fig5_orbit", "fig7_training_fit", "fig8_sinusoid_sweep", "fig9_sinusoid_and_step",
+                "fig11_noise", "layouts", "theory_comparison"):
+        assert (out / f"{png}.png").stat().st_size > 5000
+    assert "| E_rms, 1 Hz sinusoid" in (out / "summary.md").read_text()
+    # an interrupted run: drop one case; resume recomputes it and nothing else
+    (out / "cases" / "noise.json").unlink()
+    mtime = (out / "cases" / "sinusoid_sweep.json").stat().st_mtime_ns
+    s2 = reproduce(out, settings=Settings.quick(), progress=False, resume=True, figures=False)
+    assert (out / "cases" / "sinusoid_sweep.json").stat().st_mtime_ns == mtime
+    assert s2["noise"] == s1["noise"]  # seeded noise: the same numbers again
+    assert s2["sinusoid_1hz"] == s1["sinusoid_1hz"]
