@@ -268,8 +268,7 @@ class _Problem:
         A, b, tr = self.normal() if normal is None else normal
         K = (A + alpha * self._penalty).tocsc()
         if solver == "scipy":
-            lu = spla.splu(K)
-            solve = lu.solve
+            solve = _banded_cholesky(K)
         elif solver == "casadi":
             def solve(rhs):
                 return _casadi_solve(K, rhs)
@@ -304,6 +303,26 @@ class _Problem:
         return float(np.sum(e[:, sel]) / np.sum(np.abs(self.Y[:, sel]) ** 2))
 
 
+def _banded_cholesky(K):
+    """A solver for the symmetric positive definite, banded ``K``.
+
+    In bin-major order the bandwidth is about two bins of unknowns, so a
+    banded Cholesky (LAPACK pbtrf) beats a general sparse LU by several
+    times; SuperLU is the fallback when ``K`` is only semi-definite.
+    """
+    coo = sp.triu(K).tocoo()
+    u = int(np.max(coo.col - coo.row)) if coo.nnz else 0
+    if u > 400:
+        return spla.splu(K).solve
+    ab = np.zeros((u + 1, K.shape[0]))
+    ab[u + coo.row - coo.col, coo.col] = coo.data
+    try:
+        cb = scipy.linalg.cholesky_banded(ab, lower=False, check_finite=False)
+    except np.linalg.LinAlgError:
+        return spla.splu(K).solve
+    return lambda rhs: scipy.linalg.cho_solve_banded((cb, False), rhs, check_finite=False)
+
+
 def _casadi_solve(K, b):
     """Solve the real sparse system ``K x = b`` with CasADi's sparse LU (csparse)."""
     import casadi as ca
@@ -333,7 +352,7 @@ def floquet_poles(multipliers, period: float, n_harmonics: int) -> np.ndarray:
 def estimate_htf(record: Record, n_harmonics: int, *, alpha: float | str = "auto",
                  band_hz: float | None = None, windows=None, solver: str = "scipy",
                  alphas=None, holdout_fraction: float = 0.1, floquet_multipliers=None,
-                 transient_harmonics: int = 10):
+                 transient_harmonics: int = 5):
     """Estimate the HTF of ``record`` (see the module docstring for the QP).
 
     Parameters
@@ -358,7 +377,16 @@ def estimate_htf(record: Record, n_harmonics: int, *, alpha: float | str = "auto
         extension. An int splits it
         into that many equal windows; a list gives equal-length windows.
     solver : {"scipy", "casadi"}
-        Sparse solver of the normal equations (SuperLU, or CasADi csparse).
+        Solver of the normal equations: banded Cholesky (LAPACK, SuperLU as
+        fallback) or CasADi's sparse LU (csparse); a test checks they agree.
+    floquet_multipliers : array_like of complex, optional
+        Non-zero Floquet multipliers of the orbit (``0 < |mu| < 1``). Given,
+        each window gets a free-response term ``sum c exp(p t)`` on the
+        exponents ``p = log(mu)/T + j m wp``, ``|m| <= transient_harmonics``
+        (and their conjugates): the response the record's start and end
+        cut off. Without it that response is an error in ``G``.
+    transient_harmonics : int
+        Harmonics of each exponent in the free-response term.
 
     Returns
     -------
