@@ -18,15 +18,19 @@ grid. Unknowns exist only where the input has energy,
 The normal matrix is block-banded (a rank-R block per bin, tridiagonal
 coupling per harmonic through the penalty) and is solved sparsely.
 
-What the estimator assumes: each window's output is the LTP response to that
-window's input alone, with the system on its limit cycle at the window's
-start and the response over by its end. The default single window (the whole
-record trimmed to a whole number of periods, one LTP experiment) meets this for a record that starts on the cycle
-and ends with a quiet tail, whatever the transients between chirp copies; only
-the response that outlives the record leaks. Splitting a gap-free record
-into per-copy windows (``windows=n``) breaks it: each window then carries
-the previous copy's free response (SPEC section 8), which this
-estimator does not model.
+What the estimator assumes: the record is one LTP experiment, the system
+on its limit cycle when it starts. The default single window (the whole
+record trimmed to a whole number of periods) then obeys the DFT relation
+above for the periodic extension of the record, except for one free
+response of the system at the wrap (the response the record's end cuts
+off, missing at its start), whatever the transients between chirp copies
+inside it. That free response follows the orbit's Floquet modes; given
+``floquet_multipliers`` it is modelled as ``sum_p c_p exp(p t)`` on their
+exponents (a few dense columns, eliminated by a Schur complement), so the
+slow mode's sharp peak is not absorbed by ``G``. Splitting a gap-free
+record into per-copy windows (``windows=n``) is the naive estimate: each
+window then also carries the previous copy's free response (SPEC section 8),
+and without the free-response term that is an error in ``G``.
 """
 from __future__ import annotations
 

@@ -115,6 +115,8 @@ class HTF:
         u = np.asarray(u, dtype=float)
         if not (np.isfinite(fs) and fs > 0):
             raise ValueError(f"fs={fs!r} must be > 0 (Hz)")
+        if u.ndim != 1 or not np.all(np.isfinite(u)):
+            raise ValueError(f"u must be a one-dimensional array of finite samples (shape {u.shape})")
         n = len(u)
         pad = max(30 * self.period, n / fs) if pad_s is None else float(pad_s)
         n_fft = int(2 ** np.ceil(np.log2(n + int(pad * fs))))

@@ -125,7 +125,8 @@ def cmd_identify(args) -> int:
         log(f"record {args.data}: {rec.duration_s:.1f} s at {rec.fs:g} Hz, T = {rec.period:g} s")
         band = args.band_hz
         log(f"estimating n_h = {args.n_harmonics} ...")
-        htf, info = estimate_htf(rec, args.n_harmonics, alpha=args.alpha, band_hz=band,
+        alpha = "auto" if args.alpha is None else args.alpha
+        htf, info = estimate_htf(rec, args.n_harmonics, alpha=alpha, band_hz=band,
                                  floquet_multipliers=args.floquet_multipliers)
     else:
         cfg = IdentConfig(f1_hz=args.chirp_max_hz, layout=args.layout, gap_s=args.gap_s,
@@ -242,7 +243,8 @@ def build_parser():
     p.add_argument("--taper-s", type=float, default=0.0, help="taper at copy ends (s)")
     p.add_argument("--alternate-sign", action="store_true")
     p.add_argument("--n-harmonics", type=int, default=21, help="n_h = 2N + 1 (odd)")
-    p.add_argument("--alpha", type=_alpha, default=None, help="curvature weight (Hz^4) or 'auto'")
+    p.add_argument("--alpha", type=_alpha, default=None,
+                   help="curvature weight (Hz^4) or 'auto' (default: 1e-7 on the VHOP, auto for --data)")
     p.add_argument("--band-hz", type=float, help="input band of the unknowns (Hz)")
     p.add_argument("--no-transient", action="store_true", help="no free-response term")
     p.add_argument("--floquet-multipliers", type=_multipliers,

@@ -140,7 +140,7 @@ class PredictionResult:
         return ax
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=64)
 def _sinusoid_test(f_hz, amplitude, params, fs, settle_s, tail_s):
     n_per = steady_window_periods(f_hz, params.period)
     a = settle_s
