@@ -121,6 +121,10 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
         "jump-free": IdentConfig(layout="jump-free", **base),
         "jump-free-taper": IdentConfig(layout="jump-free", taper_s=s.taper_s, **base),
         "jump-free-gaps": IdentConfig(layout="jump-free", gap_s=s.gap_s, **base),
+        # inverse repeat: copies of alternating sign cancel the even-order response
+        "jump-free-alternating": IdentConfig(layout="jump-free", alternate_sign=True, **base),
+        "jump-free-gaps-alternating": IdentConfig(layout="jump-free", gap_s=s.gap_s,
+                                                  alternate_sign=True, **base),
         "paper-naive": IdentConfig(transient=False, windows=s.n_copies, **base),
         "jump-free-naive": IdentConfig(layout="jump-free", transient=False, windows=s.n_copies, **base),
         "jump-free-gaps-naive": IdentConfig(layout="jump-free", gap_s=s.gap_s, transient=False,
@@ -207,7 +211,7 @@ def _summarise(s, store, paper_keys, layouts, sweep_rows, tests, noise_rows):
         ident = json.loads((store.out / "cases" / f"ident_{name}.json").read_text())
         out["layouts"].append({
             "layout": cfg.layout, "name": key, "estimator": "segments" if cfg.windows else "whole record",
-            "gap_s": cfg.gap_s, "taper_s": cfg.taper_s,
+            "gap_s": cfg.gap_s, "taper_s": cfg.taper_s, "alternate_sign": cfg.alternate_sign,
             "e_rms_1hz_percent": tests[name]["sinusoid_1hz"],
             "e_rms_median_le_5hz_percent": _median(sweep_rows, name, 5.0),
             "e_rms_step_percent": tests[name]["step"],
@@ -243,10 +247,11 @@ def summary_markdown(summary: dict) -> str:
     L.append(f"| model-based HTF (n_h = {th['n_harmonics']}): 1 Hz / step | not available | "
              f"{th['e_rms_1hz_percent']:.2f} % / {th['e_rms_step_percent']:.1f} % |")
     L += ["", "## Chirp layouts and estimators (n_h = 21, 0-5 Hz chirp)", "",
-          "| layout | estimator | gap (s) | taper (s) | 1 Hz (%) | median f <= 5 Hz (%) | step (%) | training fit (%) |",
-          "|---|---|---|---|---|---|---|---|"]
+          "| layout | estimator | gap (s) | taper (s) | signs | 1 Hz (%) | median f <= 5 Hz (%) | step (%) | training fit (%) |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for r in summary["layouts"]:
-        L.append(f"| {r['layout']} | {r['estimator']} | {r['gap_s']:g} | {r['taper_s']:g} | "
+        signs = "alternating" if r.get("alternate_sign") else "same"
+        L.append(f"| {r['layout']} | {r['estimator']} | {r['gap_s']:g} | {r['taper_s']:g} | {signs} | "
                  f"{r['e_rms_1hz_percent']:.2f} | {r['e_rms_median_le_5hz_percent']:.2f} | "
                  f"{r['e_rms_step_percent']:.1f} | {r['training_e_rms_percent']:.2f} |")
     L += ["", "## Sinusoid sweep (Fig. 8), paper layout: median E_rms", "",
