@@ -58,6 +58,7 @@ class EstimateInfo:
     solver: str
     cv_alphas: list = field(default_factory=list)
     cv_scores: list = field(default_factory=list)
+    floquet_multipliers: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {k: (v if not isinstance(v, np.ndarray) else v.tolist()) for k, v in self.__dict__.items()}
@@ -102,6 +103,9 @@ def _windows(record: Record, windows) -> list:
     return out
 
 
+AUTO_MU_ALPHA = 1e-7  # alpha (Hz^4) used to estimate the multiplier when alpha is "auto"
+
+
 class _Problem:
     """The spectra, the unknown set and the assembled normal equations."""
 
@@ -142,6 +146,13 @@ class _Problem:
         self.window_s = L / fs
         self._P = self._symmetry_map()
         self._penalty = self._P.T @ self._curvature() @ self._P
+        self._L = L
+        self._data_normal = None
+        self._factors = {}
+        self.set_poles(transient_poles)
+
+    def set_poles(self, transient_poles):
+        """Use the free-response exponents ``transient_poles`` (rad/s), or none."""
         # Free response of each window, sum_p c_{r,p} exp(p t): its DFT on the
         # window grid in closed form (a geometric sum; exp(-j w_n L dt) = 1).
         poles = np.zeros(0, complex) if transient_poles is None else np.asarray(transient_poles, complex)
@@ -151,13 +162,13 @@ class _Problem:
         margin = 2 * np.pi * 1.0
         poles = poles[(poles.imag >= -margin) & (poles.imag <= self.omega[-1] + margin)]
         self.poles = poles
-        dt = record.dt
+        dt = self.record.dt
         if len(poles):
-            num = 1 - np.exp(poles * L * dt)
+            num = 1 - np.exp(poles * self._L * dt)
             self.Phi = num[:, None] / (1 - np.exp((poles[:, None] - 1j * self.omega[None, :]) * dt))
         else:
-            self.Phi = np.zeros((0, n_bins), complex)
-        self.n_c = len(poles) * R
+            self.Phi = np.zeros((0, len(self.omega)), complex)
+        self.n_c = len(poles) * self.n_windows
 
     # Real form: unknown j of the complex set is (Re, Im) at rows 2j, 2j+1.
     def _symmetry_map(self):
@@ -216,8 +227,17 @@ class _Problem:
         return (D2.T @ D2).tocsr() / self.df_hz ** 4
 
     def normal(self, bin_weight=None):
-        """Data part of the reduced real normal matrix and right-hand side."""
+        """The reduced real normal equations ``(A, b, transient blocks or None)``."""
+        if bin_weight is None:
+            if self._data_normal is None:
+                self._data_normal = self._data_part(np.ones(len(self.omega)))
+            A, rhs = self._data_normal
+        else:
+            A, rhs = self._data_part(bin_weight)
         w = np.ones(len(self.omega)) if bin_weight is None else bin_weight
+        return A, rhs, self._transient_part(w)
+
+    def _data_part(self, w):
         norm = 1.0 / (self.n_windows * self.scale)
         rows, cols, vals = [], [], []
         b = np.zeros(self.n_unknowns, dtype=complex)
@@ -240,11 +260,14 @@ class _Problem:
                           shape=(2 * self.n_unknowns,) * 2)
         rhs = np.empty(2 * self.n_unknowns)
         rhs[0::2], rhs[1::2] = b.real, b.imag
-        A = (self._P.T @ K @ self._P).tocsc()
-        rhs = self._P.T @ rhs
+        return (self._P.T @ K @ self._P).tocsc(), self._P.T @ rhs
+
+    def _transient_part(self, w):
         if not self.n_c:
-            return A, rhs, None
+            return None
         # transient unknowns c_{r,p}: dense coupling to G of the same window
+        norm = 1.0 / (self.n_windows * self.scale)
+        n_h = len(self.harmonics)
         n_p = len(self.poles)
         Kgc = np.zeros((self.n_unknowns, self.n_c), complex)
         Kcc = np.zeros((self.n_c, self.n_c), complex)
@@ -265,14 +288,17 @@ class _Problem:
         Kcc_real[1::2, 0::2], Kcc_real[1::2, 1::2] = Kcc.imag, Kcc.real
         bc_real = np.empty(2 * self.n_c)
         bc_real[0::2], bc_real[1::2] = bc.real, bc.imag
-        return A, rhs, (np.asarray(self._P.T @ Kgc_real), Kcc_real, bc_real)
+        return np.asarray(self._P.T @ Kgc_real), Kcc_real, bc_real
 
     def solve(self, alpha, normal=None, solver="scipy"):
         """``(G, c)``: the HTF on the grid and the transient coefficients (n_windows, n_poles)."""
         A, b, tr = self.normal() if normal is None else normal
         K = (A + alpha * self._penalty).tocsc()
         if solver == "scipy":
-            solve = _banded_cholesky(K)
+            key = (float(alpha), id(A))
+            if key not in self._factors:  # the factor does not depend on the poles
+                self._factors = {key: (_banded_cholesky(K), A)}
+            solve = self._factors[key][0]
         elif solver == "casadi":
             def solve(rhs):
                 return _casadi_solve(K, rhs)
@@ -340,6 +366,65 @@ def _casadi_solve(K, b):
     return x.ravel() if np.ndim(b) == 1 else x
 
 
+def estimate_floquet_multiplier(prob: "_Problem", alpha: float, transient_harmonics: int,
+                                solver: str = "scipy") -> complex:
+    """The slow Floquet multiplier, from the record's own free response.
+
+    Without a free-response term, the residual spectrum of the estimate peaks
+    at the slow mode's frequencies ``Im(lambda) + m wp`` with half-power
+    half-width ``-Re(lambda)`` (a Lorentzian): that gives a first guess,
+    refined by minimising the in-sample residual with the term (Nelder-Mead
+    over ``log|mu|`` and ``arg mu``; the factorisation is shared).
+    """
+    import scipy.optimize
+
+    T = prob.record.period
+    prob.set_poles(None)
+    G, c = prob.solve(alpha, None, solver)
+    R = np.sum(np.abs(prob.Y - np.einsum("in,rin->rn", G, prob.U)) ** 2, axis=0)
+    f = prob.omega / (2 * np.pi)
+    n_s = max(1, int(round(0.02 / prob.df_hz)))
+    Rs = np.convolve(R, np.ones(n_s) / n_s, mode="same")
+    i = int(np.argmax(Rs[1:])) + 1
+    half = Rs[i] / 2
+    lo, hi = i, i
+    while lo > 0 and Rs[lo] > half:
+        lo -= 1
+    while hi < len(Rs) - 1 and Rs[hi] > half:
+        hi += 1
+    sigma_hz = max(0.5 * (f[hi] - f[lo]), prob.df_hz)
+    fp = 1 / T
+    f0 = np.mod(f[i], fp)
+    f0 = min(f0, fp - f0)
+
+    def mu_of(x):
+        return np.exp(x[0] + 1j * x[1])
+
+    def cost(x):
+        mu = mu_of(x)
+        if not 0 < abs(mu) < 1:
+            return np.inf
+        prob.set_poles(floquet_poles([mu], T, transient_harmonics))
+        G, c = prob.solve(alpha, None, solver)
+        return prob.residual_power(G, c, np.ones(len(prob.omega)))
+
+    x0 = np.array([-2 * np.pi * sigma_hz * T, 2 * np.pi * f0 * T])
+    if min(f0, fp / 2 - f0) <= sigma_hz:
+        # a real multiplier (peak within its half-width of 0 or wp/2): its conjugate is itself, and
+        # a nearly real complex pair would add a spurious t exp(lambda t) term
+        arg = 0.0 if f0 <= fp / 4 else np.pi
+        res = scipy.optimize.minimize_scalar(lambda a: cost([a, arg]), bounds=(-8.0, -1e-3),
+                                             method="bounded", options={"xatol": 1e-3})
+        mu = np.exp(res.x + 1j * arg).real
+    else:
+        res = scipy.optimize.minimize(cost, x0, method="Nelder-Mead",
+                                      options={"xatol": 1e-3, "fatol": 1e-12, "maxfev": 60,
+                                               "initial_simplex": [x0, x0 + [0.05, 0], x0 + [0, 0.05]]})
+        mu = mu_of(res.x)
+    prob.set_poles(None)
+    return complex(mu)
+
+
 def floquet_poles(multipliers, period: float, n_harmonics: int) -> np.ndarray:
     """Exponents ``log(mu) / T + j m wp`` (rad/s), ``|m| <= n_harmonics``, of the
     non-zero multipliers and their conjugates."""
@@ -383,8 +468,10 @@ def estimate_htf(record: Record, n_harmonics: int, *, alpha: float | str = "auto
     solver : {"scipy", "casadi"}
         Solver of the normal equations: banded Cholesky (LAPACK, SuperLU as
         fallback) or CasADi's sparse LU (csparse); a test checks they agree.
-    floquet_multipliers : array_like of complex, optional
-        Non-zero Floquet multipliers of the orbit (``0 < |mu| < 1``). Given,
+    floquet_multipliers : array_like of complex, "auto" or None
+        Non-zero Floquet multipliers of the orbit (``0 < |mu| < 1``), or
+        ``"auto"`` to estimate the slow one from the record itself
+        (:func:`estimate_floquet_multiplier`, reported in ``info``). Given,
         each window gets a free-response term ``sum c exp(p t)`` on the
         exponents ``p = log(mu)/T + j m wp``, ``|m| <= transient_harmonics``
         (and their conjugates): the response the record's start and end
@@ -404,10 +491,17 @@ def estimate_htf(record: Record, n_harmonics: int, *, alpha: float | str = "auto
     if not (np.isfinite(band_hz) and band_hz > 0):
         raise ValueError(f"band_hz={band_hz!r} must be > 0 (Hz)")
     record.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
+    prob = _Problem(record, int(n_harmonics), float(band_hz), windows, None)
+    if isinstance(floquet_multipliers, str):
+        if floquet_multipliers != "auto":
+            raise ValueError(f"floquet_multipliers={floquet_multipliers!r} must be 'auto', "
+                             "None or a list of complex multipliers")
+        a0 = AUTO_MU_ALPHA if isinstance(alpha, str) else float(alpha)
+        floquet_multipliers = [estimate_floquet_multiplier(prob, a0, transient_harmonics, solver)]
     poles = None
     if floquet_multipliers is not None:
         poles = floquet_poles(floquet_multipliers, record.period, transient_harmonics)
-    prob = _Problem(record, int(n_harmonics), float(band_hz), windows, poles)
+        prob.set_poles(poles)
     normal = prob.normal()
     cv_alphas, cv_scores = [], []
     if isinstance(alpha, str):
@@ -430,9 +524,10 @@ def estimate_htf(record: Record, n_harmonics: int, *, alpha: float | str = "auto
     if not (np.isfinite(alpha) and alpha >= 0):
         raise ValueError(f"alpha={alpha!r} must be >= 0")
     G, c = prob.solve(float(alpha), normal, solver)
+    mus = [] if floquet_multipliers is None else [complex(m) for m in np.atleast_1d(floquet_multipliers)]
     info = EstimateInfo(float(alpha), float(band_hz), prob.n_windows, prob.window_s, prob.df_hz,
                         prob.n_unknowns, solver, [float(a) for a in cv_alphas],
-                        [float(s) for s in cv_scores])
+                        [float(s) for s in cv_scores], [[m.real, m.imag] for m in mus])
     htf = HTF(prob.harmonics, prob.omega, G, record.period, prob.active,
               {"estimate": info.to_dict()})
     return htf, info

@@ -78,3 +78,13 @@ def test_sample_rate_too_low_for_harmonics():
     rec = Record(c.t, c.u, c.u, L.T)
     with pytest.raises(RecordError, match="too low"):
         estimate_htf(rec, 21, alpha=1.0, band_hz=3.0)
+
+
+def test_floquet_multiplier_estimated_from_the_record(ltp_record):
+    # The scalar system's multiplier is exp(-a0 T) = 0.517; the record alone
+    # (no model) must reveal it through the free response at its wrap.
+    htf, info = estimate_htf(ltp_record, 5, alpha=1e-6, band_hz=10.0, floquet_multipliers="auto")
+    (re, im), = info.floquet_multipliers
+    # Nelder-Mead stops at xatol 1e-3 in log|mu| and arg(mu)
+    assert abs(complex(re, im) - MU) < 5e-3 * MU
+    assert max(_errors(htf).values()) < 0.02

@@ -107,6 +107,8 @@ def _alpha(text):
 
 
 def _multipliers(text):
+    if text in ("auto", "none"):
+        return text
     try:
         return [complex(v.replace(" ", "")) for v in text.split(",")]
     except ValueError:
@@ -126,8 +128,12 @@ def cmd_identify(args) -> int:
         band = args.band_hz
         log(f"estimating n_h = {args.n_harmonics} ...")
         alpha = "auto" if args.alpha is None else args.alpha
+        mus = args.floquet_multipliers or "auto"
         htf, info = estimate_htf(rec, args.n_harmonics, alpha=alpha, band_hz=band,
-                                 floquet_multipliers=args.floquet_multipliers)
+                                 floquet_multipliers=None if mus == "none" else mus)
+        if info.floquet_multipliers:
+            print("free-response multipliers: " + ", ".join(
+                f"{complex(*m):.5f}" for m in info.floquet_multipliers))
     else:
         cfg = IdentConfig(f1_hz=args.chirp_max_hz, layout=args.layout, gap_s=args.gap_s,
                           taper_s=args.taper_s, alternate_sign=args.alternate_sign,
@@ -248,7 +254,8 @@ def build_parser():
     p.add_argument("--band-hz", type=float, help="input band of the unknowns (Hz)")
     p.add_argument("--no-transient", action="store_true", help="no free-response term")
     p.add_argument("--floquet-multipliers", type=_multipliers,
-                   help="for --data: multipliers of the free-response term, e.g. 0.16+0.83j")
+                   help="for --data: multipliers of the free-response term, e.g. 0.16+0.83j; "
+                   "'auto' (default) estimates the slow one from the record, 'none' drops the term")
     p.add_argument("--record-out", help="also write the simulated record (.npz)")
     p.add_argument("--out", required=True, help="HTF file (.npz)")
     p.add_argument("--quiet", action="store_true")

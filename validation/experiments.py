@@ -45,6 +45,7 @@ class IdentConfig:
     alpha: float = 1e-7
     band_hz: float | None = None
     transient: bool = True
+    multipliers_from: str = "model"
     windows: int | None = None
     fs: float = 1000.0
     input_snr: float | None = None
@@ -92,7 +93,9 @@ def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record 
     """Identify the VHOP's HTF with ``cfg``; returns ``(htf, info, record)``.
 
     With ``cfg.transient`` the free response at the record's wrap is
-    modelled on the orbit's Floquet multipliers (from the monodromy).
+    modelled on the orbit's Floquet multipliers: from the monodromy
+    (``multipliers_from="model"``) or estimated from the record alone
+    (``"data"``, as for a robot).
     ``cfg.windows = n`` with ``transient=False`` is the naive estimate that
     treats ``n`` equal segments as independent realisations.
     """
@@ -101,7 +104,11 @@ def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record 
     params = VhopParams() if params is None else params
     rec = identification_record(cfg, params) if record is None else record
     mu = None
-    if cfg.transient:
+    if cfg.transient and cfg.multipliers_from == "data":
+        mu = "auto"
+    elif cfg.transient:
+        if cfg.multipliers_from != "model":
+            raise ValueError(f"multipliers_from={cfg.multipliers_from!r} must be 'model' or 'data'")
         _, lc = _orbit(params)
         m = stability(lc).multipliers
         mu = m[np.abs(m) > 1e-9]

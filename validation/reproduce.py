@@ -125,6 +125,9 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
         "jump-free-alternating": IdentConfig(layout="jump-free", alternate_sign=True, **base),
         "jump-free-gaps-alternating": IdentConfig(layout="jump-free", gap_s=s.gap_s,
                                                   alternate_sign=True, **base),
+        # the estimator on its own: the slow multiplier from the record, not the model
+        "paper-data-multiplier": IdentConfig(multipliers_from="data", **base),
+        "jump-free-data-multiplier": IdentConfig(layout="jump-free", multipliers_from="data", **base),
         "paper-naive": IdentConfig(transient=False, windows=s.n_copies, **base),
         "jump-free-naive": IdentConfig(layout="jump-free", transient=False, windows=s.n_copies, **base),
         "jump-free-gaps-naive": IdentConfig(layout="jump-free", gap_s=s.gap_s, transient=False,
@@ -210,7 +213,9 @@ def _summarise(s, store, paper_keys, layouts, sweep_rows, tests, noise_rows):
         name = f"layout_{key}"
         ident = json.loads((store.out / "cases" / f"ident_{name}.json").read_text())
         out["layouts"].append({
-            "layout": cfg.layout, "name": key, "estimator": "segments" if cfg.windows else "whole record",
+            "layout": cfg.layout, "name": key,
+            "estimator": "segments" if cfg.windows else (
+                "whole record, multiplier from data" if cfg.multipliers_from == "data" else "whole record"),
             "gap_s": cfg.gap_s, "taper_s": cfg.taper_s, "alternate_sign": cfg.alternate_sign,
             "e_rms_1hz_percent": tests[name]["sinusoid_1hz"],
             "e_rms_median_le_5hz_percent": _median(sweep_rows, name, 5.0),
