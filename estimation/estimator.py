@@ -293,13 +293,15 @@ class _Problem:
     def solve(self, alpha, normal=None, solver="scipy"):
         """``(G, c)``: the HTF on the grid and the transient coefficients (n_windows, n_poles)."""
         A, b, tr = self.normal() if normal is None else normal
-        K = (A + alpha * self._penalty).tocsc()
         if solver == "scipy":
             key = (float(alpha), id(A))
             if key not in self._factors:  # the factor does not depend on the poles
+                K = (A + alpha * self._penalty).tocsc()
                 self._factors = {key: (_banded_cholesky(K), A)}
             solve = self._factors[key][0]
         elif solver == "casadi":
+            K = (A + alpha * self._penalty).tocsc()
+
             def solve(rhs):
                 return _casadi_solve(K, rhs)
         else:

@@ -71,8 +71,8 @@ def test_predicts_small_sinusoid_of_nonlinear_vhop(vhop_theory, f_hz):
 
 
 def test_poles_are_floquet_exponents(vhop_lc, vhop_theory):
-    mu = stability(vhop_lc).multipliers[0]
-    lam = np.log(mu) / vhop_lc.period  # one exponent of the slow pair
+    # one exponent of the slow pair
+    lam = stability(vhop_lc).floquet_exponents(vhop_lc.period)[0]
     # locate the pole of H_0 near lam by secant iterations on 1 / H_0(s)
     s0, s1 = lam + 0.3 + 0.2j, lam - 0.2 + 0.1j
     g0, g1 = (1 / vhop_theory.harmonics(np.array([s]), 1)[0, 0] for s in (s0, s1))

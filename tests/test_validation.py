@@ -4,7 +4,6 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from estimation import HTF
 from estimation.signals import step
 from validation.metrics import e_rms, steady_window_periods
 from validation.sweeps import sinusoid_sweep

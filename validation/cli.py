@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -225,7 +225,7 @@ def cmd_reproduce(args) -> int:
             client.close()
         else:
             executor.shutdown()
-    print((__import__("pathlib").Path(args.out) / "summary.md").read_text())
+    print((Path(args.out) / "summary.md").read_text())
     return 0
 
 

@@ -36,9 +36,9 @@ def make_figures(out, summary, store, *, settings):
     axs[0].plot(rec.t[sel], 1e3 * rec.y[sel], label="y (simulation)")
     axs[0].plot(rec.t[sel], 1e3 * fit.yhat[sel], "--", label="HTF prediction")
     axs[1].plot(rec.t[sel], 1e3 * (rec.y - fit.yhat)[sel], color="tab:red")
-    from .vhop_data import vhop_response
-    _, traj = vhop_response(rec.u, fs=rec.fs)
-    stance = traj.mode == traj.mode_names.index("stance")
+    # the orbit's stance phases (the LTP model's assumption); a second
+    # simulation of the record would only move them by the tiny perturbation
+    stance = np.array([lc.modes[j] == "stance" for j in lc.mode_at(rec.t)])
     for a in axs:
         a.fill_between(rec.t[sel], 0, 1, where=stance[sel], transform=a.get_xaxis_transform(),
                        color="0.9", label="stance")

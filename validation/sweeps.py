@@ -10,7 +10,6 @@ import os
 from concurrent.futures import Executor, ProcessPoolExecutor
 from functools import lru_cache
 
-import numpy as np
 
 from estimation import HTF
 from vhop_casadi import VhopParams

@@ -63,6 +63,7 @@ class TheoryHTF:
         self.nodes = np.array(nodes)
         self.CPhi = np.array(CPhi)
         self.monodromy = Phi if monodromy is None else np.asarray(monodromy)
+        self._W, self._W_N = None, None
 
     def harmonics(self, s, n_harmonics: int, only=None) -> np.ndarray:
         """``H[i, k + N] = H_k(s_i)`` for ``k = -N..N``; ``s`` (rad/s) complex, shape (n_s,).
@@ -108,7 +109,7 @@ class TheoryHTF:
         return cp @ W / T
 
     def _fourier_weights(self, N):
-        if getattr(self, "_W_N", None) == N:
+        if self._W_N == N:
             return self._W
         wp = 2 * np.pi / self.lin.period
         k = np.arange(-N, N + 1)

@@ -15,7 +15,6 @@ import casadi as ca
 import numpy as np
 
 from .hybrid import HybridModel
-from .linearize import event_jump
 from .simulate import Simulator
 
 

@@ -14,7 +14,7 @@ integrator, one call per sample interval (slower, same interface).
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Union
 
 import casadi as ca
@@ -130,6 +130,7 @@ class _AffinePropagator:
                 raise ValueError(f"guard of {tr.kind!r} is not affine although its mode is")
             L = np.concatenate([ag.g_x, ag.g_c, [ag.g0, ag.g_u, 0.0]])
             self.guards[tr.kind] = L
+        self.guard_kinds = tuple(self.guards)
         self.model = model
 
     def _zeta(self, x, t, u_a, sigma):
@@ -202,6 +203,7 @@ class _IntegratorPropagator:
         self.h = h
         self.model = model
         self.guard_fns = {tr.kind: tr.guard for tr in model.transitions_from(mode_name)}
+        self.guard_kinds = tuple(self.guard_fns)
 
     def partial(self, x, t, u_a, sigma, dt):
         if dt <= 0:
@@ -339,7 +341,7 @@ class Simulator:
             m = min(self.chunk, n_samples - 1 - k)
             Xc = prop.run(x, t[k], u[k:k + m + 1])
             first = m + 1
-            for kind in prop.guards if hasattr(prop, "guards") else prop.guard_fns:
+            for kind in prop.guard_kinds:
                 g = prop.guard_values(kind, np.vstack([x, Xc]), t[k:k + m + 1], u[k:k + m + 1])
                 hits = np.nonzero((g[:-1] > 0) & (g[1:] <= 0))[0]
                 if hits.size:
