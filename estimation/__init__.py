@@ -1,10 +1,10 @@
 """Data side of vhop-htf: excitation signals, records, spectra, the HTF
 estimator and the HTF object. Works on measured arrays; imports nothing of
 the model package."""
-from .signals import ChirpTrain, chirp, chirp_train, sinusoid, step
+from .signals import ChirpTrain, Multisine, chirp, chirp_train, multisine, sinusoid, step
 from .record import Record, RecordError
 from .htf import HTF
 from .estimator import estimate_htf, EstimateInfo
 
-__all__ = ["ChirpTrain", "chirp", "chirp_train", "sinusoid", "step", "Record", "RecordError",
+__all__ = ["ChirpTrain", "Multisine", "chirp", "chirp_train", "multisine", "sinusoid", "step", "Record", "RecordError",
            "HTF", "estimate_htf", "EstimateInfo"]

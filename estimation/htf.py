@@ -38,6 +38,11 @@ class HTF:
         Elsewhere ``G`` is 0: an HTF predicts no response to input energy
         outside the band it was identified on.
     metadata : dict
+    G_std : ndarray of float, shape (n_h, n_freq), optional
+        Standard deviation of each estimated value, ``sqrt(E |G_hat -
+        E G_hat|^2)`` (same unit as ``G``), from the noise of the data; 0 where
+        not identified and for a model-based HTF. It does not cover the
+        bias of regularisation or of the truncation to ``n_h`` harmonics.
     """
 
     harmonics: np.ndarray
@@ -46,6 +51,7 @@ class HTF:
     period: float
     identified: np.ndarray = None
     metadata: dict = field(default_factory=dict)
+    G_std: np.ndarray = None
 
     def __post_init__(self):
         self.harmonics = np.asarray(self.harmonics, dtype=int)
@@ -63,6 +69,12 @@ class HTF:
         if self.identified is None:
             self.identified = self.G != 0
         self.identified = np.asarray(self.identified, dtype=bool)
+        if self.G_std is None:
+            self.G_std = np.zeros(self.G.shape)
+        self.G_std = np.where(self.identified, np.asarray(self.G_std, dtype=float), 0.0)
+        if self.G_std.shape != self.G.shape or np.any(self.G_std < 0) or not np.all(np.isfinite(self.G_std)):
+            raise ValueError(f"G_std must be finite, >= 0 and of G's shape {self.G.shape}, "
+                             f"got shape {self.G_std.shape}")
 
     @property
     def n_harmonics(self) -> int:
@@ -81,14 +93,25 @@ class HTF:
         return (f"HTF(n_h={self.n_harmonics}, omega=[{self.omega[0]:.4g}, {self.omega[-1]:.4g}] "
                 f"rad/s x {len(self.omega)}, T={self.period:g} s)")
 
-    def _interp(self, i, w):
+    def _interp(self, i, w, values=None):
+        values = self.G if values is None else values
         w0, dw = self.omega[0], self.omega[1] - self.omega[0]
         x = (w - w0) / dw
         inside = (x >= 0) & (x <= len(self.omega) - 1)
         j = np.clip(np.floor(x).astype(int), 0, len(self.omega) - 2)
         frac = x - j
-        g = (1 - frac) * self.G[i, j] + frac * self.G[i, j + 1]
+        g = (1 - frac) * values[i, j] + frac * values[i, j + 1]
         return np.where(inside, g, 0.0), inside
+
+    def evaluate_std(self, k: int, omega) -> np.ndarray:
+        """``G_std`` of harmonic ``k`` at ``omega`` (rad/s), interpolated as :meth:`evaluate`."""
+        if abs(k) > self.n_harmonics // 2:
+            raise ValueError(f"k={k} is outside the harmonics -{self.n_harmonics // 2}..{self.n_harmonics // 2}")
+        w = np.asarray(omega, dtype=float)
+        i = k + self.n_harmonics // 2
+        g, inside = self._interp(i, w, self.G_std)
+        gm, inside_m = self._interp(self.n_harmonics - 1 - i, -w, self.G_std)
+        return np.where(inside, g, np.where(inside_m, gm, 0.0))
 
     def evaluate(self, k: int, omega) -> np.ndarray:
         """``G_k(omega)`` at any real ``omega`` (rad/s), linearly interpolated.
@@ -104,13 +127,21 @@ class HTF:
         gm, inside_m = self._interp(self.n_harmonics - 1 - i, -w)
         return np.where(inside, g, np.where(inside_m, np.conj(gm), 0.0))
 
-    def predict(self, u, *, fs: float, t0: float = 0.0, pad_s: float | None = None) -> np.ndarray:
+    def predict(self, u, *, fs: float, t0: float = 0.0, pad_s: float | None = None,
+                return_std: bool = False):
         """Output ``yhat`` for input samples ``u`` at rate ``fs`` (Hz) from time ``t0`` (s).
 
         ``Yhat(w) = sum_k G_k(w) U(w - k wp)`` on the FFT grid of the input
         zero-padded by ``pad_s`` (default: 30 periods or the record length,
         whichever is longer, so the response is a linear not a circular
         convolution; the system is assumed on its limit cycle before ``t0``).
+
+        With ``return_std`` also ``yhat_std`` (same shape), the standard
+        deviation of ``yhat`` that ``G_std`` gives: ``yhat_std(t)^2 = sum_k
+        |e_k(t)|^2`` with ``e_k`` the inverse transform of ``G_std,k U_k``.
+        By Parseval its time sum is exact whatever the errors' correlation
+        across frequency; in time it spreads the error as a coherent one
+        would (errors of different harmonics taken as independent).
         """
         u = np.asarray(u, dtype=float)
         if not (np.isfinite(fs) and fs > 0):
@@ -123,16 +154,23 @@ class HTF:
         t = t0 + np.arange(n) / fs
         w = 2 * np.pi * np.fft.fftfreq(n_fft, 1 / fs)
         Y = np.zeros(n_fft, dtype=complex)
+        V = np.zeros(n_fft)
         for k in self.harmonics:
             Uk = np.fft.fft(u * np.exp(1j * k * self.omega_p * t), n_fft)
             Y += self.evaluate(int(k), w) * Uk
-        return np.fft.ifft(Y)[:n].real
+            if return_std:
+                V += np.abs(np.fft.ifft(self.evaluate_std(int(k), w) * Uk)) ** 2
+        yhat = np.fft.ifft(Y)[:n].real
+        if not return_std:
+            return yhat
+        return yhat, np.sqrt(V[:n])
 
     def save(self, path) -> Path:
-        """``.npz`` with keys ``omega``, ``harmonics``, ``G``, ``period``, ``identified``."""
+        """``.npz`` with keys ``omega``, ``harmonics``, ``G``, ``G_std``, ``period``, ``identified``."""
         path = Path(path)
         np.savez(path, omega=self.omega, harmonics=self.harmonics, G=self.G, period=self.period,
-                 identified=self.identified, metadata=json.dumps(self.metadata, default=float))
+                 identified=self.identified, G_std=self.G_std,
+                 metadata=json.dumps(self.metadata, default=float))
         return path
 
     @classmethod
@@ -143,26 +181,33 @@ class HTF:
                 raise ValueError(f"{path} is not an HTF file: it lacks {sorted(missing)}")
             ident = f["identified"] if "identified" in f.files else None
             meta = json.loads(str(f["metadata"])) if "metadata" in f.files else {}
-            return cls(f["harmonics"], f["omega"], f["G"], float(f["period"]), ident, meta)
+            std = f["G_std"] if "G_std" in f.files else None
+            return cls(f["harmonics"], f["omega"], f["G"], float(f["period"]), ident, meta, std)
 
-    def plot(self, harmonics=None, axes=None, label=None, **kw):
+    def plot(self, harmonics=None, ax=None, label=None, band_sigmas: float = 2.0, **kw):
         """``|G_k|`` and phase over frequency (Hz), one column per harmonic.
 
+        Where ``G_std`` is non-zero, ``|G_k| +- band_sigmas G_std`` is shaded.
+        ``ax``: an array of axes (2 rows, one column per harmonic) to draw on.
         Returns the axes array (2 rows: magnitude, phase in degrees).
         """
         import matplotlib.pyplot as plt
 
         ks = list(harmonics) if harmonics is not None else [k for k in self.harmonics if abs(k) <= 2]
-        if axes is None:
-            _, axes = plt.subplots(2, len(ks), figsize=(3.2 * len(ks), 5), squeeze=False,
-                                   sharex="col")
+        if ax is None:
+            _, ax = plt.subplots(2, len(ks), figsize=(3.2 * len(ks), 5), squeeze=False,
+                                 sharex="col")
         for col, k in enumerate(ks):
             i = k + self.n_harmonics // 2
             g = np.where(self.identified[i], self.G[i], np.nan)
-            axes[0, col].plot(self.f_hz, np.abs(g), label=label, **kw)
-            axes[1, col].plot(self.f_hz, np.degrees(np.angle(g)), **kw)
-            axes[0, col].set_title(f"k = {k}")
-            axes[1, col].set_xlabel("output frequency (Hz)")
-        axes[0, 0].set_ylabel("|G_k|")
-        axes[1, 0].set_ylabel("phase (deg)")
-        return axes
+            (line,) = ax[0, col].plot(self.f_hz, np.abs(g), label=label, **kw)
+            if np.any(self.G_std[i] > 0):
+                s = band_sigmas * np.where(self.identified[i], self.G_std[i], np.nan)
+                ax[0, col].fill_between(self.f_hz, np.maximum(np.abs(g) - s, 0), np.abs(g) + s,
+                                        color=line.get_color(), alpha=0.25, lw=0)
+            ax[1, col].plot(self.f_hz, np.degrees(np.angle(g)), **kw)
+            ax[0, col].set_title(f"k = {k}")
+            ax[1, col].set_xlabel("output frequency (Hz)")
+        ax[0, 0].set_ylabel("|G_k|")
+        ax[1, 0].set_ylabel("phase (deg)")
+        return ax

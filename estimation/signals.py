@@ -164,3 +164,149 @@ def step(t, t_step: float, amplitude: float = 0.01):
     """``amplitude`` for ``t >= t_step`` (s), else 0."""
     t = np.asarray(t, dtype=float)
     return np.where(t >= t_step, float(amplitude), 0.0)
+
+
+@dataclass(frozen=True)
+class Multisine:
+    """A periodic multisine for LTP identification in steady state, sampled.
+
+    Attributes
+    ----------
+    t, u : ndarray
+        Sample times (s, from 0 at rate ``fs``) and input samples.
+    lines : ndarray of int
+        Excited lines ``q`` of one block: frequencies ``q / block_s`` (Hz).
+    periods_per_block : int
+        ``K``: one block is ``K`` hopping periods.
+    block_s, lead_in_s : float
+        Block length and lead-in (s); the lead-in is the block's last part,
+        so the steady state starts with the first block.
+    steady_windows_s : list of (start_s, stop_s)
+        The steady-state blocks, for :func:`estimation.estimate_htf`.
+    crest_factor : float
+        ``max |u| / rms(u)``.
+    settings : dict
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+    lines: np.ndarray
+    periods_per_block: int
+    block_s: float
+    lead_in_s: float
+    steady_windows_s: list
+    crest_factor: float
+    settings: dict
+
+    @property
+    def f_hz(self) -> np.ndarray:
+        """Excited frequencies (Hz)."""
+        return self.lines / self.block_s
+
+
+def multisine_lines(K: int, q_max: int, *, odd: bool = True) -> np.ndarray:
+    """Excited lines ``q <= q_max`` of a block of ``K`` periods, spread evenly.
+
+    Harmonic ``k`` carries input line ``q`` to output line ``q + k K`` (and
+    ``-q`` to ``-q + k K``), so two lines share an output line exactly when
+    their residues modulo ``K`` are equal or sum to ``K`` (or 0): one line per
+    residue pair ``{r, K - r}``, residues 0 and ``K/2`` excluded, whatever
+    the number of harmonics. ``odd`` keeps odd ``q`` only (``K`` a multiple
+    of 4), so even-order distortion falls on even output lines, which carry
+    no linear response.
+    """
+    _require(int(K) == K and K >= 4, f"K={K!r} periods per block must be an integer >= 4")
+    if odd:
+        _require(K % 4 == 0, f"K={K} must be a multiple of 4 for an odd-line design")
+    cand = np.arange(1, q_max + 1)
+    if odd:
+        cand = cand[cand % 2 == 1]
+    r = np.mod(cand, K)
+    cand = cand[(r != 0) & (2 * r != K)]
+    pair = np.minimum(np.mod(cand, K), K - np.mod(cand, K))
+    n_pairs = len(np.unique(pair))
+    _require(n_pairs >= 1, f"no line fits below q_max={q_max} with K={K}")
+    used = np.zeros(K, dtype=bool)
+    taken = np.zeros(len(cand), dtype=bool)
+    out = []
+    for target in (np.arange(n_pairs) + 0.5) * q_max / n_pairs:
+        for j in np.argsort(np.abs(cand - target), kind="stable"):
+            if not taken[j] and not used[pair[j]]:
+                taken[j] = used[pair[j]] = True
+                out.append(int(cand[j]))
+                break
+    return np.array(sorted(out))
+
+
+def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5,
+              rms: float = 0.1 / np.sqrt(2), fs: float = 1000.0, lead_in_s: float = 20.0,
+              odd: bool = True, seed: int = 0, crest_iterations: int = 200) -> Multisine:
+    """An odd random-phase multisine of one steady-state block (SPEC of the project, sec. 9).
+
+    The record is a lead-in of whole periods (at least ``lead_in_s``, long
+    enough for the slow Floquet mode to decay: 20 s leave 5e-5 of a
+    start-up transient on the VHOP) and one block of ``K`` periods, ``K``
+    the largest multiple of 4 that fits ``duration_s``. Lines from
+    :func:`multisine_lines` below ``f_max_hz``, all of one amplitude giving
+    ``rms``; phases random (``seed``), then the crest factor is lowered by
+    ``crest_iterations`` of clipping and restoring the amplitude spectrum
+    (the best iterate is kept).
+
+    Parameters
+    ----------
+    period : float
+        Hopping period ``T`` (s); ``T fs`` must be a whole number of samples.
+    duration_s : float
+        The whole record (s), lead-in included.
+    f_max_hz : float
+        Highest excited frequency (Hz).
+    rms : float
+        Rms of the input (N for the VHOP).
+    fs : float
+        Sample rate (Hz).
+    """
+    for name, value in (("period", period), ("duration_s", duration_s), ("f_max_hz", f_max_hz),
+                        ("rms", rms), ("fs", fs), ("lead_in_s", lead_in_s)):
+        _require(np.isfinite(value) and value > 0, f"{name}={value!r} must be a finite number > 0")
+    _require(f_max_hz < fs / 2, f"f_max_hz={f_max_hz} must be below the Nyquist frequency {fs / 2}")
+    n_per = period * fs
+    _require(abs(n_per - round(n_per)) < 1e-6 * n_per,
+             f"period * fs = {n_per:.6g} samples must be whole (choose fs so that T fs is an integer)")
+    n_per = int(round(n_per))
+    n_lead = int(np.ceil(lead_in_s / period - 1e-9))
+    K = int(np.floor(duration_s / period + 1e-9)) - n_lead
+    K -= K % 4
+    _require(K >= 4, f"duration_s={duration_s} leaves {K} periods after the {n_lead}-period "
+             "lead-in: at least 4 are needed")
+    block_s = K * period
+    lines = multisine_lines(K, int(np.floor(f_max_hz * block_s + 1e-9)), odd=odd)
+    n_b = K * n_per
+    amp = rms * np.sqrt(2.0 / len(lines))
+    rng = np.random.default_rng(seed)
+    phase = rng.uniform(0, 2 * np.pi, len(lines))
+
+    def synth(ph):
+        X = np.zeros(n_b // 2 + 1, complex)
+        X[lines] = 0.5 * amp * n_b * np.exp(1j * ph)
+        return np.fft.irfft(X, n_b)
+
+    x = synth(phase)
+    best, best_cf = phase, np.max(np.abs(x)) / rms
+    for _ in range(int(crest_iterations)):
+        c = 0.9 * np.max(np.abs(x))
+        phase = np.angle(np.fft.rfft(np.clip(x, -c, c))[lines])
+        x = synth(phase)
+        cf = np.max(np.abs(x)) / rms
+        if cf < best_cf:
+            best, best_cf = phase, cf
+    x = synth(best)
+    lead = n_lead * n_per
+    u = np.concatenate([x[n_b - lead:], x])
+    t = np.arange(len(u)) / fs
+    lead_s = n_lead * period
+    settings = dict(period=float(period), duration_s=float(duration_s), f_max_hz=float(f_max_hz),
+                    rms=float(rms), fs=float(fs), lead_in_s=lead_s, odd=bool(odd), seed=int(seed),
+                    periods_per_block=K, n_lines=int(len(lines)), crest_factor=float(best_cf),
+                    peak=float(np.max(np.abs(x))))
+    return Multisine(t, u, lines, K, block_s, lead_s, [(lead_s, lead_s + block_s)],
+                     float(best_cf), settings)

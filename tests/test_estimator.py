@@ -54,9 +54,9 @@ def test_scipy_and_casadi_solvers_agree():
 
 def test_auto_alpha_reports_choice(ltp_record):
     htf, info = estimate_htf(ltp_record, 5, alpha="auto", alphas=[1e-9, 1e-6, 1e-2], band_hz=8.0,
-                             floquet_multipliers=[MU])
+                             floquet_multipliers=[MU], smoothness="uniform")
     assert info.alpha in (1e-9, 1e-6, 1e-2) and len(info.cv_scores) == 3
-    # a huge penalty flattens G: its hold-out error is the worst of the three
+    # a huge penalty flattens G: its GCV score (misfit) is the worst of the three
     assert info.cv_scores[2] == max(info.cv_scores)
     assert htf.metadata["estimate"]["alpha"] == info.alpha
 

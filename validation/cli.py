@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -106,6 +107,16 @@ def _alpha(text):
         raise argparse.ArgumentTypeError(f"--alpha {text!r} must be a number >= 0 or 'auto'") from None
 
 
+def _positive(text):
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not (np.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a number > 0")
+    return v
+
+
 def _multipliers(text):
     if text in ("auto", "none"):
         return text
@@ -117,32 +128,52 @@ def _multipliers(text):
             "e.g. 0.16+0.83j") from None
 
 
+def _median_relative_std(htf) -> float:
+    ok = htf.identified & (np.abs(htf.G) > 0)
+    return float(np.median(htf.G_std[ok] / np.abs(htf.G[ok]))) if ok.any() else float("nan")
+
+
 def cmd_identify(args) -> int:
     from estimation import Record, estimate_htf
     from validation.experiments import IdentConfig, identify, training_fit
 
     log = _progress(args.quiet)
     if args.data:
-        rec = Record.load(args.data, period=args.period)
-        log(f"record {args.data}: {rec.duration_s:.1f} s at {rec.fs:g} Hz, T = {rec.period:g} s")
-        band = args.band_hz
-        log(f"estimating n_h = {args.n_harmonics} ...")
+        recs = [Record.load(p, period=args.period) for p in args.data]
+        for p, rec in zip(args.data, recs):
+            log(f"record {p}: {rec.duration_s:.1f} s at {rec.fs:g} Hz, T = {rec.period:g} s")
+        log(f"estimating n_h = {args.n_harmonics} from {len(recs)} record(s) ...")
         alpha = "auto" if args.alpha is None else args.alpha
         mus = args.floquet_multipliers or "auto"
-        htf, info = estimate_htf(rec, args.n_harmonics, alpha=alpha, band_hz=band,
-                                 floquet_multipliers=None if mus == "none" else mus)
+        if mus == "auto" and all(r.metadata.get("steady_windows_s") for r in recs):
+            mus = "none"  # steady state: no free response to estimate the multiplier from
+            log("steady-state records: no free-response term (give --floquet-multipliers "
+                "for the peak prior)")
+        htf, info = estimate_htf(recs, args.n_harmonics, alpha=alpha, band_hz=args.band_hz,
+                                 floquet_multipliers=None if mus == "none" else mus,
+                                 seed=args.seed)
+        rec = recs[0]
         if info.floquet_multipliers:
             print("free-response multipliers: " + ", ".join(
                 f"{complex(*m):.5f}" for m in info.floquet_multipliers))
     else:
-        cfg = IdentConfig(f1_hz=args.chirp_max_hz, layout=args.layout, gap_s=args.gap_s,
+        noisy = args.input_snr is not None or args.output_snr is not None
+        f1 = args.chirp_max_hz or (4.5 if args.excitation == "multisine" else 5.0)
+        cfg = IdentConfig(f1_hz=f1, layout=args.layout, gap_s=args.gap_s,
                           taper_s=args.taper_s, alternate_sign=args.alternate_sign,
-                          n_harmonics=args.n_harmonics,
-                          alpha=IdentConfig.alpha if args.alpha is None else args.alpha,
-                          band_hz=args.band_hz, transient=not args.no_transient)
+                          n_harmonics=args.n_harmonics, band_hz=args.band_hz,
+                          transient=not args.no_transient, input_snr=args.input_snr,
+                          output_snr=args.output_snr, seed=args.seed,
+                          excitation=args.excitation, duration_s_total=args.duration_s)
+        if noisy or args.excitation == "multisine":
+            cfg = cfg.robust()  # GCV alpha, relative smoothness, peak prior
+        if args.alpha is not None:
+            cfg = dataclasses.replace(cfg, alpha=args.alpha)
         params = _params(args)
         from validation.experiments import identification_record
-        log(f"simulating the VHOP under {cfg.n_copies} chirps 0-{cfg.f1_hz:g} Hz ({cfg.layout} layout) ...")
+        what = (f"a {args.duration_s:g} s multisine 0-{cfg.f1_hz:g} Hz" if cfg.excitation == "multisine"
+                else f"{cfg.n_copies} chirps 0-{cfg.f1_hz:g} Hz ({cfg.layout} layout)")
+        log(f"simulating the VHOP under {what} ...")
         rec = identification_record(cfg, params)
         if args.record_out:
             rec.save(args.record_out)
@@ -153,9 +184,11 @@ def cmd_identify(args) -> int:
     fit = training_fit(htf, rec)
     print(f"HTF written to {args.out}: n_h = {htf.n_harmonics}, {len(htf.omega)} frequencies, "
           f"df = {info.df_hz:.5f} Hz, alpha = {info.alpha:g} Hz^4, band {info.band_hz:g} Hz")
+    print(f"noise rms per DFT bin {info.noise_rms_per_bin:.3g}; median G_std / |G| "
+          f"{_median_relative_std(htf):.3g}; penalty bias / G_std {info.bias_over_std:.2f}")
     if info.cv_alphas:
-        print("alpha chosen by hold-out: " + ", ".join(
-            f"{a:g}: {e:.2f} %" for a, e in zip(info.cv_alphas, info.cv_scores)))
+        print("alpha chosen by GCV: " + ", ".join(
+            f"{a:.3g}: {e:.4g}" for a, e in zip(info.cv_alphas, info.cv_scores)))
     print(f"training fit E_rms = {fit.e_rms_percent:.2f} %")
     return 0
 
@@ -168,7 +201,7 @@ def cmd_predict(args) -> int:
     rec = Record.load(args.data, period=args.period if args.period else htf.period)
     if abs(rec.period - htf.period) > 1e-9 * htf.period:
         raise ValueError(f"the record's period {rec.period} s differs from the HTF's {htf.period} s")
-    yhat = htf.predict(rec.u, fs=rec.fs, t0=rec.t[0])
+    yhat, yhat_std = htf.predict(rec.u, fs=rec.fs, t0=rec.t[0], return_std=True)
     sel = np.ones(len(rec.t), bool)
     if args.window:
         a, b = (float(v) for v in args.window.split(":"))
@@ -176,7 +209,7 @@ def cmd_predict(args) -> int:
         if not sel.any():
             raise ValueError(f"--window {args.window} holds no samples of the record "
                              f"[{rec.t[0]:g}, {rec.t[-1]:g}] s")
-    np.savez(args.out, t=rec.t, y=rec.y, yhat=yhat)
+    np.savez(args.out, t=rec.t, y=rec.y, yhat=yhat, yhat_std=yhat_std)
     print(f"E_rms = {e_rms(rec.y[sel], yhat[sel]):.3f} % over {sel.sum()} samples; "
           f"written to {args.out}")
     return 0
@@ -241,16 +274,27 @@ def build_parser():
     p.set_defaults(func=cmd_limit_cycle)
 
     p = sub.add_parser("identify", help="estimate the HTF from chirp data (simulated VHOP or a record)")
-    p.add_argument("--data", help="a measured record (.npz or .csv with columns t,u,y); "
-                   "--period gives a CSV record's period T (s)")
-    p.add_argument("--chirp-max-hz", type=float, default=5.0, help="chirp range 0..F Hz (default 5)")
+    p.add_argument("--data", action="append", metavar="REC",
+                   help="a measured record (.npz or .csv with columns t,u,y); repeat it for several "
+                   "records of one system, estimated together; --period gives a CSV record's period T (s)")
+    p.add_argument("--excitation", choices=["chirp", "multisine"], default="chirp",
+                   help="simulated VHOP: phase-shifted chirps (default) or a periodic odd multisine")
+    p.add_argument("--duration-s", type=_positive, default=440.0,
+                   help="multisine: the whole record (s), lead-in included (default 440)")
+    p.add_argument("--input-snr", type=_positive, help="simulated VHOP: noise on the measured input, "
+                   "SNR = (rms signal / rms noise)^2")
+    p.add_argument("--output-snr", type=_positive, help="simulated VHOP: noise on the measured output")
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise and of the estimator's probes")
+    p.add_argument("--chirp-max-hz", type=_positive, default=None,
+                   help="excited range 0..F Hz (default 5 for chirps, 4.5 for the multisine)")
     p.add_argument("--layout", choices=["paper", "jump-free"], default="paper")
     p.add_argument("--gap-s", type=float, default=0.0, help="quiet time between copies (s)")
     p.add_argument("--taper-s", type=float, default=0.0, help="taper at copy ends (s)")
     p.add_argument("--alternate-sign", action="store_true")
     p.add_argument("--n-harmonics", type=int, default=21, help="n_h = 2N + 1 (odd)")
     p.add_argument("--alpha", type=_alpha, default=None,
-                   help="curvature weight (Hz^4) or 'auto' (default: 1e-7 on the VHOP, auto for --data)")
+                   help="curvature weight (Hz^4) or 'auto' (GCV; default for --data, noisy or "
+                   "multisine runs; else 1e-7)")
     p.add_argument("--band-hz", type=float, help="input band of the unknowns (Hz)")
     p.add_argument("--no-transient", action="store_true", help="no free-response term")
     p.add_argument("--floquet-multipliers", type=_multipliers,
@@ -267,7 +311,7 @@ def build_parser():
     p.add_argument("--data", required=True)
     p.add_argument("--period", type=float)
     p.add_argument("--window", metavar="START:STOP", help="E_rms window (s)")
-    p.add_argument("--out", required=True, help="npz with t, y, yhat")
+    p.add_argument("--out", required=True, help="npz with t, y, yhat, yhat_std")
     p.set_defaults(func=cmd_predict)
 
     p = sub.add_parser("htf-theory", help="the model-based HTF of the linearised VHOP")

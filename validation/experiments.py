@@ -15,7 +15,7 @@ from functools import lru_cache
 import numpy as np
 
 from estimation import HTF, Record, chirp_train, estimate_htf
-from estimation.signals import sinusoid, step
+from estimation.signals import multisine, sinusoid, step
 from vhop_casadi import VhopParams
 
 from .metrics import e_rms, steady_window_periods
@@ -31,7 +31,13 @@ class IdentConfig:
     jumps' broadband content have somewhere to go. The defaults (``alpha``
     1e-7 Hz^4, band ``f1 + 10``) were chosen on the VHOP from alpha in
     1e-9..1e-7 and band f1 + 5 or f1 + 10, for the paper's, the jump-free and
-    the gapped layouts (1 Hz E_rms 2.6 %, 0.87 %, 0.36 %).
+    the gapped layouts (1 Hz E_rms 2.6 %, 0.87 %, 0.36 %), with a uniform
+    penalty and no peak prior. On noisy data use :meth:`robust`: ``alpha``
+    by GCV, relative smoothness and the peak prior.
+
+    ``excitation="multisine"`` replaces the chirps by the periodic design of
+    :func:`estimation.signals.multisine` over ``duration_s_total`` seconds
+    (lead-in included), at ``multisine_rms`` N over 0-``f1_hz`` Hz.
     """
 
     f1_hz: float = 5.0
@@ -42,7 +48,9 @@ class IdentConfig:
     taper_s: float = 0.0
     alternate_sign: bool = False
     n_harmonics: int = 21
-    alpha: float = 1e-7
+    alpha: float | str = 1e-7
+    smoothness: str = "uniform"
+    peak_prior: bool = False
     band_hz: float | None = None
     transient: bool = True
     multipliers_from: str = "model"
@@ -51,13 +59,26 @@ class IdentConfig:
     input_snr: float | None = None
     output_snr: float | None = None
     seed: int = 0
+    excitation: str = "chirp"
+    duration_s_total: float = 440.0
+    multisine_rms: float = 0.1 / np.sqrt(2)
+    design_seed: int = 0
 
     @property
     def band(self) -> float:
-        return self.f1_hz + 10.0 if self.band_hz is None else float(self.band_hz)
+        """Input band of the unknowns (Hz); a multisine's lines end at ``f1_hz``."""
+        if self.band_hz is not None:
+            return float(self.band_hz)
+        return self.f1_hz + (0.1 if self.excitation == "multisine" else 10.0)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    def robust(self, **changes) -> "IdentConfig":
+        """This config with the noise-robust estimator (GCV ``alpha``, relative smoothness,
+        peak prior), and ``changes``."""
+        return dataclasses.replace(self, alpha="auto", smoothness="relative", peak_prior=True,
+                                   **changes)
 
 
 def _noisy(x, snr, rng):
@@ -73,12 +94,21 @@ def _noisy(x, snr, rng):
 def identification_record(cfg: IdentConfig, params: VhopParams | None = None) -> Record:
     """The VHOP's response to the chirp train of ``cfg`` (noise added if asked)."""
     params = VhopParams() if params is None else params
-    train = chirp_train(period=params.period, f1_hz=cfg.f1_hz, fs=cfg.fs, layout=cfg.layout,
-                        duration_s=cfg.duration_s, n_copies=cfg.n_copies,
-                        gap_s=cfg.gap_s, taper_s=cfg.taper_s, alternate_sign=cfg.alternate_sign)
-    rec = vhop_record(train.u, fs=cfg.fs, params=params,
-                      metadata={"chirp": train.settings, "copy_starts_s": train.starts_s.tolist(),
-                                "copy_phases": train.phases.tolist()})
+    if cfg.excitation == "multisine":
+        ms = multisine(period=params.period, duration_s=cfg.duration_s_total, f_max_hz=cfg.f1_hz,
+                       rms=cfg.multisine_rms, fs=cfg.fs, seed=cfg.design_seed)
+        rec = vhop_record(ms.u, fs=cfg.fs, params=params,
+                          metadata={"multisine": ms.settings,
+                                    "steady_windows_s": ms.steady_windows_s})
+    elif cfg.excitation == "chirp":
+        train = chirp_train(period=params.period, f1_hz=cfg.f1_hz, fs=cfg.fs, layout=cfg.layout,
+                            duration_s=cfg.duration_s, n_copies=cfg.n_copies,
+                            gap_s=cfg.gap_s, taper_s=cfg.taper_s, alternate_sign=cfg.alternate_sign)
+        rec = vhop_record(train.u, fs=cfg.fs, params=params,
+                          metadata={"chirp": train.settings, "copy_starts_s": train.starts_s.tolist(),
+                                    "copy_phases": train.phases.tolist()})
+    else:
+        raise ValueError(f"excitation={cfg.excitation!r} must be 'chirp' or 'multisine'")
     if cfg.input_snr is None and cfg.output_snr is None:
         return rec
     # Noise on the measurements only: the hopper was driven by the clean input.
@@ -113,7 +143,9 @@ def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record 
         m = stability(lc).multipliers
         mu = m[np.abs(m) > 1e-9]
     htf, info = estimate_htf(rec, cfg.n_harmonics, alpha=cfg.alpha, band_hz=cfg.band,
-                             floquet_multipliers=mu, windows=cfg.windows)
+                             floquet_multipliers=mu, windows=cfg.windows, transient=cfg.transient,
+                             smoothness=cfg.smoothness, peak_prior=cfg.peak_prior,
+                             seed=cfg.seed)
     htf.metadata["ident"] = cfg.to_dict()
     return htf, info, rec
 
