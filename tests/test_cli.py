@@ -75,7 +75,10 @@ def test_identify_and_predict_on_a_csv_record(tmp_path, capsys):
                  "--out", str(pred)]) == 0
     e = float(capsys.readouterr().out.split("E_rms = ")[1].split(" %")[0])
     with np.load(pred) as f:
-        assert set(f.files) == {"t", "y", "yhat"}
+        assert set(f.files) == {"t", "y", "yhat", "yhat_std"}
+        # noise-free data: the band is the distortion and truncation the residual holds,
+        # far below the signal
+        assert np.all(f["yhat_std"] >= 0) and np.mean(f["yhat_std"]) < 0.1 * np.std(f["y"])
     # n_h = 3 leaves out harmonics |k| >= 2 (~1 % of this output)
     assert e < 3.0
 

@@ -68,3 +68,40 @@ def test_sinusoid_and_step():
     assert step(t, 0.45, 0.01).tolist() == [0.0] * 5 + [0.01] * 5
     with pytest.raises(ValueError, match="f_hz=0"):
         sinusoid(t, 0)
+
+
+def test_multisine_puts_each_output_line_on_one_input_line():
+    # Checked on the DFT grid of one steady block, independently of the design
+    # code: find the excited input lines from the signal, then every output line
+    # q + k K (of +q and of -q, |k| <= 40) must be reached once.
+    from estimation import multisine
+
+    ms = multisine(period=0.33, duration_s=440.0, f_max_hz=4.5, seed=1)
+    a, b = ms.steady_windows_s[0]
+    fs = ms.settings["fs"]
+    block = ms.u[int(round(a * fs)):int(round(b * fs))]
+    U = np.abs(np.fft.rfft(block))
+    q = np.flatnonzero(U > 1e-6 * U.max())
+    K = ms.periods_per_block
+    assert np.array_equal(q, ms.lines) and np.all(q % 2 == 1)
+    k = np.arange(-40, 41)
+    out = np.concatenate([(q[:, None] + k[None, :] * K).ravel(), (-q[:, None] + k[None, :] * K).ravel()])
+    assert len(np.unique(out)) == len(out)
+    # K / 4 odd lines fit a block (one per residue pair), all below 4.5 Hz
+    assert len(q) == K // 4 and ms.f_hz.max() <= 4.5
+    # the lead-in repeats the block's end: the record is periodic from t = 0 on
+    n_lead = int(round(a * fs))
+    np.testing.assert_array_equal(ms.u[:n_lead], block[-n_lead:])
+    assert len(ms.u) / fs <= 440.0
+    assert np.sqrt(np.mean(block ** 2)) == pytest.approx(0.1 / np.sqrt(2), rel=1e-9)
+    assert np.max(np.abs(ms.u)) <= 0.2
+
+
+@pytest.mark.parametrize("kw, msg", [(dict(duration_s=10.0), "at least 4 are needed"),
+                                     (dict(fs=1001.0), "must be whole"),
+                                     (dict(rms=-1.0), "rms=-1.0")])
+def test_multisine_bad_arguments(kw, msg):
+    from estimation import multisine
+
+    with pytest.raises(ValueError, match=msg):
+        multisine(period=0.33, **kw)

@@ -18,7 +18,7 @@ from estimation import HTF
 from vhop_casadi import VhopParams
 
 from .experiments import IdentConfig, identify, sinusoid_test, step_test, training_fit
-from .sweeps import noise_sweep, sinusoid_sweep
+from .sweeps import ident_sweep, noise_sweep, sinusoid_sweep
 
 PAPER = {"sinusoid_1hz_percent": 3.3, "step_percent": 68.0}
 
@@ -43,13 +43,15 @@ class Settings:
     theory_band_hz: float = 20.0
     theory_df_hz: float = 0.01
     alpha: float = IdentConfig.alpha
+    multisine_duration_s: float = 440.0
+    multisine_hz: tuple = (0.2, 0.5, 1.0, 2.0, 3.0, 4.0)
 
     @classmethod
     def quick(cls):
         return cls(f1s_hz=(5.0,), n_harmonics=(11, 21), sweep_hz=(0.5, 1.0, 2.0, 4.0),
                    duration_s=6.0, gap_s=6.0, noise_seeds=(0,), noise_cases=("both",),
                    noise_hz=(0.5, 1.0), theory_n_harmonics=11, theory_band_hz=5.0,
-                   theory_df_hz=0.02)
+                   theory_df_hz=0.02, multisine_duration_s=60.0, multisine_hz=(1.0,))
 
     def to_dict(self):
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
@@ -108,14 +110,14 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
     base = dict(duration_s=s.duration_s, n_copies=s.n_copies, alpha=s.alpha)
     summary = {"settings": s.to_dict(), "paper": PAPER}
 
-    log("1/6 identification: paper layout, every chirp and n_h")
+    log("1/7 identification: paper layout, every chirp and n_h")
     paper_keys = {}
     for f1 in s.f1s_hz:
         for nh in s.n_harmonics:
             key = f"paper_f{f1:g}_nh{nh}"
             _ident_case(store, key, IdentConfig(f1_hz=f1, n_harmonics=nh, **base))
             paper_keys[key] = (f1, nh)
-    log("2/6 identification: layouts and estimators (n_h = 21, 0-5 Hz)")
+    log("2/7 identification: layouts and estimators (n_h = 21, 0-5 Hz)")
     layouts = {
         "paper": IdentConfig(**base),
         "jump-free": IdentConfig(layout="jump-free", **base),
@@ -136,7 +138,7 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
     for key, cfg in layouts.items():
         _ident_case(store, f"layout_{key}", cfg)
 
-    log("3/6 model-based HTF (saltation-aware linearisation)")
+    log("3/7 model-based HTF (saltation-aware linearisation)")
 
     def run_theory():
         from validation.theory_htf import theory_htf
@@ -147,14 +149,14 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
         return {"n_harmonics": s.theory_n_harmonics, "band_hz": s.theory_band_hz}
     store.case("theory_htf", run_theory)
 
-    log("4/6 sinusoid sweeps")
+    log("4/7 sinusoid sweeps")
     htf_paths = {k: store.htf_path(k) for k in paper_keys}
     htf_paths.update({f"layout_{k}": store.htf_path(f"layout_{k}") for k in layouts})
     htf_paths["theory"] = store.htf_path("theory")
     sweep_rows = store.case("sinusoid_sweep", lambda: sinusoid_sweep(
         htf_paths, s.sweep_hz, executor=executor, progress=bar("frequencies")))
 
-    log("5/6 1 Hz sinusoid and step")
+    log("5/7 1 Hz sinusoid and step")
 
     def run_tests():
         rows = {}
@@ -165,15 +167,30 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
         return rows
     tests = store.case("tests_1hz_step", run_tests)
 
-    log("6/6 noise on the identification data")
+    log("6/7 noise on the identification data (jump-free chirps, noise-robust estimator)")
     snr = s.noise_snr
     cases = {"input": (snr, None), "output": (None, snr), "both": (snr, snr), "none": (None, None)}
     cases = {k: cases[k] for k in (*s.noise_cases, "none")}
+    robust = IdentConfig(layout="jump-free", **base).robust()
     noise_rows = store.case("noise", lambda: noise_sweep(
-        IdentConfig(**base), cases, s.noise_seeds, s.noise_hz, executor=executor,
-        progress=bar("noise runs")))
+        robust, cases, s.noise_seeds, s.noise_hz, executor=executor,
+        progress=bar("noise runs"), theory_path=store.htf_path("theory")))
+
+    log("7/7 multisine against chirps (equal duration, equal rms force)")
+    ms = dict(excitation="multisine", f1_hz=4.5, duration_s_total=s.multisine_duration_s)
+    seeds = [int(x) for x in s.noise_seeds]
+    configs = {
+        "chirp": [robust],
+        "multisine": [IdentConfig(alpha=1e-9, **ms)],
+        f"chirp, SNR {snr:g}": [dataclasses.replace(robust, output_snr=snr, seed=x) for x in seeds],
+        f"multisine, SNR {snr:g}": [IdentConfig(output_snr=snr, seed=x, **ms).robust() for x in seeds],
+    }
+    multisine_rows = store.case("multisine", lambda: ident_sweep(
+        configs, s.multisine_hz, executor=executor, progress=bar("multisine runs"),
+        theory_path=store.htf_path("theory")))
 
     summary.update(_summarise(s, store, paper_keys, layouts, sweep_rows, tests, noise_rows))
+    summary.update(_summarise_multisine(multisine_rows, noise_rows))
     summary["elapsed_s"] = time.perf_counter() - t_start
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     (out / "summary.md").write_text(summary_markdown(summary))
@@ -242,6 +259,25 @@ def _summarise(s, store, paper_keys, layouts, sweep_rows, tests, noise_rows):
     return out
 
 
+def _summarise_multisine(rows, noise_rows) -> dict:
+    """Median E_rms per case and frequency, and the coverage of the 2-sigma bands."""
+    out = {"multisine": {}, "uncertainty": {}}
+    for case in dict.fromkeys(r["case"] for r in rows):
+        sel = [r for r in rows if r["case"] == case]
+        out["multisine"][case] = {
+            "e_rms_percent": {f"{f:g}": float(np.median([r["e_rms_percent"] for r in sel if r["f_hz"] == f]))
+                              for f in dict.fromkeys(r["f_hz"] for r in sel)},
+            "median_e_rms_percent": float(np.median([r["e_rms_percent"] for r in sel])),
+            "alpha": float(np.median([r["alpha"] for r in sel]))}
+    for case in dict.fromkeys(r["case"] for r in noise_rows + rows):
+        cov = [r["coverage_2sigma"] for r in noise_rows + rows if r["case"] == case and "coverage_2sigma" in r]
+        if cov:
+            out["uncertainty"][case] = {"coverage_2sigma_median": float(np.median(cov)),
+                                        "coverage_2sigma_min": float(np.min(cov)),
+                                        "coverage_2sigma_max": float(np.max(cov))}
+    return out
+
+
 def summary_markdown(summary: dict) -> str:
     L = ["# vhop reproduce: summary", ""]
     L += ["| quantity | paper | ours |", "|---|---|---|"]
@@ -265,10 +301,23 @@ def summary_markdown(summary: dict) -> str:
         L.append(f"| 0-{r['chirp_max_hz']:g} Hz | {r['n_harmonics']} | {r['median_e_rms_percent']:.2f} | "
                  f"{r['median_above_5hz_percent']:.2f} |")
     L.append(f"| model-based HTF | {th['n_harmonics']} | {th['median_e_rms_percent']:.2f} | |")
-    L += ["", "## Noise on the identification data (Fig. 11), SNR 12.5, median E_rms over f <= 1 Hz", ""]
+    L += ["", "## Noise on the identification data (Fig. 11), SNR 12.5, jump-free chirps, noise-robust estimator: median E_rms over f <= 1 Hz", ""]
     L += ["| case | median (%) |", "|---|---|"]
     for c, v in summary["noise_medians"].items():
         L.append(f"| {c} | {v:.2f} |")
+    if "multisine" in summary:
+        L += ["", "## Multisine against chirps (equal duration, rms 0.0707 N; median E_rms over seeds)", ""]
+        freqs = next(iter(summary["multisine"].values()))["e_rms_percent"]
+        L += ["| case | alpha | " + " | ".join(f"{f} Hz (%)" for f in freqs) + " | median (%) |",
+              "|---|---|" + "---|" * (len(freqs) + 1)]
+        for case, r in summary["multisine"].items():
+            L.append(f"| {case} | {r['alpha']:.2g} | " + " | ".join(f"{v:.3f}" for v in r["e_rms_percent"].values())
+                     + f" | {r['median_e_rms_percent']:.3f} |")
+        L += ["", "## Uncertainty: model-based G_k (|k| <= 2, 0.3-4.5 Hz) within 2 G_std "
+              "(complex Gaussian: 98.2 %)", "", "| case | median | min | max |", "|---|---|---|---|"]
+        for case, r in summary["uncertainty"].items():
+            L.append(f"| {case} | {100 * r['coverage_2sigma_median']:.1f} % | "
+                     f"{100 * r['coverage_2sigma_min']:.1f} % | {100 * r['coverage_2sigma_max']:.1f} % |")
     L += ["", "## Identified against model-based G_k (median relative error over |nu| <= 5 Hz)", ""]
     for name, cmp_ in th["identified_vs_model"].items():
         cells = ", ".join(f"k={r['k']}: {100 * r['median_relative_error']:.1f} %" for r in cmp_["per_harmonic"]

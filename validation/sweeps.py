@@ -52,28 +52,43 @@ def sinusoid_sweep(htf_paths: dict, freqs_hz, *, executor: Executor | None = Non
     return _run(_sinusoid_task, tasks, executor, progress)
 
 
-def _noise_task(task: dict) -> list:
-    """Worker: identify from noisy data, then predict sinusoids."""
+def _ident_task(task: dict) -> list:
+    """Worker: identify (noise as the config says), then predict sinusoids."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     cfg = IdentConfig(**task["config"])
-    htf, _, _ = identify(cfg)
+    htf, info, _ = identify(cfg)
+    extra = {"alpha": info.alpha}
+    if task.get("theory"):
+        from .compare import band_coverage
+        extra["coverage_2sigma"] = band_coverage(htf, _load_htf(task["theory"]))
     return [{"case": task["case"], "seed": cfg.seed, "f_hz": float(f),
-             "e_rms_percent": sinusoid_test(htf, f).e_rms_percent} for f in task["freqs_hz"]]
+             "e_rms_percent": sinusoid_test(htf, f).e_rms_percent, **extra} for f in task["freqs_hz"]]
+
+
+def ident_sweep(configs: dict, freqs_hz, *, executor: Executor | None = None, progress=None,
+                theory_path=None) -> list:
+    """E_rms over ``freqs_hz`` for each identification in ``configs`` (name -> list of IdentConfig).
+
+    With ``theory_path`` (a model-based HTF file) each row also carries the
+    2-sigma coverage of the model-based ``G_k`` by the estimate's ``G_std``.
+    """
+    tasks = [{"case": name, "config": cfg.to_dict(), "freqs_hz": [float(f) for f in freqs_hz],
+              "theory": None if theory_path is None else str(theory_path)}
+             for name, cfgs in configs.items() for cfg in cfgs]
+    return _run(_ident_task, tasks, executor, progress)
 
 
 def noise_sweep(base: IdentConfig, cases: dict, seeds, freqs_hz, *,
-                executor: Executor | None = None, progress=None) -> list:
+                executor: Executor | None = None, progress=None, theory_path=None) -> list:
     """E_rms over ``freqs_hz`` for identifications with noisy data.
 
     ``cases`` maps a name to ``(input_snr, output_snr)`` (None for no noise).
     """
-    tasks = []
-    for case, (snr_in, snr_out) in cases.items():
-        for seed in seeds:
-            cfg = IdentConfig(**{**base.to_dict(), "input_snr": snr_in, "output_snr": snr_out,
-                                 "seed": int(seed)})
-            tasks.append({"case": case, "config": cfg.to_dict(), "freqs_hz": [float(f) for f in freqs_hz]})
-    return _run(_noise_task, tasks, executor, progress)
+    configs = {case: [IdentConfig(**{**base.to_dict(), "input_snr": snr_in, "output_snr": snr_out,
+                                     "seed": int(seed)}) for seed in seeds]
+               for case, (snr_in, snr_out) in cases.items()}
+    return ident_sweep(configs, freqs_hz, executor=executor, progress=progress,
+                       theory_path=theory_path)
 
 
 def _run(fn, tasks, executor, progress):

@@ -1,0 +1,155 @@
+"""Uncertainty, several records and noise robustness of the estimator on the VHOP."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from estimation import HTF, Record, estimate_htf
+from estimation.record import RecordError
+from validation.experiments import IdentConfig, identification_record, identify
+
+# A short jump-free chirp experiment (11 copies of 10 s, n_h = 11) keeps ten
+# noise seeds affordable; the noise enters after the simulation, so one
+# simulation serves every seed.
+CFG = IdentConfig(layout="jump-free", duration_s=10.0, n_copies=11, n_harmonics=11).robust()
+SNR = 12.5
+
+
+@pytest.fixture(scope="module")
+def clean_record():
+    return identification_record(CFG)
+
+
+@pytest.fixture(scope="module")
+def model_htf(vhop_lc):
+    from validation.theory_htf import theory_htf
+    return theory_htf(vhop_lc, 11, band_hz=5.0, df_hz=0.005)
+
+
+def noisy(rec, seed):
+    rng = np.random.default_rng(seed)
+    sigma = np.sqrt(np.mean(rec.y ** 2) / SNR)
+    return Record(rec.t, rec.u, rec.y + rng.normal(0, sigma, rec.y.shape), rec.period)
+
+
+def values(htf, ref, k, f_lo=0.3, f_hi=4.5):
+    i = k + htf.n_harmonics // 2
+    nu = np.abs(htf.omega - k * htf.omega_p) / (2 * np.pi)
+    sel = (nu >= f_lo) & (nu <= f_hi) & htf.identified[i]
+    return htf.G[i, sel], htf.G_std[i, sel], ref.evaluate(k, htf.omega[sel])
+
+
+def test_two_sigma_band_covers_the_model_based_htf(clean_record, model_htf):
+    # Issue 8: over 10 seeds at SNR 12.5 the fraction of model-based G_k
+    # (|k| <= 2, input 0.3-4.5 Hz) within 2 G_std of the estimate lies in
+    # [80 %, 99.5 %]. A complex Gaussian error gives 1 - exp(-4) = 98.2 %; a
+    # band 15 % too wide gives 99.5 %, the penalty's bias pulls it lower.
+    hits, n = 0, 0
+    for seed in range(10):
+        htf, info, _ = identify(dataclasses.replace(CFG, seed=seed), record=noisy(clean_record, seed))
+        for k in range(-2, 3):
+            g, s, r = values(htf, model_htf, k)
+            hits += int(np.sum(np.abs(g - r) <= 2 * s))
+            n += len(g)
+    coverage = hits / n
+    assert 0.80 <= coverage <= 0.995, coverage
+
+
+def test_two_records_beat_either_alone(clean_record, model_htf):
+    a, b = noisy(clean_record, 100), noisy(clean_record, 101)
+    kw = dict(alpha=1e-4, band_hz=CFG.band, floquet_multipliers=[0.16034901 + 0.83261486j])
+
+    def error(htf):
+        return np.median(np.concatenate([np.abs(g - r) for g, _, r in
+                                         (values(htf, model_htf, k) for k in range(-2, 3))]))
+
+    ha, _ = estimate_htf(a, 11, **kw)
+    hb, _ = estimate_htf(b, 11, **kw)
+    hab, info = estimate_htf([a, b], 11, **kw)
+    assert info.n_records == 2 and info.n_windows == 2
+    assert error(hab) < min(error(ha), error(hb))
+    # independent noise: the standard deviation shrinks by sqrt(2) (to the
+    # probes' Monte Carlo error, about 1 / (2 sqrt(32)) = 9 % per value)
+    ratio = np.median(hab.G_std[hab.identified] / ha.G_std[ha.identified])
+    assert 0.6 < ratio < 0.8, ratio
+
+
+def test_records_of_different_lengths_combine(clean_record):
+    # a shorter record reads the common grid by interpolation: noise-free,
+    # the joint estimate predicts the long record as well as the long one alone
+    r = clean_record
+    short = r.window(0.0, 0.6 * r.t[-1])
+    kw = dict(alpha=1e-6, band_hz=CFG.band, floquet_multipliers=[0.16034901 + 0.83261486j],
+              smoothness="uniform", peak_prior=False)
+    alone, _ = estimate_htf(r, 11, **kw)
+    joint, info = estimate_htf([r, short], 11, **kw)
+    assert info.n_records == 2 and info.df_hz == pytest.approx(alone.omega[1] / (2 * np.pi))
+    ea = np.linalg.norm(alone.predict(r.u, fs=r.fs) - r.y) / np.linalg.norm(r.y)
+    ej = np.linalg.norm(joint.predict(r.u, fs=r.fs) - r.y) / np.linalg.norm(r.y)
+    assert ej < 1.5 * ea + 1e-3, (ea, ej)
+
+
+def test_records_of_other_period_or_rate_are_refused(clean_record):
+    r = clean_record
+    other_T = Record(r.t, r.u, r.y, 0.34)
+    with pytest.raises(RecordError, match="period 0.34 s, record 0 has 0.33 s"):
+        estimate_htf([r, other_T], 11, alpha=1e-6, band_hz=15.0)
+    other_fs = Record(r.t[::2], r.u[::2], r.y[::2], r.period)
+    with pytest.raises(RecordError, match="sampled at 500 Hz, record 0 at 1000 Hz"):
+        estimate_htf([r, other_fs], 11, alpha=1e-6, band_hz=15.0)
+
+
+def test_auto_alpha_moves_with_the_noise(clean_record):
+    # 10^4 times the noise power: GCV smooths harder (on this short n_h = 11
+    # record the quiet case's residual is mostly truncation error, so alpha moves
+    # 3x; on the 423 s n_h = 21 record it moves 100x, 1e-5 to 1e-3), and the noise
+    # level estimated from the residual is the true one to 20 %
+    mu = [0.16034901 + 0.83261486j]
+    quiet_rec, loud_rec = noisy(clean_record, 7), noisy(clean_record, 7)
+    rng = np.random.default_rng(8)
+    sigma = np.sqrt(np.mean(clean_record.y ** 2) / SNR)
+    quiet_rec = Record(clean_record.t, clean_record.u, clean_record.y
+                       + 0.1 * sigma * rng.normal(size=clean_record.y.shape), clean_record.period)
+    _, quiet = estimate_htf(quiet_rec, 11, band_hz=CFG.band, floquet_multipliers=mu)
+    _, loud = estimate_htf(Record(clean_record.t, clean_record.u, clean_record.y + 10 * (
+        loud_rec.y - clean_record.y), clean_record.period), 11, band_hz=CFG.band,
+        floquet_multipliers=mu)
+    assert loud.alpha > quiet.alpha, (quiet.alpha, loud.alpha)
+    # white noise of std 10 sigma has DFT bins of rms 10 sigma sqrt(L)
+    L = round(loud.window_s * clean_record.fs)
+    assert loud.noise_rms_per_bin == pytest.approx(10 * sigma * np.sqrt(L), rel=0.2)
+
+
+def test_prediction_std_matches_monte_carlo_of_the_htf():
+    # yhat_std from G_std against the spread of predictions by HTFs drawn
+    # with complex Gaussian errors of that std, smooth over 20 grid points as
+    # a regularised estimate's are: by Parseval the time-mean variance agrees
+    # in expectation (200 draws: ~10 %).
+    rng = np.random.default_rng(3)
+    T, n_h = 0.33, 3
+    omega = 2 * np.pi * np.arange(0, 400) * 0.05
+    G = (rng.normal(size=(n_h, 400)) + 1j * rng.normal(size=(n_h, 400))) * 1e-3
+    S = np.abs(rng.normal(size=(n_h, 400))) * 2e-4
+    htf = HTF(np.arange(-1, 2), omega, G, T, np.ones((n_h, 400), bool), G_std=S)
+    fs = 100.0
+    u = np.sin(2 * np.pi * 1.3 * np.arange(2000) / fs) + 0.3 * rng.normal(size=2000)
+    yhat, std = htf.predict(u, fs=fs, return_std=True)
+    draws = []
+    box = np.ones(20) / np.sqrt(20)
+
+    def smooth_noise():
+        z = rng.normal(size=(n_h, 419)) + 1j * rng.normal(size=(n_h, 419))
+        return np.array([np.convolve(r, box, mode="valid") for r in z]) / np.sqrt(2)
+
+    for _ in range(200):
+        E = S * smooth_noise()
+        draws.append(HTF(htf.harmonics, omega, G + E, T, htf.identified).predict(u, fs=fs) - yhat)
+    mc = np.mean(np.var(draws, axis=0))
+    assert np.mean(std ** 2) == pytest.approx(mc, rel=0.15)
+
+
+def test_g_std_round_trips_through_the_file(tmp_path, clean_record):
+    htf, _ = estimate_htf(clean_record, 5, alpha=1e-6, band_hz=8.0)
+    assert np.all(htf.G_std[~htf.identified] == 0) and np.any(htf.G_std > 0)
+    back = HTF.load(htf.save(tmp_path / "h.npz"))
+    np.testing.assert_array_equal(back.G_std, htf.G_std)
