@@ -15,7 +15,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from estimation import estimate_htf  # noqa: E402
-from estimation.estimator import _Problem, floquet_poles  # noqa: E402
+from estimation.estimator import HTFProblem, floquet_poles  # noqa: E402
 from validation.experiments import IdentConfig, identification_record  # noqa: E402
 
 MU = [0.16034901 + 0.83261486j]  # the VHOP's slow multiplier (vhop limit-cycle --json)
@@ -36,23 +36,21 @@ def main():
               f"{dt:.2f} s, peak memory {peak_gib():.2f} GiB (record alone {base:.2f} GiB)")
 
     small = identification_record(IdentConfig(f1_hz=2.0))
-    prob = _Problem(small, 7, 3.0, None, floquet_poles(MU, 0.33, 10))
-    normal = prob.normal()
+    prob = HTFProblem([small], 7, 3.0)
+    prob.set_poles(floquet_poles(MU, 0.33, 10))
     t0 = time.perf_counter()
-    G_sparse, _ = prob.solve(1e-7, normal)
+    theta, _ = prob.solve(1e-7)
     t_sparse = time.perf_counter() - t0
-    A, b, (Kgc, Kcc, bc) = normal
-    K = (A + 1e-7 * prob._penalty).toarray()
-    full = np.block([[K, Kgc], [Kgc.T, Kcc]])
+    G_sparse = prob.to_grid(prob.unknowns(theta))
+    b, bc = prob.rhs(prob.Ys)
+    K = (prob.data_normal + 1e-7 * prob.penalty).toarray()
+    full = np.block([[K, prob.Kgc], [prob.Kgc.T, prob.Kcc]])
     t0 = time.perf_counter()
     x = np.linalg.solve(full, np.concatenate([b, bc]))
     t_dense = time.perf_counter() - t0
     print(f"n_h = 7, 0-2 Hz: {full.shape[0]} real unknowns: sparse {t_sparse:.3f} s, "
           f"dense {t_dense:.2f} s, ratio {t_dense / t_sparse:.0f}")
-    z = prob._P @ x[:K.shape[0]]
-    g = z[0::2] + 1j * z[1::2]
-    G_dense = np.zeros_like(G_sparse)
-    G_dense[prob.active] = g[prob.index[prob.active]]
+    G_dense = prob.to_grid(prob.unknowns(x[:K.shape[0]]))
     print(f"  max |G_dense - G_sparse| / max |G| = "
           f"{np.abs(G_dense - G_sparse).max() / np.abs(G_sparse).max():.1e}")
 
