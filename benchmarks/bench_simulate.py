@@ -1,4 +1,4 @@
-"""Benchmark: simulate the 21-chirp identification record (SPEC section 4) on the VHOP.
+"""Benchmark: simulate the 21-chirp identification record (paper eqs. 18-19) on the VHOP.
 
 Times the exact-discretisation simulator on the whole record (420 s of paper
 layout, output at 1 kHz) and the scipy ``solve_ivp`` event loop of the tests

@@ -51,18 +51,22 @@ truncation to ``n_h`` harmonics.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Sequence
+from typing import Literal, Sequence, get_args
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .htf import HTF
+from .htf import HTF, check_n_harmonics
 from .record import Record, RecordError
 
 Solver = Literal["scipy", "casadi"]
-SOLVERS = ("scipy", "casadi")
+SOLVERS = get_args(Solver)
+Smoothness = Literal["relative", "uniform"]
+SMOOTHNESS = get_args(Smoothness)
+InputNoise = Literal["ignore", "correct"]
+INPUT_NOISE = get_args(InputNoise)
 
 PEAK_PRIOR_WIDTH_HZ = 0.5  # Sigma / 2 pi: the width a narrow pole is traded for
 NOISE_SMOOTH_HZ = 0.5  # smoothing of the residual power for the noise level
@@ -778,8 +782,8 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                  alpha: float | str = "auto", band_hz: float | None = None, windows=None,
                  solver: Solver = "scipy", alphas=None, floquet_multipliers=None,
                  transient: bool = True, peak_prior: bool = True,
-                 transient_harmonics: int = 5, input_noise: Literal["correct", "ignore"] = "ignore",
-                 smoothness: Literal["relative", "uniform"] = "relative",
+                 transient_harmonics: int = 5, input_noise: InputNoise = "ignore",
+                 smoothness: Smoothness = "relative",
                  n_probes: int = 32, seed: int = 0):
     """Estimate the HTF from one record or several (see the module docstring).
 
@@ -839,14 +843,13 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     records = [records] if isinstance(records, Record) else list(records)
     if not records or not all(isinstance(r, Record) for r in records):
         raise ValueError("records must be a Record or a non-empty list of Records")
-    if not (isinstance(n_harmonics, (int, np.integer)) and n_harmonics >= 1 and n_harmonics % 2 == 1):
-        raise ValueError(f"n_harmonics={n_harmonics!r} must be an odd integer >= 1 (n_h = 2N + 1)")
+    check_n_harmonics(n_harmonics)
     if solver not in SOLVERS:
         raise ValueError(f"solver={solver!r} must be one of {SOLVERS}")
-    if smoothness not in ("relative", "uniform"):
-        raise ValueError(f"smoothness={smoothness!r} must be 'relative' or 'uniform'")
-    if input_noise not in ("correct", "ignore"):
-        raise ValueError(f"input_noise={input_noise!r} must be 'correct' or 'ignore'")
+    if smoothness not in SMOOTHNESS:
+        raise ValueError(f"smoothness={smoothness!r} must be one of {SMOOTHNESS}")
+    if input_noise not in INPUT_NOISE:
+        raise ValueError(f"input_noise={input_noise!r} must be one of {INPUT_NOISE}")
     if isinstance(alpha, str) and alpha != "auto":
         raise ValueError(f"alpha={alpha!r} must be a number >= 0 or 'auto'")
     if not isinstance(alpha, str) and not (np.isfinite(alpha) and alpha >= 0):

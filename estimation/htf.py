@@ -1,6 +1,6 @@
 """The harmonic transfer function (HTF) of a linear time-periodic system.
 
-Convention (SPEC section 3, paper eqs. 3-7): for an input ``u`` with
+Convention (paper eqs. 3-7 and 17): for an input ``u`` with
 Fourier transform ``U`` and output ``y`` with ``Y``,
 
     Y(w) = sum_{k=-N..N} G_k(w) U(w - k wp),     G_k(w) = H_k(w - k wp),
@@ -13,10 +13,18 @@ cycle phase 0. Real systems satisfy ``G_{-k}(-w) = conj(G_k(w))``, which
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+
+def check_n_harmonics(n_harmonics) -> int:
+    """``n_harmonics`` as an int, or ValueError unless it is an odd integer >= 1."""
+    if not (isinstance(n_harmonics, (int, np.integer)) and n_harmonics >= 1 and n_harmonics % 2 == 1):
+        raise ValueError(f"n_harmonics={n_harmonics!r} must be an odd integer >= 1 (n_h = 2N + 1)")
+    return int(n_harmonics)
 
 
 @dataclass
@@ -166,11 +174,17 @@ class HTF:
         return yhat, np.sqrt(V[:n])
 
     def save(self, path) -> Path:
-        """``.npz`` with keys ``omega``, ``harmonics``, ``G``, ``G_std``, ``period``, ``identified``."""
+        """``.npz`` with keys ``omega``, ``harmonics``, ``G``, ``G_std``, ``period``, ``identified``.
+
+        Written to a temporary file and renamed: an interrupted save leaves no partial file.
+        """
         path = Path(path)
-        np.savez(path, omega=self.omega, harmonics=self.harmonics, G=self.G, period=self.period,
-                 identified=self.identified, G_std=self.G_std,
-                 metadata=json.dumps(self.metadata, default=float))
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(fh, omega=self.omega, harmonics=self.harmonics, G=self.G, period=self.period,
+                     identified=self.identified, G_std=self.G_std,
+                     metadata=json.dumps(self.metadata, default=float))
+        os.replace(tmp, path)
         return path
 
     @classmethod

@@ -58,18 +58,18 @@ class Record:
         if len(self.t) < 2:
             raise RecordError(f"a record needs at least 2 samples, got {len(self.t)}")
         if not (np.isfinite(self.period) and self.period > 0):
-            raise RecordError(f"period={self.period!r} must be > 0 (s)")
+            raise RecordError(f"period={self.period:g} must be > 0 (s)")
         dt = np.diff(self.t)
         if np.any(dt <= 0):
             i = int(np.flatnonzero(dt <= 0)[0])
-            raise RecordError(f"time is not increasing at index {i + 1}: t={self.t[i + 1]!r} "
-                              f"after {self.t[i]!r}")
+            raise RecordError(f"time is not increasing at index {i + 1}: t={self.t[i + 1]:.9g} s "
+                              f"after {self.t[i]:.9g} s")
         h = (self.t[-1] - self.t[0]) / (len(self.t) - 1)
         dev = np.max(np.abs(dt - h))
         if dev > 1e-6 * h + 1e-9 * max(1.0, abs(self.t[-1])):
             i = int(np.argmax(np.abs(dt - h)))
-            raise RecordError(f"time is not uniform: step {dt[i]!r} s at index {i} against "
-                              f"the mean {h!r} s; resample onto a uniform grid first")
+            raise RecordError(f"time is not uniform: step {dt[i]:.6g} s at index {i} against "
+                              f"the mean {h:.6g} s; resample onto a uniform grid first")
 
     @classmethod
     def from_arrays(cls, u, y, *, fs: float, period: float, t0: float = 0.0, metadata=None):
@@ -98,15 +98,15 @@ class Record:
 
     def check_for(self, *, n_harmonics: int, band_hz: float):
         """Refuse a record too short or too coarsely sampled for an estimate."""
+        if self.duration_s < 2 * self.period:
+            raise RecordError(f"record of {self.duration_s:g} s is shorter than two periods "
+                              f"(2 T = {2 * self.period:g} s)")
         N = (n_harmonics - 1) // 2
         f_top = N / self.period + band_hz
         if self.fs / 2 <= f_top:
             raise RecordError(
                 f"sample rate {self.fs:g} Hz is too low for n_harmonics={n_harmonics}: output "
                 f"frequencies reach {f_top:g} Hz (N/T + band), Nyquist is {self.fs / 2:g} Hz")
-        if self.duration_s < 2 * self.period:
-            raise RecordError(f"record of {self.duration_s:g} s is shorter than two periods "
-                              f"(2 T = {2 * self.period:g} s)")
 
     def window(self, start_s: float, stop_s: float) -> "Record":
         """The samples with ``start_s <= t < stop_s`` (times kept absolute)."""
@@ -131,11 +131,16 @@ class Record:
         if path.suffix == ".csv":
             if period is None:
                 raise RecordError(f"{path}: a CSV record needs the period (--period T, s)")
+            text = path.read_text()
+            if not text.strip():
+                raise RecordError(f"{path} is empty: expected a header row t,u,y and data rows")
             try:
-                data = np.genfromtxt(path, delimiter=",", names=True)
+                data = np.atleast_1d(np.genfromtxt(path, delimiter=",", names=True))
                 t, u, y = data["t"], data["u"], data["y"]
-            except (ValueError, KeyError) as err:
+            except (ValueError, KeyError, IndexError, TypeError) as err:
                 raise RecordError(f"{path}: expected a header row with columns t,u,y ({err})") from None
+            if len(t) == 0:
+                raise RecordError(f"{path} has a header but no data rows")
             return cls(t, u, y, period, {"source": str(path)})
         if path.suffix != ".npz":
             raise RecordError(f"{path}: a record is a .npz or a .csv file")

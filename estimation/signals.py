@@ -1,13 +1,16 @@
-"""Identification and validation inputs (SPEC section 4, paper eqs. 18-19).
+"""Identification and validation inputs (paper eqs. 18-19).
 
 Frequencies in Hz carry ``_hz`` in their names; times are in seconds.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
+
+Layout = Literal["paper", "jump-free"]
+LAYOUTS = get_args(Layout)
 
 
 def chirp(tau, f1_hz: float, duration_s: float, amplitude: float = 0.1):
@@ -63,10 +66,10 @@ def _require(cond, message):
 
 def chirp_train(*, period: float, f1_hz: float = 5.0, fs: float = 1000.0,
                 amplitude: float = 0.1, duration_s: float = 20.0, n_copies: int = 21,
-                layout: Literal["paper", "jump-free"] = "jump-free", gap_s: float = 0.0,
+                layout: Layout = "jump-free", gap_s: float = 0.0,
                 taper_s: float = 0.0, alternate_sign: bool = False,
                 tail_s: float = 0.0) -> ChirpTrain:
-    """The identification input of SPEC section 4.
+    """The identification input of the paper (eqs. 18-19): phase-shifted chirps.
 
     Parameters
     ----------
@@ -105,7 +108,7 @@ def chirp_train(*, period: float, f1_hz: float = 5.0, fs: float = 1000.0,
     for name, value in (("gap_s", gap_s), ("taper_s", taper_s), ("tail_s", tail_s)):
         _require(np.isfinite(value) and value >= 0, f"{name}={value!r} must be >= 0 (s)")
     _require(int(n_copies) == n_copies and n_copies >= 1, f"n_copies={n_copies!r} must be an integer >= 1")
-    _require(layout in ("paper", "jump-free"), f"layout={layout!r} must be 'paper' or 'jump-free'")
+    _require(layout in LAYOUTS, f"layout={layout!r} must be one of {LAYOUTS}")
     _require(f1_hz < fs / 2, f"f1_hz={f1_hz} must be below the Nyquist frequency fs/2={fs / 2}")
     _require(2 * taper_s <= duration_s, f"taper_s={taper_s} must be at most duration_s/2")
     if layout == "paper":
@@ -241,7 +244,7 @@ def multisine_lines(K: int, q_max: int, *, odd: bool = True) -> np.ndarray:
 def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5,
               rms: float = 0.1 / np.sqrt(2), fs: float = 1000.0, lead_in_s: float = 20.0,
               odd: bool = True, seed: int = 0, crest_iterations: int = 200) -> Multisine:
-    """An odd random-phase multisine of one steady-state block (SPEC of the project, sec. 9).
+    """An odd random-phase multisine of one steady-state block for LTP identification.
 
     The record is a lead-in of whole periods (at least ``lead_in_s``, long
     enough for the slow Floquet mode to decay: 20 s leave 5e-5 of a

@@ -11,10 +11,8 @@ import os
 import matplotlib.pyplot as plt
 import numpy as np
 
-from validation.orbit_plot import plot_orbit, plot_sweep
-from vhop_casadi import VhopParams, vhop_model
-from vhop_casadi.design import orbit_report, sweep
-from vhop_casadi.limit_cycle import find_limit_cycle
+from validation import orbit_title, plot_orbit, plot_sweep
+from vhop_casadi import VhopParams, find_limit_cycle, orbit_report, sweep, vhop_model
 
 QUICK = os.environ.get("VHOP_QUICK") == "1"
 
@@ -27,7 +25,7 @@ for e in report["events"]:
 print("Floquet multipliers:", np.round([complex(*m) for m in report["floquet_multipliers"]], 5))
 
 # %%
-plot_orbit(lc)
+plot_orbit(lc.trajectory(2e4), title=orbit_title(lc))
 plt.show()
 
 # %% [markdown]

@@ -12,10 +12,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from estimation import chirp_train
-from validation.compare import compare_htfs, plot_comparison
-from validation.experiments import IdentConfig, identify, sinusoid_test
-from validation.theory_htf import theory_htf
-from validation.vhop_data import _orbit
+from validation import (IdentConfig, compare_htfs, hopping_orbit, identify, plot_comparison,
+                        sinusoid_test, theory_htf)
 from vhop_casadi import VhopParams
 
 QUICK = os.environ.get("VHOP_QUICK") == "1"
@@ -37,7 +35,7 @@ htf.plot(harmonics=[-1, 0, 1, 2])
 plt.show()
 
 # %%
-_, lc = _orbit(VhopParams())
+_, lc = hopping_orbit(VhopParams())
 theory = theory_htf(lc, cfg.n_harmonics, band_hz=5.0, df_hz=0.02 if QUICK else 0.005)
 cmp_ = compare_htfs(htf, theory, band_hz=5.0)
 for row in cmp_["per_harmonic"]:

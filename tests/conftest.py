@@ -1,7 +1,7 @@
 import os
 
 # Tiny matrix products in Python loops run far slower with a multithreaded BLAS
-# on a shared 2-core machine (SPEC section 8).
+# on a shared 2-core machine.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 

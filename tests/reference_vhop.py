@@ -1,6 +1,6 @@
 """An independent VHOP simulator: plain numpy flows and scipy ``solve_ivp`` events.
 
-Written from SPEC section 1 without any of ``vhop_casadi``; used as the
+Written from the paper's eqs. 13-16 and Table 1 without any of ``vhop_casadi``; used as the
 reference in the simulator tests.
 """
 import numpy as np

@@ -84,7 +84,7 @@ def test_identify_and_predict_on_a_csv_record(tmp_path, capsys):
 
 
 def test_htf_theory_refuses_bad_grids():
-    for argv, msg in ((["--n-harmonics", "30"], "must be odd"), (["--band-hz", "0"], "band_hz=0"),
+    for argv, msg in ((["--n-harmonics", "30"], "n_harmonics=30 must be an odd integer"), (["--band-hz", "0"], "band_hz=0"),
                       (["--df-hz", "-0.1"], "df_hz=-0.1")):
         proc = subprocess.run([sys.executable, "-m", "validation.cli", "htf-theory", *argv,
                                "--out", "x.npz"], capture_output=True, text=True)
@@ -101,3 +101,25 @@ def test_htf_theory_writes_the_htf_layout(tmp_path):
         assert {"omega", "harmonics", "G", "period"} <= set(f.files)
         assert f["G"].shape == (3, len(f["omega"]))
         np.testing.assert_allclose(np.diff(f["omega"]) / (2 * np.pi), 0.05)
+
+
+def test_limit_cycle_failure_exits_2(monkeypatch, capsys):
+    import vhop_casadi.design as design
+    from vhop_casadi import LimitCycleError
+
+    def fail(model):
+        raise LimitCycleError("shooting did not converge: residual 0.3 > 1e-10", 0.3)
+
+    monkeypatch.setattr(design, "find_limit_cycle", fail)
+    assert main(["limit-cycle"]) == 2
+    err = capsys.readouterr().err
+    assert "no limit cycle found" in err and "0.3" in err
+
+
+def test_identify_empty_csv_is_a_clear_error(tmp_path, capsys):
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    with pytest.raises(SystemExit) as ex:
+        main(["identify", "--data", str(empty), "--period", "0.33", "--out", str(tmp_path / "h.npz")])
+    assert ex.value.code == 2
+    assert "empty.csv is empty" in capsys.readouterr().err

@@ -88,3 +88,43 @@ def test_floquet_multiplier_estimated_from_the_record(ltp_record):
     # Nelder-Mead stops at xatol 1e-3 in log|mu| and arg(mu)
     assert abs(complex(re, im) - MU) < 5e-3 * MU
     assert max(_errors(htf).values()) < 0.02
+
+
+def test_delay_by_a_fraction_of_a_period(ltp_record):
+    # Time is absolute: relabelling the samples as starting tau later shifts the
+    # cycle phase, and the HTF of the shifted system is G_k exp(-j k wp tau).
+    # A whole period (exp(j k wp T) = 1) could not tell this from window time.
+    kw = dict(alpha=1e-6, band_hz=8.0, floquet_multipliers=[MU])
+    base, _ = estimate_htf(ltp_record, 5, **kw)
+    tau = 0.37 * L.T
+    r = ltp_record
+    shifted, _ = estimate_htf(Record(r.t + tau, r.u, r.y, L.T), 5, **kw)
+    phase = np.exp(-1j * base.harmonics[:, None] * L.WP * tau)
+    np.testing.assert_allclose(shifted.G, base.G * phase, rtol=0, atol=1e-9 * np.abs(base.G).max())
+
+
+def test_windows_given_as_a_list(ltp_record):
+    # Two halves of the record as windows, each with its own free response:
+    # still the harmonic-balance HTF to 2 % of its peak (as the whole record).
+    half = np.floor(0.5 * ltp_record.duration_s / L.T) * L.T  # whole periods each
+    htf, info = estimate_htf(ltp_record, 5, alpha=1e-6, band_hz=10.0, floquet_multipliers=[MU],
+                             windows=[(0.0, half), (half, 2 * half)])
+    assert info.n_windows == 2
+    err = _errors(htf)
+    assert max(err.values()) < 0.02, err
+    with pytest.raises(ValueError, match="windows"):
+        estimate_htf(ltp_record, 5, alpha=1e-6, band_hz=10.0, windows=[(0.0, half), (half, half + 5)])
+
+
+def test_detect_band_hz_ignores_white_input_noise(ltp_record):
+    from estimation.estimator import detect_band_hz
+
+    # a 0-5 Hz chirp train: the band ends past 5 Hz, within the leakage of the copies' starts
+    clean = detect_band_hz(ltp_record)
+    assert 5.0 <= clean <= 10.0, clean
+    # white noise at SNR 12.5 on u spreads over 0-Nyquist; its floor is taken off
+    r = ltp_record
+    rng = np.random.default_rng(0)
+    noisy_u = r.u + rng.normal(0, np.sqrt(np.mean(r.u ** 2) / 12.5), r.u.shape)
+    noisy = detect_band_hz(Record(r.t, noisy_u, r.y, r.period))
+    assert 5.0 <= noisy <= 7.0, noisy

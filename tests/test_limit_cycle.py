@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from vhop_casadi import Simulator, VhopParams, vhop_model
+from vhop_casadi import Simulator, VhopParams, rest_state, vhop_model
 from vhop_casadi.limit_cycle import find_limit_cycle
 from vhop_casadi.stability import stability
 
@@ -18,7 +18,7 @@ def test_orbit_agrees_with_long_simulation_from_drop(vhop, vhop_lc):
     # 200 periods: the slowest multiplier (0.85) decays to 1e-14.
     fs = 1000.0
     n = 200 * 330 + 1
-    traj = Simulator(vhop, fs).simulate(*vhop.metadata["drop"], n)
+    traj = Simulator(vhop, fs).simulate(*vhop.initial_state, n)
     assert np.max(np.abs(traj.x[-1] - vhop_lc.state0)) < 1e-8
     last = [e for e in traj.events if e.time > 199 * vhop.period]
     t_lc = [t + 199 * vhop.period for _, t in vhop_lc.events]
@@ -26,7 +26,7 @@ def test_orbit_agrees_with_long_simulation_from_drop(vhop, vhop_lc):
 
 
 def test_rest_start_reaches_stance_only_orbit(vhop):
-    lc = find_limit_cycle(vhop, *vhop.metadata["rest"])
+    lc = find_limit_cycle(vhop, rest_state(), "stance")
     assert lc.orbit == "stance-only"
     assert lc.residual < 1e-10
 
@@ -50,7 +50,7 @@ def test_multipliers_match_finite_difference_stroboscopic_map(vhop, vhop_lc):
     np.testing.assert_allclose(J[:, [0, 2]], st.monodromy[:, [0, 2]], atol=1e-6 * scale)
     mu_fd = np.sort_complex(np.linalg.eigvals(J))
     np.testing.assert_allclose(mu_fd, np.sort_complex(st.multipliers), atol=1e-6)
-    # SPEC section 8: slow mode about 0.85 per cycle; two exact zeros from the pinned toe.
+    # slow mode about 0.85 per cycle; two exact zeros from the pinned toe.
     assert st.spectral_radius == pytest.approx(0.85, abs=0.01)
     assert st.stable
     assert np.sum(np.abs(st.multipliers) < 1e-12) == 2
@@ -69,3 +69,22 @@ def test_paper_liftoff_guard_option_hops():
     lc = find_limit_cycle(vhop_model(VhopParams(liftoff_guard="paper")))
     assert lc.orbit == "hopping"
     assert lc.residual < 1e-10
+
+
+def test_unreachable_tolerance_raises_limit_cycle_error(vhop):
+    from vhop_casadi import LimitCycleError
+
+    # the shooting residual bottoms out near 1e-13 in double precision
+    with pytest.raises(LimitCycleError, match="did not converge") as err:
+        find_limit_cycle(vhop, tol=1e-30)
+    assert 0 < err.value.residual < 1e-9
+
+
+def test_initial_state_is_checked(vhop):
+    import dataclasses
+
+    with pytest.raises(ValueError, match="initial_state"):
+        dataclasses.replace(vhop, initial_state=(np.zeros(3), "flight"))
+    with pytest.raises(ValueError, match="'air'"):
+        dataclasses.replace(vhop, initial_state=(np.zeros(4), "air"))
+    assert vhop.initial_state[1] == "flight" and vhop.initial_state[0].shape == (4,)

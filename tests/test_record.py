@@ -36,7 +36,7 @@ def test_csv_needs_period(tmp_path):
     (dict(y=np.zeros(9)), "lengths differ"),
     (dict(t=np.r_[0.0, 0.2, 0.1, np.arange(3, 10) / 10]), "not increasing at index 2"),
     (dict(t=np.r_[np.arange(9) / 10, 1.5]), "not uniform"),
-    (dict(period=-1.0), "period=-1.0"),
+    (dict(period=-1.0), "period=-1 must be > 0"),
 ])
 def test_bad_records_are_refused(change, msg):
     kw = dict(t=np.arange(10) / 10, u=np.zeros(10), y=np.zeros(10), period=0.33)

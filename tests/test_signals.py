@@ -16,7 +16,7 @@ def test_chirp_is_the_papers_signal():
 def test_jump_free_layout_phases_and_length():
     c = chirp_train(period=T)
     np.testing.assert_allclose(c.phases, np.arange(21) / 21, atol=1e-12)
-    # SPEC section 8: the shortest pause is 0.44 T
+    # the shortest pause is 0.44 T
     pause = c.starts_s[1] - c.starts_s[0] - 20.0
     assert pause / T == pytest.approx(0.4416, abs=1e-3)
     # 21 slots of D + pause are a whole number of periods

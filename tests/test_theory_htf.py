@@ -30,7 +30,7 @@ def test_matches_harmonic_balance_without_events():
     H = th.harmonics(1j * nu, 7)
     for i, k in enumerate(range(-3, 4)):
         ref = L.htf_harmonic_balance(k, nu + k * L.WP)
-        # SPEC/issue 5: 1e-6 relative; the midpoint (Magnus) steps and the
+        # 1e-6 relative; the midpoint (Magnus) steps and the
         # linear-in-time Filon rule err by ~(h wp)^2 / 12 ~ 1e-7 at h = 25 us
         np.testing.assert_allclose(H[:, i], ref, rtol=1e-6, atol=1e-6 * np.abs(ref).max())
 

@@ -153,3 +153,30 @@ def test_g_std_round_trips_through_the_file(tmp_path, clean_record):
     assert np.all(htf.G_std[~htf.identified] == 0) and np.any(htf.G_std > 0)
     back = HTF.load(htf.save(tmp_path / "h.npz"))
     np.testing.assert_array_equal(back.G_std, htf.G_std)
+
+
+def test_identified_htf_matches_the_model_based_one(clean_record, model_htf):
+    from validation.compare import compare_htfs
+
+    htf, _, _ = identify(CFG, record=clean_record)
+    rows = {r["k"]: r for r in compare_htfs(htf, model_htf, band_hz=4.5)["per_harmonic"]}
+    # measured on this 110 s record: median relative error 0.14 % (k = 0),
+    # 0.42 % (|k| = 1), 1.0 % (|k| = 2); the bounds are twice that
+    assert rows[0]["median_relative_error"] < 0.003
+    assert max(rows[k]["median_relative_error"] for k in (-1, 1)) < 0.009
+    assert max(rows[k]["median_relative_error"] for k in (-2, 2)) < 0.02
+    # the conjugate symmetry of a real system: G_-k(-w) = conj G_k(w)
+    assert rows[-2]["median_relative_error"] == pytest.approx(rows[2]["median_relative_error"], rel=1e-6)
+
+
+def test_complex_floquet_multiplier_from_data(clean_record, vhop_lc):
+    from estimation.estimator import estimate_floquet_multiplier
+    from vhop_casadi.stability import stability
+
+    true = stability(vhop_lc).multipliers[0]  # 0.1603 + 0.8326j, a complex pair
+    mu = estimate_floquet_multiplier(clean_record, 11, band_hz=CFG.band)
+    assert abs(mu.imag) > 0.5  # the complex branch, not a real multiplier
+    true = true if true.imag * mu.imag > 0 else np.conj(true)
+    # measured |mu - true| = 0.021 on this 110 s record (the peak width is
+    # resolved to about 1 / 110 s); twice that
+    assert abs(mu - true) < 0.042, mu

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 from concurrent.futures import ProcessPoolExecutor
 
@@ -5,7 +6,8 @@ import numpy as np
 import pytest
 
 from estimation.signals import step
-from validation.metrics import e_rms, steady_window_periods
+from estimation import e_rms
+from validation.metrics import steady_window_periods
 from validation.sweeps import sinusoid_sweep
 from validation.theory_htf import TheoryHTF
 from validation.vhop_data import vhop_response
@@ -26,7 +28,7 @@ def test_window_is_whole_periods_of_both():
 
 
 def test_step_shifts_the_orbit_by_uc_over_k(vhop_lc):
-    # SPEC section 8: a constant uc moves every force and guard by the same
+    # a constant uc moves every force and guard by the same
     # amount as lowering the body by uc / k, so the steady state is h_lc + uc / k.
     fs = 1000.0
     t = np.arange(int(40 * fs)) / fs
@@ -63,7 +65,9 @@ def test_sweep_same_on_process_pool_and_serially(small_htf):
 
 
 def test_sweep_same_on_local_dask_cluster(small_htf):
-    distributed = pytest.importorskip("dask.distributed")
+    # the test extra installs dask: a missing one is a broken install, not a skip
+    import dask.distributed as distributed
+
     freqs = [0.5, 1.5]
     with ProcessPoolExecutor(max_workers=2) as ex:
         pooled = sinusoid_sweep({"t": small_htf}, freqs, executor=ex)
@@ -84,13 +88,21 @@ def test_reproduce_quick_writes_summary_and_resumes(tmp_path):
         assert key in summary
     assert {r["layout"] for r in summary["layouts"]} == {"paper", "jump-free"}
     for png in ("fig5_orbit", "fig7_training_fit", "fig8_sinusoid_sweep", "fig9_sinusoid_and_step",
-                "fig11_noise", "layouts", "theory_comparison"):
+                "fig11_noise", "fig11b_uncertainty", "layouts", "theory_comparison"):
         assert (out / f"{png}.png").stat().st_size > 5000
     assert "| E_rms, 1 Hz sinusoid" in (out / "summary.md").read_text()
-    # an interrupted run: drop one case; resume recomputes it and nothing else
+    # an interrupted run: one case lost, one cut off mid-write; resume recomputes
+    # those two and nothing else
     (out / "cases" / "noise.json").unlink()
+    cut = out / "cases" / "multisine.json"
+    cut.write_text(cut.read_text()[:100])
     mtime = (out / "cases" / "sinusoid_sweep.json").stat().st_mtime_ns
     s2 = reproduce(out, settings=Settings.quick(), progress=False, resume=True, figures=False)
     assert (out / "cases" / "sinusoid_sweep.json").stat().st_mtime_ns == mtime
     assert s2["noise"] == s1["noise"]  # seeded noise: the same numbers again
     assert s2["sinusoid_1hz"] == s1["sinusoid_1hz"]
+    assert s2["multisine"] == s1["multisine"]
+    # a resume with other settings is refused, naming what differs
+    with pytest.raises(ValueError, match="noise_seeds"):
+        reproduce(out, settings=dataclasses.replace(Settings.quick(), noise_seeds=(0, 1)),
+                  progress=False, resume=True, figures=False)

@@ -1,2 +1,14 @@
 """Experiments joining the model and the estimator: prediction errors, sweeps,
 figures, the paper's reproduction and the model-based (ground-truth) HTF."""
+from .vhop_data import hopping_orbit, vhop_record, vhop_response
+from .experiments import (IdentConfig, PredictionResult, identification_record, identify,
+                          sinusoid_test, step_test, training_fit)
+from .theory_htf import theory_htf
+from .compare import band_coverage, compare_htfs, plot_comparison
+from .orbit_plot import orbit_title, plot_orbit, plot_sweep
+from .sweeps import default_executor, ident_sweep, noise_sweep, sinusoid_sweep
+
+__all__ = ["hopping_orbit", "vhop_record", "vhop_response", "IdentConfig", "PredictionResult",
+           "identification_record", "identify", "sinusoid_test", "step_test", "training_fit",
+           "theory_htf", "band_coverage", "compare_htfs", "plot_comparison", "default_executor",
+           "ident_sweep", "noise_sweep", "sinusoid_sweep", "orbit_title", "plot_orbit", "plot_sweep"]

@@ -47,8 +47,25 @@ def _print_orbit(rep):
           f"{'stable' if rep['stable'] else 'NOT stable'}")
 
 
+def parse_sweep(spec: str) -> tuple:
+    """``"NAME=START:STOP:N"`` -> ``(name, values)``; N >= 2 values, inclusive."""
+    try:
+        name, rng = spec.split("=", 1)
+        start, stop, n = rng.split(":")
+        start, stop, n = float(start), float(stop), int(n)
+    except ValueError:
+        raise ValueError(f"--sweep {spec!r} must look like NAME=START:STOP:N, e.g. a=60:90:7") from None
+    from vhop_casadi.design import PARAM_NAMES
+
+    if name not in PARAM_NAMES:
+        raise ValueError(f"--sweep parameter {name!r} must be one of {', '.join(PARAM_NAMES)}")
+    if n < 2:
+        raise ValueError(f"--sweep N={n} must be >= 2")
+    return name, np.linspace(start, stop, n)
+
+
 def cmd_limit_cycle(args) -> int:
-    from vhop_casadi.design import design, parse_sweep, sweep
+    from vhop_casadi.design import design, sweep
     from vhop_casadi.limit_cycle import LimitCycleError
 
     base = _params(args)
@@ -82,8 +99,8 @@ def cmd_limit_cycle(args) -> int:
     if args.plot:
         import matplotlib
         matplotlib.use("Agg")
-        from validation.orbit_plot import plot_orbit
-        ax = plot_orbit(lc)
+        from validation.orbit_plot import orbit_title, plot_orbit
+        ax = plot_orbit(lc.trajectory(2e4), title=orbit_title(lc))
         ax[0].figure.savefig(args.plot, dpi=120, bbox_inches="tight")
     if rep["orbit"] != "hopping":
         print(f"no hopping orbit: the drop settles on the {rep['orbit']} orbit", file=sys.stderr)
@@ -195,7 +212,7 @@ def cmd_identify(args) -> int:
 
 def cmd_predict(args) -> int:
     from estimation import HTF, Record
-    from validation.metrics import e_rms
+    from estimation import e_rms
 
     htf = HTF.load(args.htf)
     rec = Record.load(args.data, period=args.period if args.period else htf.period)
@@ -216,12 +233,12 @@ def cmd_predict(args) -> int:
 
 
 def cmd_htf_theory(args) -> int:
+    from estimation.htf import check_n_harmonics
     from validation.theory_htf import theory_htf
     from vhop_casadi import vhop_model
     from vhop_casadi.limit_cycle import find_limit_cycle
 
-    if args.n_harmonics % 2 != 1 or args.n_harmonics < 1:
-        raise ValueError(f"--n-harmonics {args.n_harmonics} must be odd (n_h = 2N + 1)")
+    check_n_harmonics(args.n_harmonics)
     log = _progress(args.quiet)
     lc = find_limit_cycle(vhop_model(_params(args)))
     if lc.orbit != "hopping":
@@ -250,9 +267,12 @@ def cmd_reproduce(args) -> int:
         executor = client.get_executor()
     else:
         executor = default_executor(args.workers)
+    if not args.no_figures:
+        import matplotlib
+        matplotlib.use("Agg")  # files only: no window, whatever the session's display
     try:
-        summary = reproduce(args.out, settings=settings, executor=executor, resume=args.resume,
-                            progress=not args.quiet, figures=not args.no_figures)
+        reproduce(args.out, settings=settings, executor=executor, resume=args.resume,
+                  progress=not args.quiet, figures=not args.no_figures)
     finally:
         if client is not None:
             client.close()

@@ -1,4 +1,4 @@
-"""Identification and prediction experiments on the simulated VHOP (SPEC section 6).
+"""Identification and prediction experiments on the simulated VHOP (paper eq. 20, Figures 7-11).
 
 Protocol: the hopper is on its limit cycle when the test input starts at
 ``t = 0``; sinusoids are judged after ``settle_s`` (10 slow time constants)
@@ -11,15 +11,22 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Literal, get_args
 
 import numpy as np
 
-from estimation import HTF, Record, chirp_train, estimate_htf
-from estimation.signals import multisine, sinusoid, step
+from estimation import HTF, Record, chirp_train, e_rms, estimate_htf
+from estimation.estimator import INPUT_NOISE, SMOOTHNESS, InputNoise, Smoothness
+from estimation.signals import LAYOUTS, Layout, multisine, sinusoid, step
 from vhop_casadi import VhopParams
 
-from .metrics import e_rms, steady_window_periods
-from .vhop_data import _orbit, vhop_record, vhop_response
+from .metrics import steady_window_periods
+from .vhop_data import hopping_orbit, vhop_record, vhop_response
+
+Excitation = Literal["chirp", "multisine"]
+EXCITATIONS = get_args(Excitation)
+MultipliersFrom = Literal["model", "data"]
+MULTIPLIERS_FROM = get_args(MultipliersFrom)
 
 
 @dataclass(frozen=True)
@@ -38,38 +45,57 @@ class IdentConfig:
     ``excitation="multisine"`` replaces the chirps by the periodic design of
     :func:`estimation.signals.multisine` over ``duration_s_total`` seconds
     (lead-in included), at ``multisine_rms`` N over 0-``f1_hz`` Hz.
+    ``input_noise="correct"`` takes the input noise's expected part off the
+    normal equations (see :func:`estimation.estimate_htf`).
     """
 
     f1_hz: float = 5.0
     duration_s: float = 20.0
     n_copies: int = 21
-    layout: str = "paper"
+    layout: Layout = "paper"
     gap_s: float = 0.0
     taper_s: float = 0.0
     alternate_sign: bool = False
     n_harmonics: int = 21
     alpha: float | str = 1e-7
-    smoothness: str = "uniform"
+    smoothness: Smoothness = "uniform"
     peak_prior: bool = False
     band_hz: float | None = None
     transient: bool = True
-    multipliers_from: str = "model"
+    multipliers_from: MultipliersFrom = "model"
     windows: int | None = None
     fs: float = 1000.0
     input_snr: float | None = None
     output_snr: float | None = None
     seed: int = 0
-    excitation: str = "chirp"
+    excitation: Excitation = "chirp"
     duration_s_total: float = 440.0
     multisine_rms: float = 0.1 / np.sqrt(2)
     design_seed: int = 0
+    input_noise: InputNoise = "ignore"
+
+    def __post_init__(self):
+        for name, allowed in (("layout", LAYOUTS), ("excitation", EXCITATIONS),
+                              ("multipliers_from", MULTIPLIERS_FROM), ("smoothness", SMOOTHNESS),
+                              ("input_noise", INPUT_NOISE)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be one of {allowed}")
 
     @property
     def band(self) -> float:
-        """Input band of the unknowns (Hz); a multisine's lines end at ``f1_hz``."""
+        """Input band of the unknowns (Hz).
+
+        A multisine's lines end at ``f1_hz`` (margin 0.1 Hz). With noise on the
+        input the chirp's margin shrinks from 10 Hz to 1 Hz: past the chirp the
+        input holds only noise, and unknowns multiplying noise regressors
+        absorb the output (at SNR 12.5, 1 Hz E_rms 60-90 % with a 10 Hz
+        margin, 2-4 % with 1 Hz).
+        """
         if self.band_hz is not None:
             return float(self.band_hz)
-        return self.f1_hz + (0.1 if self.excitation == "multisine" else 10.0)
+        if self.excitation == "multisine":
+            return self.f1_hz + 0.1
+        return self.f1_hz + (1.0 if self.input_snr is not None else 10.0)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -100,15 +126,13 @@ def identification_record(cfg: IdentConfig, params: VhopParams | None = None) ->
         rec = vhop_record(ms.u, fs=cfg.fs, params=params,
                           metadata={"multisine": ms.settings,
                                     "steady_windows_s": ms.steady_windows_s})
-    elif cfg.excitation == "chirp":
+    else:
         train = chirp_train(period=params.period, f1_hz=cfg.f1_hz, fs=cfg.fs, layout=cfg.layout,
                             duration_s=cfg.duration_s, n_copies=cfg.n_copies,
                             gap_s=cfg.gap_s, taper_s=cfg.taper_s, alternate_sign=cfg.alternate_sign)
         rec = vhop_record(train.u, fs=cfg.fs, params=params,
                           metadata={"chirp": train.settings, "copy_starts_s": train.starts_s.tolist(),
                                     "copy_phases": train.phases.tolist()})
-    else:
-        raise ValueError(f"excitation={cfg.excitation!r} must be 'chirp' or 'multisine'")
     if cfg.input_snr is None and cfg.output_snr is None:
         return rec
     # Noise on the measurements only: the hopper was driven by the clean input.
@@ -137,15 +161,13 @@ def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record 
     if cfg.transient and cfg.multipliers_from == "data":
         mu = "auto"
     elif cfg.transient:
-        if cfg.multipliers_from != "model":
-            raise ValueError(f"multipliers_from={cfg.multipliers_from!r} must be 'model' or 'data'")
-        _, lc = _orbit(params)
+        _, lc = hopping_orbit(params)
         m = stability(lc).multipliers
         mu = m[np.abs(m) > 1e-9]
     htf, info = estimate_htf(rec, cfg.n_harmonics, alpha=cfg.alpha, band_hz=cfg.band,
                              floquet_multipliers=mu, windows=cfg.windows, transient=cfg.transient,
                              smoothness=cfg.smoothness, peak_prior=cfg.peak_prior,
-                             seed=cfg.seed)
+                             input_noise=cfg.input_noise, seed=cfg.seed)
     htf.metadata["ident"] = cfg.to_dict()
     return htf, info, rec
 

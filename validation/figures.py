@@ -13,15 +13,13 @@ from .experiments import IdentConfig, sinusoid_test, step_test, training_fit, id
 
 
 def make_figures(out, summary, store, *, settings):
-    import matplotlib
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .orbit_plot import plot_orbit
-    from .vhop_data import _orbit
+    from .orbit_plot import orbit_title, plot_orbit
+    from .vhop_data import hopping_orbit
 
-    _, lc = _orbit(VhopParams())
-    ax = plot_orbit(lc)
+    _, lc = hopping_orbit(VhopParams())
+    ax = plot_orbit(lc.trajectory(2e4), title=orbit_title(lc))
     ax[0].figure.savefig(out / "fig5_orbit.png", dpi=110, bbox_inches="tight")
     plt.close("all")
 
@@ -99,6 +97,7 @@ def make_figures(out, summary, store, *, settings):
     ax.legend()
     fig.savefig(out / "fig11_noise.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
+    _uncertainty_figure(out, noise, store, settings.noise_snr)
 
     sweep = json.loads((out / "cases" / "sinusoid_sweep.json").read_text())
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -120,4 +119,35 @@ def make_figures(out, summary, store, *, settings):
             plot_comparison(HTF.load(store.htf_path(name)), th, band_hz=5.0, axes=axs, label=style)
     fig.suptitle("Identified against model-based G_k over |nu| <= 5 Hz")
     fig.savefig(out / "theory_comparison.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _uncertainty_figure(out, noise, store, snr):
+    """One noisy estimate's ``|G_0|``, ``|G_1|`` with 2-sigma bands over the model-based HTF."""
+    import matplotlib.pyplot as plt
+
+    from .sweeps import sweep_htf_path
+
+    cases = [c for c in ("output", "both", "input") if any(r["case"] == c for r in noise)]
+    if not cases:
+        return
+    case = cases[0]
+    seed = min(r["seed"] for r in noise if r["case"] == case)
+    path = sweep_htf_path(store.out / "htf", case, seed)
+    if not path.exists():
+        return
+    htf = HTF.load(path)
+    th = HTF.load(store.htf_path("theory"))
+    fig, axs = plt.subplots(2, 2, figsize=(10, 6), squeeze=False)
+    htf.plot(harmonics=[0, 1], ax=axs, label=f"identified, {case} noise (2 G_std shaded)")
+    th.plot(harmonics=[0, 1], ax=axs, label="model-based", color="k", ls=":", lw=1)
+    for col, k in enumerate((0, 1)):
+        f = htf.f_hz[htf.identified[k + htf.n_harmonics // 2]]
+        for row in (0, 1):
+            axs[row, col].set_xlim(f.min(), f.max())
+    axs[0, 0].set_yscale("log")
+    axs[0, 1].set_yscale("log")
+    axs[0, 0].legend(fontsize=8)
+    fig.suptitle(f"Uncertainty of a noisy estimate (SNR {snr:g}, seed {seed})")
+    fig.savefig(out / "fig11b_uncertainty.png", dpi=110, bbox_inches="tight")
     plt.close(fig)

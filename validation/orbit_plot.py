@@ -4,16 +4,21 @@ from __future__ import annotations
 import numpy as np
 
 
-def plot_orbit(lc, ax=None, fs: float = 20000.0):
-    """Draw the orbit as ``(h, hd)`` and ``(ht, htd)`` over one period.
+def orbit_title(lc) -> str:
+    """``"VHOP limit cycle, T = 0.33 s (hopping)"`` for a :class:`~vhop_casadi.LimitCycle`."""
+    return f"VHOP limit cycle, T = {lc.period:g} s ({lc.orbit})"
 
-    Stance is red and flight blue, as in the paper. Returns the axes.
+
+def plot_orbit(traj, ax=None, title: str = "VHOP limit cycle"):
+    """Draw one period of an orbit, ``traj = lc.trajectory(fs)``, as ``(h, hd)`` and ``h, ht(t)``.
+
+    Stance is red and flight blue, as in the paper. ``ax``: two axes.
+    Returns the axes.
     """
     import matplotlib.pyplot as plt
 
     if ax is None:
         _, ax = plt.subplots(1, 2, figsize=(10, 4))
-    traj = lc.trajectory(fs)
     colours = {"stance": "tab:red", "flight": "tab:blue"}
     for name in traj.mode_names:
         sel = np.where(traj.mode == traj.mode_names.index(name), 1.0, np.nan)
@@ -26,7 +31,7 @@ def plot_orbit(lc, ax=None, fs: float = 20000.0):
     ax[0].legend()
     ax[1].set_xlabel("time in cycle (s)")
     ax[1].set_ylabel("h (solid), toe height ht (dashed) (m)")
-    ax[0].set_title(f"VHOP limit cycle, T = {lc.period:g} s ({lc.orbit})")
+    ax[0].set_title(title)
     return ax
 
 

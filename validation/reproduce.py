@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -57,22 +58,54 @@ class Settings:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
 
 
-class _Store:
-    def __init__(self, out: Path, resume: bool, log):
+class CaseStore:
+    """The cases of one reproduction on disk: ``out/cases/<key>.json``, ``out/htf/<key>.npz``.
+
+    Files are written to a temporary name and renamed, so an interrupted run
+    never leaves a case cut off mid-write. ``out/settings.json`` records the
+    settings; resuming with other settings is refused, so a quick and a full
+    run never mix in one directory.
+    """
+
+    def __init__(self, out: Path, resume: bool, log, settings: dict):
         self.out = out
         (out / "cases").mkdir(parents=True, exist_ok=True)
         (out / "htf").mkdir(exist_ok=True)
         self.resume = resume
         self.log = log
+        path = out / "settings.json"
+        if resume and path.exists():
+            before = json.loads(path.read_text())
+            if before != settings:
+                changed = sorted(k for k in set(before) | set(settings)
+                                 if before.get(k) != settings.get(k))
+                raise ValueError(f"{out} holds a run with other settings (differing: "
+                                 f"{', '.join(changed)}); resume it with those settings "
+                                 "or use another directory")
+        elif not resume:
+            for old in list((out / "cases").glob("*.json")) + list((out / "htf").glob("*.npz")):
+                old.unlink()
+        self.write_text(path, json.dumps(settings, indent=1))
+
+    @staticmethod
+    def write_text(path: Path, text: str):
+        """Write ``text`` to ``path`` atomically (temporary file, then rename)."""
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)
 
     def case(self, key, fn):
         path = self.out / "cases" / f"{key}.json"
         if self.resume and path.exists():
-            self.log(f"  {key}: done before, skipped")
-            return json.loads(path.read_text())
+            try:
+                value = json.loads(path.read_text())
+                self.log(f"  {key}: done before, skipped")
+                return value
+            except json.JSONDecodeError:
+                self.log(f"  {key}: unreadable case file, recomputed")
         t0 = time.perf_counter()
         value = fn()
-        path.write_text(json.dumps(value, indent=1))
+        self.write_text(path, json.dumps(value, indent=1))
         self.log(f"  {key}: {time.perf_counter() - t0:.1f} s")
         return value
 
@@ -105,7 +138,7 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
     def bar(label):
         return (lambda i, n: log(f"  {label} [{i}/{n}]")) if progress else None
 
-    store = _Store(out, resume, log)
+    store = CaseStore(out, resume, log, s.to_dict())
     t_start = time.perf_counter()
     base = dict(duration_s=s.duration_s, n_copies=s.n_copies, alpha=s.alpha)
     summary = {"settings": s.to_dict(), "paper": PAPER}
@@ -142,8 +175,8 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
 
     def run_theory():
         from validation.theory_htf import theory_htf
-        from validation.vhop_data import _orbit
-        _, lc = _orbit(VhopParams())
+        from validation.vhop_data import hopping_orbit
+        _, lc = hopping_orbit(VhopParams())
         h = theory_htf(lc, s.theory_n_harmonics, band_hz=s.theory_band_hz, df_hz=s.theory_df_hz)
         h.save(store.htf_path("theory"))
         return {"n_harmonics": s.theory_n_harmonics, "band_hz": s.theory_band_hz}
@@ -174,7 +207,8 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
     robust = IdentConfig(layout="jump-free", **base).robust()
     noise_rows = store.case("noise", lambda: noise_sweep(
         robust, cases, s.noise_seeds, s.noise_hz, executor=executor,
-        progress=bar("noise runs"), theory_path=store.htf_path("theory")))
+        progress=bar("noise runs"), theory_path=store.htf_path("theory"),
+        htf_dir=store.out / "htf"))
 
     log("7/7 multisine against chirps (equal duration, equal rms force)")
     ms = dict(excitation="multisine", f1_hz=4.5, duration_s_total=s.multisine_duration_s)

@@ -7,9 +7,10 @@ process pool or a Dask cluster (``Client.get_executor()``) work alike.
 from __future__ import annotations
 
 import os
+import re
 from concurrent.futures import Executor, ProcessPoolExecutor
 from functools import lru_cache
-
+from pathlib import Path
 
 from estimation import HTF
 from vhop_casadi import VhopParams
@@ -57,6 +58,8 @@ def _ident_task(task: dict) -> list:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     cfg = IdentConfig(**task["config"])
     htf, info, _ = identify(cfg)
+    if task.get("htf_path"):
+        htf.save(task["htf_path"])
     extra = {"alpha": info.alpha}
     if task.get("theory"):
         from .compare import band_coverage
@@ -65,21 +68,30 @@ def _ident_task(task: dict) -> list:
              "e_rms_percent": sinusoid_test(htf, f).e_rms_percent, **extra} for f in task["freqs_hz"]]
 
 
+def sweep_htf_path(htf_dir, case: str, seed: int) -> Path:
+    """Where :func:`ident_sweep` saves the HTF of ``case`` with noise ``seed``."""
+    slug = re.sub(r"[^A-Za-z0-9.]+", "-", case).strip("-")
+    return Path(htf_dir) / f"{slug}_seed{int(seed)}.npz"
+
+
 def ident_sweep(configs: dict, freqs_hz, *, executor: Executor | None = None, progress=None,
-                theory_path=None) -> list:
+                theory_path=None, htf_dir=None) -> list:
     """E_rms over ``freqs_hz`` for each identification in ``configs`` (name -> list of IdentConfig).
 
     With ``theory_path`` (a model-based HTF file) each row also carries the
     2-sigma coverage of the model-based ``G_k`` by the estimate's ``G_std``.
+    With ``htf_dir`` every HTF is saved there (see :func:`sweep_htf_path`).
     """
     tasks = [{"case": name, "config": cfg.to_dict(), "freqs_hz": [float(f) for f in freqs_hz],
-              "theory": None if theory_path is None else str(theory_path)}
+              "theory": None if theory_path is None else str(theory_path),
+              "htf_path": None if htf_dir is None else str(sweep_htf_path(htf_dir, name, cfg.seed))}
              for name, cfgs in configs.items() for cfg in cfgs]
     return _run(_ident_task, tasks, executor, progress)
 
 
 def noise_sweep(base: IdentConfig, cases: dict, seeds, freqs_hz, *,
-                executor: Executor | None = None, progress=None, theory_path=None) -> list:
+                executor: Executor | None = None, progress=None, theory_path=None,
+                htf_dir=None) -> list:
     """E_rms over ``freqs_hz`` for identifications with noisy data.
 
     ``cases`` maps a name to ``(input_snr, output_snr)`` (None for no noise).
@@ -88,7 +100,7 @@ def noise_sweep(base: IdentConfig, cases: dict, seeds, freqs_hz, *,
                                      "seed": int(seed)}) for seed in seeds]
                for case, (snr_in, snr_out) in cases.items()}
     return ident_sweep(configs, freqs_hz, executor=executor, progress=progress,
-                       theory_path=theory_path)
+                       theory_path=theory_path, htf_dir=htf_dir)
 
 
 def _run(fn, tasks, executor, progress):

@@ -1,4 +1,5 @@
-"""The model-based HTF of the saltation-aware linearisation (SPEC section 7).
+"""The model-based HTF of the saltation-aware linearisation (not in the paper: the ground truth
+the identified HTFs are compared with).
 
 For ``uc = exp(s t)``, ``s = j nu``, the periodic steady state of the
 linearised hybrid system is ``dx = exp(s t) p(t)`` with ``p(0) = p(T)``,
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimation.htf import HTF
+from estimation.htf import HTF, check_n_harmonics
 from vhop_casadi.linearize import OrbitLinearization, orbit_linearization
 
 
@@ -136,8 +137,7 @@ def theory_htf(lc, n_harmonics: int, *, band_hz: float, df_hz: float, max_step: 
     marked identified) exactly there, each value computed at its own input
     frequency ``nu = w - k wp`` (no interpolation).
     """
-    if not (isinstance(n_harmonics, (int, np.integer)) and n_harmonics >= 1 and n_harmonics % 2 == 1):
-        raise ValueError(f"n_harmonics={n_harmonics!r} must be an odd integer >= 1 (n_h = 2N + 1)")
+    check_n_harmonics(n_harmonics)
     if not (np.isfinite(band_hz) and band_hz > 0):
         raise ValueError(f"band_hz={band_hz!r} must be > 0 (Hz)")
     if not (np.isfinite(df_hz) and df_hz > 0):

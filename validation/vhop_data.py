@@ -18,7 +18,11 @@ from vhop_casadi.limit_cycle import find_limit_cycle
 
 
 @lru_cache(maxsize=8)
-def _orbit(params: VhopParams):
+def hopping_orbit(params: VhopParams):
+    """``(model, limit cycle)`` of the VHOP with ``params``, from a drop (cached).
+
+    Raises ValueError when the drop does not settle on a hopping orbit.
+    """
     model = vhop_model(params)
     lc = find_limit_cycle(model)
     if lc.orbit != "hopping":
@@ -32,7 +36,7 @@ def vhop_response(u, *, fs: float, params: VhopParams | None = None):
     Returns ``(y, trajectory)`` with ``y = h - h_lc`` (m).
     """
     params = VhopParams() if params is None else params
-    model, lc = _orbit(params)
+    model, lc = hopping_orbit(params)
     x0, mode = lc.state_at(0.0)
     sim = Simulator(model, fs)
     traj = sim.simulate(x0, mode, len(u), np.asarray(u, dtype=float))
@@ -42,7 +46,7 @@ def vhop_response(u, *, fs: float, params: VhopParams | None = None):
 
 @lru_cache(maxsize=4)
 def _reference(params, fs, n):
-    model, lc = _orbit(params)
+    model, lc = hopping_orbit(params)
     x0, mode = lc.state_at(0.0)
     h = Simulator(model, fs).simulate(x0, mode, n).x @ model.output_row
     h.setflags(write=False)

@@ -1,7 +1,15 @@
-"""Model side of vhop-htf: hybrid models in CasADi, simulation, limit cycles."""
-from .hybrid import HybridModel, Mode, Transition
+"""Model side of vhop-htf: hybrid models in CasADi, simulation, limit cycles, stability,
+linearisation along the orbit."""
+from .hybrid import HybridModel, Mode, Transition, symbols
+from .integrators import segment_integrator
 from .vhop import VhopParams, vhop_model, drop_state, rest_state
 from .simulate import Simulator, Trajectory, Event, ZenoError
+from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
+from .stability import Stability, stability
+from .linearize import orbit_linearization
+from .design import orbit_report, sweep
 
-__all__ = ["HybridModel", "Mode", "Transition", "VhopParams", "vhop_model", "drop_state",
-           "rest_state", "Simulator", "Trajectory", "Event", "ZenoError"]
+__all__ = ["HybridModel", "Mode", "Transition", "symbols", "segment_integrator", "VhopParams",
+           "vhop_model", "drop_state", "rest_state", "Simulator", "Trajectory", "Event",
+           "ZenoError", "LimitCycle", "LimitCycleError", "find_limit_cycle", "Stability",
+           "stability", "orbit_linearization", "orbit_report", "sweep"]

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
-
 from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
 from .stability import stability
 from .vhop import VhopParams, vhop_model
@@ -32,21 +30,6 @@ def design(params: VhopParams) -> tuple:
     """Find the orbit of ``params`` from the default drop; ``(LimitCycle, report)``."""
     lc = find_limit_cycle(vhop_model(params))
     return lc, orbit_report(lc)
-
-
-def parse_sweep(spec: str) -> tuple:
-    """``"NAME=START:STOP:N"`` -> ``(name, values)``; N >= 2 values, inclusive."""
-    try:
-        name, rng = spec.split("=", 1)
-        start, stop, n = rng.split(":")
-        start, stop, n = float(start), float(stop), int(n)
-    except ValueError:
-        raise ValueError(f"--sweep {spec!r} must look like NAME=START:STOP:N, e.g. a=60:90:7") from None
-    if name not in PARAM_NAMES:
-        raise ValueError(f"--sweep parameter {name!r} must be one of {', '.join(PARAM_NAMES)}")
-    if n < 2:
-        raise ValueError(f"--sweep N={n} must be >= 2")
-    return name, np.linspace(start, stop, n)
 
 
 def sweep(base: VhopParams, name: str, values) -> list:

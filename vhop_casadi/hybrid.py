@@ -105,6 +105,11 @@ class HybridModel:
         ``x -> y``, linear in ``x``.
     period : float
         Clock period ``T`` (s); ``omega_p = 2 pi / T`` (rad/s).
+    initial_state : (array_like, str), optional
+        ``(x0, mode)`` a search for the orbit starts from when none is given
+        (for the VHOP, a drop from 0.1 m).
+    metadata : dict
+        Free-form description (parameters); nothing reads it.
     """
 
     name: str
@@ -113,6 +118,7 @@ class HybridModel:
     transitions: tuple
     output: ca.Function
     period: float
+    initial_state: tuple | None = None
     metadata: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -126,6 +132,13 @@ class HybridModel:
                         f"transition {tr.kind!r} refers to unknown mode {end!r}; modes are {names}")
         if not self.period > 0:
             raise ValueError(f"period={self.period} must be > 0 (s)")
+        if self.initial_state is not None:
+            x0, mode = self.initial_state
+            x0 = np.asarray(x0, dtype=float)
+            if x0.shape != (self.n_x,) or mode not in names:
+                raise ValueError(f"initial_state must be (x0 of {self.n_x} values, a mode of {names}), "
+                                 f"got x0 of shape {x0.shape} and mode {mode!r}")
+            object.__setattr__(self, "initial_state", (x0, mode))
 
     @property
     def n_x(self) -> int:
@@ -151,6 +164,13 @@ class HybridModel:
 
     def transitions_from(self, mode_name: str) -> list:
         return [tr for tr in self.transitions if tr.source == mode_name]
+
+    def transition_between(self, source: str, target: str) -> Transition:
+        """The transition from mode ``source`` to mode ``target``."""
+        for tr in self.transitions_from(source):
+            if tr.target == target:
+                return tr
+        raise ValueError(f"no transition from mode {source!r} to {target!r}")
 
     def transition(self, kind: str) -> Transition:
         for tr in self.transitions:
@@ -178,7 +198,9 @@ class HybridModel:
         return np.asarray(ca.evalf(C), dtype=float).ravel()
 
 
-def _symbols(n_x):
+def symbols(n_x):
+    """CasADi symbols ``(x, uc, c)`` of a model with ``n_x`` states: the arguments of every
+    flow and guard."""
     return ca.SX.sym("x", n_x), ca.SX.sym("uc"), ca.SX.sym("c", 2)
 
 
@@ -201,7 +223,7 @@ def affine_structure(fn: ca.Function, n_x: int):
     tuple of numpy arrays ``(J_x, J_u, J_c, f0)`` or None
         None when ``fn`` is not affine in ``(x, uc, c)``.
     """
-    x, uc, c = _symbols(n_x)
+    x, uc, c = symbols(n_x)
     expr = fn(x, uc, c)
     syms = (x, uc, c)
     jacs = [ca.jacobian(expr, s) for s in syms]

@@ -15,6 +15,7 @@ import casadi as ca
 import numpy as np
 
 from .hybrid import HybridModel
+from .integrators import segment_integrator
 from .simulate import Simulator
 
 
@@ -123,19 +124,6 @@ class LimitCycle:
         }
 
 
-def _segment_integrator(model: HybridModel, mode_name: str, tol: float) -> ca.Function:
-    """``(x0, [t_a, dt]) -> x(t_a + dt)`` with ``uc = 0``, by CVODES."""
-    x = ca.SX.sym("x", model.n_x)
-    tau = ca.SX.sym("tau")
-    par = ca.SX.sym("p", 2)
-    t_abs = par[0] + tau * par[1]
-    wp = model.omega_p
-    c = ca.vertcat(ca.cos(wp * t_abs), ca.sin(wp * t_abs))
-    ode = par[1] * model.mode(mode_name).flow(x, 0.0, c)
-    return ca.integrator("seg_" + mode_name, "cvodes", {"x": x, "t": tau, "p": par, "ode": ode},
-                         0.0, 1.0, {"abstol": tol, "reltol": tol})
-
-
 class Shooting:
     """Multiple-shooting equations for a fixed mode sequence.
 
@@ -146,20 +134,20 @@ class Shooting:
         Segment modes; consecutive modes must be joined by a transition.
     tol : float
         CVODES absolute and relative tolerance.
+    integrator_options : dict, optional
+        Further CVODES options (see :func:`~vhop_casadi.integrators.segment_integrator`).
     """
 
-    def __init__(self, model: HybridModel, modes: list, tol: float = 1e-13):
+    def __init__(self, model: HybridModel, modes: list, tol: float = 1e-13,
+                 integrator_options: dict | None = None):
         self.model = model
         self.modes = list(modes)
-        self.transitions = []
-        for a, b in zip(self.modes[:-1], self.modes[1:]):
-            trs = [tr for tr in model.transitions_from(a) if tr.target == b]
-            if not trs:
-                raise ValueError(f"no transition from mode {a!r} to {b!r}")
-            self.transitions.append(trs[0])
+        self.transitions = [model.transition_between(a, b)
+                            for a, b in zip(self.modes[:-1], self.modes[1:])]
         n, K = model.n_x, len(self.modes) - 1
         self.n_unknowns = n * (K + 1) + K
-        self.integrators = {m: _segment_integrator(model, m, tol) for m in set(self.modes)}
+        self.integrators = {m: segment_integrator(model, m, tol=tol, options=integrator_options)
+                            for m in set(self.modes)}
         w = ca.MX.sym("w", self.n_unknowns)
         X = [w[j * n:(j + 1) * n] for j in range(K + 1)]
         times = [ca.MX(0.0)] + [w[n * (K + 1) + j] for j in range(K)] + [ca.MX(model.period)]
@@ -167,7 +155,8 @@ class Shooting:
         res = []
         ends = []
         for j, m in enumerate(self.modes):
-            xe = self.integrators[m](x0=X[j], p=ca.vertcat(times[j], times[j + 1] - times[j]))["xf"]
+            p = ca.vertcat(times[j], times[j + 1] - times[j], 0.0, 0.0)
+            xe = self.integrators[m](x0=X[j], p=p)["xf"]
             ends.append(xe)
         for j, tr in enumerate(self.transitions):
             c = ca.vertcat(ca.cos(wp * times[j + 1]), ca.sin(wp * times[j + 1]))
@@ -184,12 +173,18 @@ class Shooting:
         n, K = self.model.n_x, len(self.modes) - 1
         return w[:n * (K + 1)].reshape(K + 1, n), w[n * (K + 1):]
 
-    def solve(self, states, times, *, tol: float = 1e-10, max_iter: int = 50) -> LimitCycle:
+    def solve(self, states, times, *, tol: float = 1e-10, max_iter: int = 50,
+              rootfinder: str = "newton", rootfinder_options: dict | None = None) -> LimitCycle:
+        """Newton on the shooting equations from ``(states, times)``; ``tol`` is the largest
+        residual accepted. ``rootfinder`` is a CasADi rootfinder plugin, ``rootfinder_options``
+        its options (merged over ``abstol`` 1e-13, ``abstolStep`` 1e-15, ``max_iter``)."""
         w0 = self.pack(states, times)
         z = ca.MX.sym("z", self.n_unknowns)
         G = ca.Function("G", [z], [self.residual(z)])
-        rf = ca.rootfinder("lc", "newton", G, {"abstol": 1e-13, "abstolStep": 1e-15,
-                                               "max_iter": max_iter, "error_on_fail": False})
+        opts = {"abstol": 1e-13, "abstolStep": 1e-15, "max_iter": max_iter, "error_on_fail": False}
+        if rootfinder != "newton":
+            opts = {"error_on_fail": False}
+        rf = ca.rootfinder("lc", rootfinder, G, {**opts, **(rootfinder_options or {})})
         w = np.asarray(rf(w0), dtype=float).ravel()
         r = float(np.max(np.abs(np.asarray(self.residual(w)))))
         states, times = self.unpack(w)
@@ -231,20 +226,28 @@ def guess_from_simulation(model: HybridModel, x0, mode: str, *, n_periods: int =
 
 def find_limit_cycle(model: HybridModel, x0=None, mode: str | None = None, *,
                      guess: LimitCycle | None = None, n_periods: int = 100,
-                     tol: float = 1e-10) -> LimitCycle:
+                     tol: float = 1e-10, integrator_options: dict | None = None,
+                     rootfinder: str = "newton", rootfinder_options: dict | None = None
+                     ) -> LimitCycle:
     """Periodic orbit from a warm start or from a simulation started at ``(x0, mode)``.
 
-    With neither, the model's ``metadata["drop"]`` (state, mode) is used: for
-    the VHOP a drop from 0.1 m, which reaches the hopping orbit.
+    With neither, the model's ``initial_state`` is used: for the VHOP a drop
+    from 0.1 m, which reaches the hopping orbit. ``tol`` is the largest
+    shooting residual accepted; ``integrator_options`` go to CVODES,
+    ``rootfinder`` (a CasADi plugin name) and ``rootfinder_options`` to the
+    Newton solve (see :meth:`Shooting.solve`).
     """
     if guess is not None:
         modes, states = guess.modes, guess.segment_states
         times = np.array([t for _, t in guess.events])
     else:
         if x0 is None:
-            x0, mode = model.metadata["drop"]
+            if model.initial_state is None:
+                raise ValueError(f"model {model.name!r} has no initial_state: give x0 and mode")
+            x0, mode = model.initial_state
         modes, states, times = guess_from_simulation(model, x0, mode, n_periods=n_periods)
-    return Shooting(model, modes).solve(states, times, tol=tol)
+    return Shooting(model, modes, integrator_options=integrator_options).solve(
+        states, times, tol=tol, rootfinder=rootfinder, rootfinder_options=rootfinder_options)
 
 
 def output_deviation(lc: LimitCycle, traj) -> np.ndarray:

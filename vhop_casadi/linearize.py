@@ -17,14 +17,13 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .hybrid import HybridModel, Transition
+from .hybrid import HybridModel, Transition, symbols
+from .integrators import segment_integrator
 
 
 def flow_jacobians(model: HybridModel, mode_name: str) -> ca.Function:
     """``(x, uc, c) -> (f, A, B)`` of a mode, derived by AD."""
-    x = ca.SX.sym("x", model.n_x)
-    uc = ca.SX.sym("uc")
-    c = ca.SX.sym("c", 2)
+    x, uc, c = symbols(model.n_x)
     f = model.mode(mode_name).flow(x, uc, c)
     return ca.Function("lin_" + mode_name, [x, uc, c],
                        [f, ca.jacobian(f, x), ca.jacobian(f, uc)],
@@ -44,10 +43,7 @@ class EventJump:
 
 def event_jump(model: HybridModel, tr: Transition, time: float, x_minus) -> EventJump:
     """Saltation matrix and input jump of transition ``tr`` at ``(time, x_minus)``."""
-    n = model.n_x
-    x = ca.SX.sym("x", n)
-    uc = ca.SX.sym("uc")
-    c = ca.SX.sym("c", 2)
+    x, uc, c = symbols(model.n_x)
     g = tr.guard(x, uc, c)
     R = tr.reset(x)
     jac = ca.Function("jump", [x, uc, c],
@@ -149,23 +145,15 @@ def orbit_linearization(lc, max_step: float = 1e-4) -> OrbitLinearization:
         segments.append(SegmentLinearization(mode, t, E, B))
     jumps = []
     for j, (kind, t_e) in enumerate(lc.events):
-        tr = [tr for tr in model.transitions_from(lc.modes[j]) if tr.target == lc.modes[j + 1]][0]
+        tr = model.transition_between(lc.modes[j], lc.modes[j + 1])
         jumps.append(event_jump(model, tr, t_e, lc.pre_event_states[j]))
     return OrbitLinearization(lc.period, segments, jumps, model.output_row.copy())
 
 
 def _orbit_states(lc, j, times):
     """States of segment ``j`` of the orbit at ``times`` (s), by CVODES."""
-    model = lc.model
     ta, tb = lc.segment_bounds[j]
-    x = ca.SX.sym("x", model.n_x)
-    tau = ca.SX.sym("tau")
-    wp = model.omega_p
-    t_abs = ta + tau * (tb - ta)
-    c = ca.vertcat(ca.cos(wp * t_abs), ca.sin(wp * t_abs))
-    ode = (tb - ta) * model.mode(lc.modes[j]).flow(x, 0.0, c)
     grid = (np.asarray(times) - ta) / (tb - ta)
-    F = ca.integrator("orbit_states", "cvodes", {"x": x, "t": tau, "ode": ode}, 0.0,
-                      grid[1:].tolist(), {"abstol": 1e-12, "reltol": 1e-12})
-    xs = np.asarray(F(x0=lc.segment_states[j])["xf"]).T
+    F = segment_integrator(lc.model, lc.modes[j], tol=1e-12, grid=grid[1:])
+    xs = np.asarray(F(x0=lc.segment_states[j], p=[ta, tb - ta, 0.0, 0.0])["xf"]).T
     return np.vstack([lc.segment_states[j], xs])

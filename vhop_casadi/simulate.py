@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Callable, Union
+from typing import Callable, Literal, Union, get_args
 
 import casadi as ca
 import numpy as np
@@ -23,6 +23,10 @@ import scipy.linalg
 import scipy.optimize
 
 from .hybrid import HybridModel, affine_guard, affine_mode
+from .integrators import segment_integrator
+
+Method = Literal["auto", "exact", "integrator"]
+METHODS = get_args(Method)
 
 InputLike = Union[None, Callable, np.ndarray]
 
@@ -88,11 +92,6 @@ class ZenoError(RuntimeError):
         self.partial = partial
 
 
-def _clock(model, t):
-    wt = model.omega_p * t
-    return np.cos(wt), np.sin(wt)
-
-
 class _AffinePropagator:
     """Exact propagation of one affine mode on a grid of step ``h``."""
 
@@ -134,14 +133,14 @@ class _AffinePropagator:
         self.model = model
 
     def _zeta(self, x, t, u_a, sigma):
-        c, s = _clock(self.model, t)
+        c, s = self.model.clock(t)
         return np.concatenate([x, [c, s, 1.0, u_a, sigma]])
 
     def run(self, x, t, u):
         """States at ``t + h, ..., t + m h`` for input samples ``u[0..m]``."""
         m = len(u) - 1
         sigma = np.diff(u) / self.h
-        c, s = _clock(self.model, t)
+        c, s = self.model.clock(t)
         z = np.concatenate([x, [c, s, 1.0]])
         W = np.zeros((self.n + 3, self.chunk))
         W[:, :m] = self.E_v[:, None] * u[:-1] + self.E_s[:, None] * sigma
@@ -150,7 +149,7 @@ class _AffinePropagator:
 
     def guard_values(self, kind, X, t, u):
         L = self.guards[kind]
-        c, s = _clock(self.model, t)
+        c, s = self.model.clock(t)
         n = self.n
         return X @ L[:n] + c * L[n] + s * L[n + 1] + L[n + 2] + u * L[n + 3]
 
@@ -186,19 +185,10 @@ class _AffinePropagator:
 class _IntegratorPropagator:
     """Propagation of a general mode with CVODES, one call per interval."""
 
-    def __init__(self, model: HybridModel, mode_name: str, h: float, tol: float = 1e-11):
+    def __init__(self, model: HybridModel, mode_name: str, h: float, tol: float = 1e-11,
+                 options: dict | None = None):
         n = model.n_x
-        x = ca.SX.sym("x", n)
-        tau = ca.SX.sym("tau")
-        par = ca.SX.sym("p", 4)  # t_a, dt, u_a, sigma
-        t_abs = par[0] + tau * par[1]
-        wp = model.omega_p
-        c = ca.vertcat(ca.cos(wp * t_abs), ca.sin(wp * t_abs))
-        uc = par[2] + par[3] * tau * par[1]
-        ode = par[1] * model.mode(mode_name).flow(x, uc, c)
-        self._F = ca.integrator("F_" + mode_name, "cvodes",
-                                {"x": x, "t": tau, "p": par, "ode": ode}, 0.0, 1.0,
-                                {"abstol": tol, "reltol": tol})
+        self._F = segment_integrator(model, mode_name, tol=tol, options=options)
         self.n = n
         self.h = h
         self.model = model
@@ -219,7 +209,7 @@ class _IntegratorPropagator:
         return out
 
     def guard_values(self, kind, X, t, u):
-        c = np.stack(_clock(self.model, t))
+        c = self.model.clock(t)
         g = self.guard_fns[kind].map(len(t))(X.T, u[None, :], c)
         return np.asarray(g).ravel()
 
@@ -262,14 +252,18 @@ class Simulator:
         ``"exact"`` needs every mode affine; ``"auto"`` uses it where possible.
     max_events_per_period : int
         More events than this within one clock period raise :class:`ZenoError`.
+    integrator_options : dict, optional
+        CVODES options for the modes that are integrated (``abstol``,
+        ``reltol`` default 1e-11; see :func:`~vhop_casadi.integrators.segment_integrator`).
     """
 
-    def __init__(self, model: HybridModel, fs: float = 1000.0, *, method: str = "auto",
-                 max_events_per_period: int = 8, chunk: int | None = None):
+    def __init__(self, model: HybridModel, fs: float = 1000.0, *, method: Method = "auto",
+                 max_events_per_period: int = 8, chunk: int | None = None,
+                 integrator_options: dict | None = None):
         if not (np.isfinite(fs) and fs > 0):
             raise ValueError(f"fs={fs} must be > 0 (Hz)")
-        if method not in ("auto", "exact", "integrator"):
-            raise ValueError(f"method={method!r} must be 'auto', 'exact' or 'integrator'")
+        if method not in METHODS:
+            raise ValueError(f"method={method!r} must be one of {METHODS}")
         if max_events_per_period < 1:
             raise ValueError(f"max_events_per_period={max_events_per_period} must be >= 1")
         self.model = model
@@ -285,7 +279,8 @@ class Simulator:
             if affine and method != "integrator":
                 self.props[m.name] = _AffinePropagator(model, m.name, self.h, chunk)
             else:
-                self.props[m.name] = _IntegratorPropagator(model, m.name, self.h)
+                self.props[m.name] = _IntegratorPropagator(model, m.name, self.h,
+                                                            options=integrator_options)
         self.chunk = chunk
 
     @staticmethod

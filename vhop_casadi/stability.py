@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .limit_cycle import LimitCycle, _segment_integrator
+from .integrators import segment_integrator
+from .limit_cycle import LimitCycle
 from .linearize import event_jump
 
 
@@ -52,22 +53,23 @@ class Stability:
         return np.log(mu.astype(complex)) / period
 
 
-def segment_transition_matrices(lc: LimitCycle, tol: float = 1e-13) -> list:
+def segment_transition_matrices(lc: LimitCycle, tol: float = 1e-13,
+                                integrator_options: dict | None = None) -> list:
     """``Phi_j = d x(t_{j+1}-) / d x(t_j+)`` of each segment, by CVODES sensitivities."""
     model = lc.model
     out = []
     x = ca.MX.sym("x", model.n_x)
     for j, mode in enumerate(lc.modes):
         ta, tb = lc.segment_bounds[j]
-        F = _segment_integrator(model, mode, tol)
-        xf = F(x0=x, p=ca.vertcat(ta, tb - ta))["xf"]
+        F = segment_integrator(model, mode, tol=tol, options=integrator_options)
+        xf = F(x0=x, p=ca.vertcat(ta, tb - ta, 0.0, 0.0))["xf"]
         jac = ca.Function("phi", [x], [ca.jacobian(xf, x)])
         out.append(np.asarray(jac(lc.segment_states[j]), dtype=float))
     return out
 
 
-def stability(lc: LimitCycle, tol: float = 1e-13) -> Stability:
-    """Monodromy and Floquet multipliers of ``lc``.
+def stability(lc: LimitCycle, tol: float = 1e-13, integrator_options: dict | None = None) -> Stability:
+    """Monodromy and Floquet multipliers of ``lc`` (CVODES at ``tol``, ``integrator_options``).
 
     States pinned by the mode at ``t = 0`` (``Mode.pinned``) are projected
     out, so their multipliers are zero: a perturbation of the VHOP's toe in
@@ -75,14 +77,14 @@ def stability(lc: LimitCycle, tol: float = 1e-13) -> Stability:
     touchdown reset anyway.
     """
     model = lc.model
-    phis = segment_transition_matrices(lc, tol)
+    phis = segment_transition_matrices(lc, tol, integrator_options)
     salts = []
     P = np.eye(model.n_x)
     for i in model.mode(lc.modes[0]).pinned:
         P[i, i] = 0.0
     M = phis[0] @ P
     for j, (kind, t_e) in enumerate(lc.events):
-        tr = [tr for tr in model.transitions_from(lc.modes[j]) if tr.target == lc.modes[j + 1]][0]
+        tr = model.transition_between(lc.modes[j], lc.modes[j + 1])
         S = event_jump(model, tr, t_e, lc.pre_event_states[j]).S
         salts.append(S)
         M = phis[j + 1] @ S @ M

@@ -19,7 +19,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from .hybrid import HybridModel, Mode, Transition
+from .hybrid import HybridModel, Mode, Transition, symbols
 
 STATE_NAMES = ("h", "ht", "hd", "htd")
 
@@ -86,9 +86,7 @@ class VhopParams:
 def vhop_model(params: VhopParams | None = None) -> HybridModel:
     """Build the VHOP as a :class:`HybridModel` with CasADi expressions."""
     p = VhopParams() if params is None else params
-    x = ca.SX.sym("x", 4)
-    uc = ca.SX.sym("uc")
-    c = ca.SX.sym("c", 2)
+    x, uc, c = symbols(4)
     h, ht, hd, htd = x[0], x[1], x[2], x[3]
     u = p.a * c[0] + uc
     force = p.k * (p.l0 - (h - ht)) - p.d * (hd - htd) + u
@@ -113,9 +111,7 @@ def vhop_model(params: VhopParams | None = None) -> HybridModel:
     output = ca.Function("y", [x], [h], ["x"], ["y"])
     return HybridModel(name="vhop", state_names=STATE_NAMES, modes=modes,
                        transitions=transitions, output=output, period=p.period,
-                       metadata={"params": p.to_dict(),
-                                 "drop": (drop_state(p), "flight"),
-                                 "rest": (rest_state(p), "stance")})
+                       initial_state=(drop_state(p), "flight"), metadata={"params": p.to_dict()})
 
 
 def drop_state(params: VhopParams | None = None, clearance: float = 0.1) -> np.ndarray:
