@@ -9,8 +9,11 @@ prediction inside it does not see the record's end.
 from __future__ import annotations
 
 import dataclasses
+import json
+import os
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 from typing import Literal, get_args
 
 import numpy as np
@@ -185,13 +188,33 @@ class PredictionResult:
     e_rms_percent: float
     extra: dict = field(default_factory=dict)
 
-    def plot(self, ax=None):
+    def save(self, path, t_range=None) -> Path:
+        """``.npz`` of the samples with ``t`` in ``t_range = (t0, t1)`` (s; default all)."""
+        sel = np.ones(len(self.t), bool) if t_range is None else (
+            (self.t >= t_range[0]) & (self.t < t_range[1]))
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(fh, t=self.t[sel], u=self.u[sel], y=self.y[sel], yhat=self.yhat[sel],
+                     window=np.asarray(self.window, float), e_rms_percent=self.e_rms_percent,
+                     name=self.name, extra=json.dumps(self.extra))
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "PredictionResult":
+        with np.load(path) as f:
+            return cls(str(f["name"]), f["t"], f["u"], f["y"], f["yhat"], tuple(f["window"]),
+                       float(f["e_rms_percent"]), json.loads(str(f["extra"])))
+
+    def plot(self, ax=None, span_s: float = 6.0):
+        """Measured and predicted output over the first ``span_s`` seconds of the window."""
         import matplotlib.pyplot as plt
 
         if ax is None:
             _, ax = plt.subplots(figsize=(8, 3.5))
         a, b = self.window
-        sel = (self.t >= a) & (self.t < min(b, a + 6.0))
+        sel = (self.t >= a) & (self.t < min(b, a + span_s))
         ax.plot(self.t[sel], 1e3 * self.y[sel], label="measured (simulation)")
         ax.plot(self.t[sel], 1e3 * self.yhat[sel], "--", label="HTF prediction")
         ax.set_xlabel("time (s)")
@@ -209,6 +232,8 @@ def _sinusoid_test(f_hz, amplitude, params, fs, settle_s, tail_s):
     t = np.arange(int(round((b + tail_s) * fs))) / fs
     u = sinusoid(t, f_hz, amplitude)
     y, _ = vhop_response(u, fs=fs, params=params)
+    for x in (t, u, y):
+        x.setflags(write=False)  # cached: shared by every caller
     return t, u, y, (a, b)
 
 
@@ -225,16 +250,25 @@ def sinusoid_test(htf: HTF, f_hz: float, *, amplitude: float = 0.1,
                             {"f_hz": float(f_hz)})
 
 
-def step_test(htf: HTF, *, amplitude: float = 0.01, after_cycles: int = 200,
-              judge_periods: int = 100, params: VhopParams | None = None, fs: float = 1000.0,
-              tail_s: float = 10.0) -> PredictionResult:
-    """The step applied after the 200th cycle, judged over the 100 periods from it on."""
-    params = VhopParams() if params is None else params
+@lru_cache(maxsize=8)
+def _step_test(amplitude, after_cycles, judge_periods, params, fs, tail_s):
     a = after_cycles * params.period
     b = a + judge_periods * params.period
     t = np.arange(int(round((b + tail_s) * fs))) / fs
     u = step(t, a, amplitude)
     y, _ = vhop_response(u, fs=fs, params=params)
+    for x in (t, u, y):
+        x.setflags(write=False)  # cached: shared by every caller
+    return t, u, y, (a, b)
+
+
+def step_test(htf: HTF, *, amplitude: float = 0.01, after_cycles: int = 200,
+              judge_periods: int = 100, params: VhopParams | None = None, fs: float = 1000.0,
+              tail_s: float = 10.0) -> PredictionResult:
+    """The step applied after the 200th cycle, judged over the 100 periods from it on."""
+    params = VhopParams() if params is None else params
+    t, u, y, (a, b) = _step_test(float(amplitude), int(after_cycles), int(judge_periods), params,
+                                 float(fs), float(tail_s))
     yhat = htf.predict(u, fs=fs)
     sel = (t >= a) & (t < b)
     return PredictionResult(f"step {amplitude:g} after cycle {after_cycles}", t, u, y, yhat, (a, b),

@@ -9,10 +9,23 @@ from estimation import HTF
 from vhop_casadi import VhopParams
 
 from .compare import plot_comparison
-from .experiments import IdentConfig, sinusoid_test, step_test, training_fit, identification_record
+from .experiments import PredictionResult
 
 
 def make_figures(out, summary, store, *, settings):
+    """Every figure of the reproduction, as PNG files in ``out``, from what the run saved."""
+    _orbit_figure(out)
+    _training_fit_figure(out, summary, store)
+    _sinusoid_sweep_figure(out, summary)
+    _sinusoid_and_step_figure(out, store)
+    _noise_figure(out, summary)
+    _uncertainty_figure(out, summary["noise"], store, settings.noise_snr)
+    _layouts_figure(out, summary)
+    _theory_figure(out, store)
+
+
+def _orbit_figure(out):
+    """Fig. 5: the limit cycle, stance and flight coloured."""
     import matplotlib.pyplot as plt
 
     from .orbit_plot import orbit_title, plot_orbit
@@ -23,30 +36,40 @@ def make_figures(out, summary, store, *, settings):
     ax[0].figure.savefig(out / "fig5_orbit.png", dpi=110, bbox_inches="tight")
     plt.close("all")
 
-    key = "paper_f5_nh21" if store.htf_path("paper_f5_nh21").exists() else None
-    key = key or sorted(p.stem for p in (out / "htf").glob("paper_*.npz"))[0]
-    htf = HTF.load(store.htf_path(key))
-    cfg = IdentConfig(**json.loads((out / "cases" / f"ident_{key}.json").read_text())["config"])
-    rec = identification_record(cfg)
-    fit = training_fit(htf, rec)
+
+def _training_fit_figure(out, summary, store):
+    """Fig. 7: the identification record against the HTF's prediction of it."""
+    import matplotlib.pyplot as plt
+
+    from .vhop_data import hopping_orbit
+
+    _, lc = hopping_orbit(VhopParams())
+    fit = PredictionResult.load(store.data_path("fig7_fit"))
     fig, axs = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
-    sel = (rec.t > 100) & (rec.t < 103)
-    axs[0].plot(rec.t[sel], 1e3 * rec.y[sel], label="y (simulation)")
-    axs[0].plot(rec.t[sel], 1e3 * fit.yhat[sel], "--", label="HTF prediction")
-    axs[1].plot(rec.t[sel], 1e3 * (rec.y - fit.yhat)[sel], color="tab:red")
-    # the orbit's stance phases (the LTP model's assumption); a second
-    # simulation of the record would only move them by the tiny perturbation
-    stance = np.array([lc.modes[j] == "stance" for j in lc.mode_at(rec.t)])
+    sel = (fit.t > 100) & (fit.t < 103)
+    axs[0].plot(fit.t[sel], 1e3 * fit.y[sel], label="y (simulation)")
+    axs[0].plot(fit.t[sel], 1e3 * fit.yhat[sel], "--", label="HTF prediction")
+    axs[1].plot(fit.t[sel], 1e3 * (fit.y - fit.yhat)[sel], color="tab:red")
+    # the orbit's stance phases (the LTP model's assumption); the perturbed
+    # motion's would differ only by the tiny perturbation
+    stance = np.array([lc.modes[j] == "stance" for j in lc.mode_at(fit.t)])
     for a in axs:
-        a.fill_between(rec.t[sel], 0, 1, where=stance[sel], transform=a.get_xaxis_transform(),
+        a.fill_between(fit.t[sel], 0, 1, where=stance[sel], transform=a.get_xaxis_transform(),
                        color="0.9", label="stance")
     axs[0].set_ylabel("y (mm)")
     axs[1].set_ylabel("error (mm)")
     axs[1].set_xlabel("time (s)")
-    axs[0].set_title(f"Fig. 7: training fit, E_rms = {fit.e_rms_percent:.2f} % ({key}; stance shaded)")
+    nh = summary["sinusoid_1hz"]["n_harmonics"]
+    axs[0].set_title(f"Fig. 7: training fit, E_rms = {fit.e_rms_percent:.2f} % (paper layout, "
+                     f"n_h = {nh}; stance shaded)")
     axs[0].legend(loc="upper right")
     fig.savefig(out / "fig7_training_fit.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
+
+
+def _sinusoid_sweep_figure(out, summary):
+    """Fig. 8: E_rms of sinusoid predictions over frequency, per chirp band and n_h."""
+    import matplotlib.pyplot as plt
 
     rows = summary["sinusoid_sweep"]
     f1s = sorted({r["chirp_max_hz"] for r in rows})
@@ -67,9 +90,16 @@ def make_figures(out, summary, store, *, settings):
     fig.savefig(out / "fig8_sinusoid_sweep.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
 
+
+
+def _sinusoid_and_step_figure(out, store):
+    """Fig. 9: the 1 Hz sinusoid and the step, measured against predicted."""
+    import matplotlib.pyplot as plt
+
+    sine = PredictionResult.load(store.data_path("fig9_sinusoid"))
+    st = PredictionResult.load(store.data_path("fig9_step"))
     fig, axs = plt.subplots(2, 1, figsize=(9, 6))
-    sinusoid_test(htf, 1.0).plot(axs[0])
-    st = step_test(htf)
+    sine.plot(axs[0])
     a, b = st.window
     sel = (st.t > a - 1) & (st.t < a + 8)
     axs[1].plot(st.t[sel], 1e3 * st.y[sel], label="measured (simulation)")
@@ -81,6 +111,11 @@ def make_figures(out, summary, store, *, settings):
     fig.tight_layout()
     fig.savefig(out / "fig9_sinusoid_and_step.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
+
+
+def _noise_figure(out, summary):
+    """Fig. 11: E_rms with noisy identification data, median and range over seeds."""
+    import matplotlib.pyplot as plt
 
     noise = summary["noise"]
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -97,7 +132,12 @@ def make_figures(out, summary, store, *, settings):
     ax.legend()
     fig.savefig(out / "fig11_noise.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
-    _uncertainty_figure(out, noise, store, settings.noise_snr)
+
+
+
+def _layouts_figure(out, summary):
+    """E_rms over frequency for every chirp layout and estimator."""
+    import matplotlib.pyplot as plt
 
     sweep = json.loads((out / "cases" / "sinusoid_sweep.json").read_text())
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -111,6 +151,12 @@ def make_figures(out, summary, store, *, settings):
     ax.legend(fontsize=8)
     fig.savefig(out / "layouts.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
+
+
+
+def _theory_figure(out, store):
+    """Identified against model-based G_k."""
+    import matplotlib.pyplot as plt
 
     th = HTF.load(store.htf_path("theory"))
     fig, axs = plt.subplots(2, 4, figsize=(14, 6))

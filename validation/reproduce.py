@@ -11,6 +11,7 @@ import json
 import os
 import sys
 import time
+from concurrent.futures import as_completed
 from pathlib import Path
 
 import numpy as np
@@ -83,7 +84,8 @@ class CaseStore:
                                  f"{', '.join(changed)}); resume it with those settings "
                                  "or use another directory")
         elif not resume:
-            for old in list((out / "cases").glob("*.json")) + list((out / "htf").glob("*.npz")):
+            for old in [*(out / "cases").glob("*.json"), *(out / "cases").glob("*.npz"),
+                        *(out / "htf").glob("*.npz")]:
                 old.unlink()
         self.write_text(path, json.dumps(settings, indent=1))
 
@@ -109,49 +111,111 @@ class CaseStore:
         self.log(f"  {key}: {time.perf_counter() - t0:.1f} s")
         return value
 
+    def run_cases(self, tasks: dict, executor=None, progress=None) -> dict:
+        """Values of ``tasks`` (key -> ``(fn, args)``, ``fn`` a module-level function).
+
+        Those on disk (with ``resume``) are read; the others run on
+        ``executor`` (None: here, in order) and each is written as soon as it
+        is done, so an interrupted run keeps every finished case.
+        """
+        values = {}
+        for key in tasks:
+            path = self.out / "cases" / f"{key}.json"
+            if self.resume and path.exists():
+                try:
+                    values[key] = json.loads(path.read_text())
+                except json.JSONDecodeError:
+                    self.log(f"  {key}: unreadable case file, recomputed")
+        todo = [k for k in tasks if k not in values]
+        if todo and len(values):
+            self.log(f"  {len(values)} cases done before, skipped")
+
+        def finish(key, value, i):
+            self.write_text(self.out / "cases" / f"{key}.json", json.dumps(value, indent=1))
+            values[key] = value
+            if progress:
+                progress(i, len(todo))
+
+        if executor is None:
+            for i, key in enumerate(todo):
+                fn, args = tasks[key]
+                finish(key, fn(*args), i + 1)
+        else:
+            futures = {executor.submit(tasks[k][0], *tasks[k][1]): k for k in todo}
+            for i, fut in enumerate(as_completed(futures)):
+                finish(futures[fut], fut.result(), i + 1)
+        return {k: values[k] for k in tasks}
+
     def htf_path(self, key):
         return self.out / "htf" / f"{key}.npz"
 
-
-def _ident_case(store, key, cfg):
-    """Identify (or reuse the saved HTF) and return its path and summary."""
-    def run():
-        htf, info, rec = identify(cfg)
-        htf.save(store.htf_path(key))
-        fit = training_fit(htf, rec)
-        return {"config": cfg.to_dict(), "estimate": info.to_dict(),
-                "training_e_rms_percent": fit.e_rms_percent}
-    return store.case(f"ident_{key}", run)
+    def data_path(self, key):
+        """Where a figure's data is saved (``out/cases/<key>.npz``)."""
+        return self.out / "cases" / f"{key}.npz"
 
 
-def reproduce(out, *, settings: Settings | None = None, executor=None, resume: bool = False,
-              progress: bool = True, figures: bool = True) -> dict:
-    """Run the reproduction into directory ``out``; returns the summary dict."""
-    s = Settings() if settings is None else settings
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+FIT_SPAN_S = (95.0, 110.0)  # the part of the training fit Fig. 7 draws
 
-    def log(msg):
-        if progress:
-            print(msg, file=sys.stderr, flush=True)
 
-    def bar(label):
-        return (lambda i, n: log(f"  {label} [{i}/{n}]")) if progress else None
+def ident_case(cfg: dict, htf_path: str, fit_path: str | None = None) -> dict:
+    """Worker: identify with ``cfg`` (an :class:`IdentConfig` as a dict), save the HTF.
 
-    store = CaseStore(out, resume, log, s.to_dict())
-    t_start = time.perf_counter()
+    With ``fit_path`` the training fit over ``FIT_SPAN_S`` is saved too (Fig. 7).
+    """
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    cfg = IdentConfig(**cfg)
+    htf, info, rec = identify(cfg)
+    htf.save(htf_path)
+    fit = training_fit(htf, rec)
+    if fit_path:
+        fit.save(fit_path, t_range=FIT_SPAN_S)
+    return {"config": cfg.to_dict(), "estimate": info.to_dict(),
+            "training_e_rms_percent": fit.e_rms_percent}
+
+
+def theory_case(n_harmonics: int, band_hz: float, df_hz: float, htf_path: str) -> dict:
+    """Worker: the model-based HTF of the default VHOP, saved to ``htf_path``."""
+    from .theory_htf import theory_htf
+    from .vhop_data import hopping_orbit
+
+    _, lc = hopping_orbit(VhopParams())
+    theory_htf(lc, n_harmonics, band_hz=band_hz, df_hz=df_hz).save(htf_path)
+    return {"n_harmonics": n_harmonics, "band_hz": band_hz}
+
+
+def prediction_case(htf_path: str, sine_path: str | None = None, step_path: str | None = None) -> dict:
+    """Worker: E_rms of the 1 Hz sinusoid and of the step (Fig. 9) for one HTF file.
+
+    With ``sine_path``, ``step_path`` the part of each prediction Fig. 9 draws is saved.
+    """
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    h = HTF.load(htf_path)
+    sine, st = sinusoid_test(h, 1.0), step_test(h)
+    if sine_path:
+        a = sine.window[0]
+        sine.save(sine_path, t_range=(a, a + 6.0))
+    if step_path:
+        a = st.window[0]
+        st.save(step_path, t_range=(a - 1.0, a + 8.0))
+    return {"sinusoid_1hz": sine.e_rms_percent, "step": st.e_rms_percent}
+
+
+def figure_key(paper_keys) -> str:
+    """The identification the single-HTF figures (7, 9) and the headline numbers use."""
+    return "paper_f5_nh21" if "paper_f5_nh21" in paper_keys else next(iter(paper_keys))
+
+
+def paper_configs(s: Settings) -> dict:
+    """``paper_f<f1>_nh<n_h>`` -> IdentConfig: the paper's layout, every chirp and n_h."""
     base = dict(duration_s=s.duration_s, n_copies=s.n_copies, alpha=s.alpha)
-    summary = {"settings": s.to_dict(), "paper": PAPER}
+    return {f"paper_f{f1:g}_nh{nh}": IdentConfig(f1_hz=f1, n_harmonics=nh, **base)
+            for f1 in s.f1s_hz for nh in s.n_harmonics}
 
-    log("1/7 identification: paper layout, every chirp and n_h")
-    paper_keys = {}
-    for f1 in s.f1s_hz:
-        for nh in s.n_harmonics:
-            key = f"paper_f{f1:g}_nh{nh}"
-            _ident_case(store, key, IdentConfig(f1_hz=f1, n_harmonics=nh, **base))
-            paper_keys[key] = (f1, nh)
-    log("2/7 identification: layouts and estimators (n_h = 21, 0-5 Hz)")
-    layouts = {
+
+def layout_configs(s: Settings) -> dict:
+    """Chirp layouts and estimators at n_h = 21, 0-5 Hz."""
+    base = dict(duration_s=s.duration_s, n_copies=s.n_copies, alpha=s.alpha)
+    return {
         "paper": IdentConfig(**base),
         "jump-free": IdentConfig(layout="jump-free", **base),
         "jump-free-taper": IdentConfig(layout="jump-free", taper_s=s.taper_s, **base),
@@ -168,49 +232,69 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
         "jump-free-gaps-naive": IdentConfig(layout="jump-free", gap_s=s.gap_s, transient=False,
                                             windows=s.n_copies, **base),
     }
-    for key, cfg in layouts.items():
-        _ident_case(store, f"layout_{key}", cfg)
 
-    log("3/7 model-based HTF (saltation-aware linearisation)")
 
-    def run_theory():
-        from validation.theory_htf import theory_htf
-        from validation.vhop_data import hopping_orbit
-        _, lc = hopping_orbit(VhopParams())
-        h = theory_htf(lc, s.theory_n_harmonics, band_hz=s.theory_band_hz, df_hz=s.theory_df_hz)
-        h.save(store.htf_path("theory"))
-        return {"n_harmonics": s.theory_n_harmonics, "band_hz": s.theory_band_hz}
-    store.case("theory_htf", run_theory)
+def reproduce(out, *, settings: Settings | None = None, executor=None, resume: bool = False,
+              progress: bool = True, figures: bool = True) -> dict:
+    """Run the reproduction into directory ``out``; returns the summary dict.
 
-    log("4/7 sinusoid sweeps")
-    htf_paths = {k: store.htf_path(k) for k in paper_keys}
+    Independent cases (identifications, the model-based HTF, predictions,
+    sweep points) run on ``executor`` (None: here, one after another).
+    """
+    s = Settings() if settings is None else settings
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def log(msg):
+        if progress:
+            print(msg, file=sys.stderr, flush=True)
+
+    def bar(label):
+        return (lambda i, n: log(f"  {label} [{i}/{n}]")) if progress else None
+
+    store = CaseStore(out, resume, log, s.to_dict())
+    t_start = time.perf_counter()
+    summary = {"settings": s.to_dict(), "paper": PAPER}
+    paper, layouts = paper_configs(s), layout_configs(s)
+    fig_key = figure_key(paper)
+
+    log("1/5 identifications (paper layout: every chirp and n_h; layouts and estimators) "
+        "and the model-based HTF")
+    tasks = {f"ident_{k}": (ident_case, (cfg.to_dict(), str(store.htf_path(k)),
+                                         str(store.data_path("fig7_fit")) if k == fig_key else None))
+             for k, cfg in paper.items()}
+    tasks.update({f"ident_layout_{k}": (ident_case, (cfg.to_dict(), str(store.htf_path(f"layout_{k}"))))
+                  for k, cfg in layouts.items()})
+    # the longest task first, so it does not finish alone at the end
+    tasks = {"theory_htf": (theory_case, (s.theory_n_harmonics, s.theory_band_hz, s.theory_df_hz,
+                                          str(store.htf_path("theory")))), **tasks}
+    store.run_cases(tasks, executor, bar("cases"))
+
+    htf_paths = {k: store.htf_path(k) for k in paper}
     htf_paths.update({f"layout_{k}": store.htf_path(f"layout_{k}") for k in layouts})
     htf_paths["theory"] = store.htf_path("theory")
+    log("2/5 sinusoid sweeps")
     sweep_rows = store.case("sinusoid_sweep", lambda: sinusoid_sweep(
         htf_paths, s.sweep_hz, executor=executor, progress=bar("frequencies")))
 
-    log("5/7 1 Hz sinusoid and step")
+    log("3/5 1 Hz sinusoid and step")
+    fig9 = (str(store.data_path("fig9_sinusoid")), str(store.data_path("fig9_step")))
+    tests = store.run_cases(
+        {f"tests_{name}": (prediction_case, (str(path), *(fig9 if name == fig_key else ())))
+         for name, path in htf_paths.items()}, executor, bar("predictions"))
+    tests = {name: tests[f"tests_{name}"] for name in htf_paths}
 
-    def run_tests():
-        rows = {}
-        for name in list(htf_paths):
-            h = HTF.load(htf_paths[name])
-            rows[name] = {"sinusoid_1hz": sinusoid_test(h, 1.0).e_rms_percent,
-                          "step": step_test(h).e_rms_percent}
-        return rows
-    tests = store.case("tests_1hz_step", run_tests)
-
-    log("6/7 noise on the identification data (jump-free chirps, noise-robust estimator)")
+    log("4/5 noise on the identification data (jump-free chirps, noise-robust estimator)")
     snr = s.noise_snr
     cases = {"input": (snr, None), "output": (None, snr), "both": (snr, snr), "none": (None, None)}
     cases = {k: cases[k] for k in (*s.noise_cases, "none")}
-    robust = IdentConfig(layout="jump-free", **base).robust()
+    robust = layouts["jump-free"].robust()
     noise_rows = store.case("noise", lambda: noise_sweep(
         robust, cases, s.noise_seeds, s.noise_hz, executor=executor,
         progress=bar("noise runs"), theory_path=store.htf_path("theory"),
         htf_dir=store.out / "htf"))
 
-    log("7/7 multisine against chirps (equal duration, equal rms force)")
+    log("5/5 multisine against chirps (equal duration, equal rms force)")
     ms = dict(excitation="multisine", f1_hz=4.5, duration_s_total=s.multisine_duration_s)
     seeds = [int(x) for x in s.noise_seeds]
     configs = {
@@ -223,11 +307,11 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
         configs, s.multisine_hz, executor=executor, progress=bar("multisine runs"),
         theory_path=store.htf_path("theory")))
 
-    summary.update(_summarise(s, store, paper_keys, layouts, sweep_rows, tests, noise_rows))
+    summary.update(_summarise(s, store, paper, layouts, sweep_rows, tests, noise_rows))
     summary.update(_summarise_multisine(multisine_rows, noise_rows))
     summary["elapsed_s"] = time.perf_counter() - t_start
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    (out / "summary.md").write_text(summary_markdown(summary))
+    store.write_text(out / "summary.json", json.dumps(summary, indent=1))
+    store.write_text(out / "summary.md", summary_markdown(summary))
     if figures:
         log("figures")
         from .figures import make_figures
@@ -241,22 +325,22 @@ def _median(rows, name, fmax):
     return float(np.median(v)) if v else float("nan")
 
 
-def _summarise(s, store, paper_keys, layouts, sweep_rows, tests, noise_rows):
+def _summarise(s, store, paper, layouts, sweep_rows, tests, noise_rows):
     from .compare import compare_htfs
 
     out = {}
     out["sinusoid_sweep"] = [
-        {"chirp_max_hz": paper_keys[r["htf"]][0], "n_harmonics": paper_keys[r["htf"]][1],
+        {"chirp_max_hz": paper[r["htf"]].f1_hz, "n_harmonics": paper[r["htf"]].n_harmonics,
          "f_hz": r["f_hz"], "e_rms_percent": r["e_rms_percent"]}
-        for r in sweep_rows if r["htf"] in paper_keys]
+        for r in sweep_rows if r["htf"] in paper]
     out["sweep_medians"] = [
-        {"chirp_max_hz": f1, "n_harmonics": nh,
+        {"chirp_max_hz": cfg.f1_hz, "n_harmonics": cfg.n_harmonics,
          "median_e_rms_percent": _median(sweep_rows, k, np.inf),
          "median_above_5hz_percent": float(np.median([r["e_rms_percent"] for r in sweep_rows
                                                      if r["htf"] == k and r["f_hz"] > 5] or [np.nan]))}
-        for k, (f1, nh) in paper_keys.items()]
-    ref = "paper_f5_nh21" if "paper_f5_nh21" in tests else next(iter(paper_keys))
-    nh_ref = paper_keys[ref][1]
+        for k, cfg in paper.items()]
+    ref = figure_key(paper)
+    nh_ref = paper[ref].n_harmonics
     out["sinusoid_1hz"] = {"n_harmonics": nh_ref, "e_rms_percent": tests[ref]["sinusoid_1hz"]}
     out["step"] = {"n_harmonics": nh_ref, "e_rms_percent": tests[ref]["step"]}
     out["layouts"] = []
