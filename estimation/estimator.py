@@ -778,6 +778,53 @@ def _to_grid_abs(prob, var):
     return V / np.abs(prob.prior[None, :]) ** 2
 
 
+def _check_arguments(records, n_harmonics, alpha, band_hz, solver, smoothness, input_noise,
+                     n_probes) -> float:
+    """Refuse bad arguments of :func:`estimate_htf`; returns the band (Hz) to use."""
+    if not records or not all(isinstance(r, Record) for r in records):
+        raise ValueError("records must be a Record or a non-empty list of Records")
+    check_n_harmonics(n_harmonics)
+    if solver not in SOLVERS:
+        raise ValueError(f"solver={solver!r} must be one of {SOLVERS}")
+    if smoothness not in SMOOTHNESS:
+        raise ValueError(f"smoothness={smoothness!r} must be one of {SMOOTHNESS}")
+    if input_noise not in INPUT_NOISE:
+        raise ValueError(f"input_noise={input_noise!r} must be one of {INPUT_NOISE}")
+    if isinstance(alpha, str) and alpha != "auto":
+        raise ValueError(f"alpha={alpha!r} must be a number >= 0 or 'auto'")
+    if not isinstance(alpha, str) and not (np.isfinite(alpha) and alpha >= 0):
+        raise ValueError(f"alpha={alpha} must be >= 0")
+    if not (isinstance(n_probes, (int, np.integer)) and n_probes >= 4):
+        raise ValueError(f"n_probes={n_probes} must be an integer >= 4")
+    check_same_system(records)
+    if band_hz is None:
+        band_hz = detect_band_hz(records[0])
+    if not (np.isfinite(band_hz) and band_hz > 0):
+        raise ValueError(f"band_hz={band_hz} must be > 0 (Hz)")
+    for r in records:
+        r.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
+    return float(band_hz)
+
+
+def _regularised_solve(prob: HTFProblem, alpha, alphas, smoothness, seed, solver):
+    """``(alpha, theta, c, cv_alphas, cv_scores)``: alpha chosen if "auto", and with
+    relative smoothness a second pass with the penalty weighted by the first estimate."""
+    cv_alphas, cv_scores = [], []
+    auto = alpha == "auto"
+    if auto:
+        alpha, cv_alphas, cv_scores = choose_alpha(prob, alphas, seed=seed, solver=solver)
+    alpha = float(alpha)
+    theta, cr = prob.solve(alpha, None, solver)
+    if smoothness == "relative":
+        prob.set_penalty_weight(relative_weight(prob, theta))
+        if auto:
+            alpha, a2, s2 = choose_alpha(prob, [alpha * 10 ** e for e in (0, 0.5, 1, 1.5)],
+                                         seed=seed, solver=solver, extend=True)
+            cv_alphas, cv_scores = cv_alphas + a2, cv_scores + s2
+        theta, cr = prob.solve(alpha, None, solver)
+    return alpha, theta, cr, cv_alphas, cv_scores
+
+
 def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                  alpha: float | str = "auto", band_hz: float | None = None, windows=None,
                  solver: Solver = "scipy", alphas=None, floquet_multipliers=None,
@@ -841,29 +888,9 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     info : EstimateInfo
     """
     records = [records] if isinstance(records, Record) else list(records)
-    if not records or not all(isinstance(r, Record) for r in records):
-        raise ValueError("records must be a Record or a non-empty list of Records")
-    check_n_harmonics(n_harmonics)
-    if solver not in SOLVERS:
-        raise ValueError(f"solver={solver!r} must be one of {SOLVERS}")
-    if smoothness not in SMOOTHNESS:
-        raise ValueError(f"smoothness={smoothness!r} must be one of {SMOOTHNESS}")
-    if input_noise not in INPUT_NOISE:
-        raise ValueError(f"input_noise={input_noise!r} must be one of {INPUT_NOISE}")
-    if isinstance(alpha, str) and alpha != "auto":
-        raise ValueError(f"alpha={alpha!r} must be a number >= 0 or 'auto'")
-    if not isinstance(alpha, str) and not (np.isfinite(alpha) and alpha >= 0):
-        raise ValueError(f"alpha={alpha!r} must be >= 0")
-    if not (isinstance(n_probes, (int, np.integer)) and n_probes >= 4):
-        raise ValueError(f"n_probes={n_probes!r} must be an integer >= 4")
-    check_same_system(records)
-    if band_hz is None:
-        band_hz = detect_band_hz(records[0])
-    if not (np.isfinite(band_hz) and band_hz > 0):
-        raise ValueError(f"band_hz={band_hz!r} must be > 0 (Hz)")
-    for r in records:
-        r.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
-    n_harmonics, band_hz = int(n_harmonics), float(band_hz)
+    band_hz = _check_arguments(records, n_harmonics, alpha, band_hz, solver, smoothness,
+                               input_noise, n_probes)
+    n_harmonics = int(n_harmonics)
     if isinstance(floquet_multipliers, str):
         if floquet_multipliers != "auto":
             raise ValueError(f"floquet_multipliers={floquet_multipliers!r} must be 'auto', "
@@ -875,32 +902,19 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
             records, min(n_harmonics, MU_HARMONICS), band_hz=band_hz, alpha=a0,
             transient_harmonics=transient_harmonics, windows=windows, solver=solver)]
     period = records[0].period
-    alpha_in = alpha
-    poles = None
+    poles = prior_exp = None
     if floquet_multipliers is not None:
         poles = floquet_poles(floquet_multipliers, period, transient_harmonics)
+        if peak_prior:
+            prior_exp = floquet_poles(floquet_multipliers, period,
+                                      n_harmonics // 2 + int(np.ceil(band_hz * period)) + 1)
     s_u = float(np.mean([input_noise_floor(r) for r in records])) if input_noise == "correct" else 0.0
-    N = n_harmonics // 2
-    prior_exp = None
-    if peak_prior and poles is not None:
-        prior_exp = floquet_poles(floquet_multipliers, period,
-                                  N + int(np.ceil(band_hz * period)) + 1)
     prob = HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior_exp,
                       input_noise_variance=s_u)
     if transient and poles is not None:
         prob.set_poles(poles)
-    cv_alphas, cv_scores = [], []
-    if alpha == "auto":
-        alpha, cv_alphas, cv_scores = choose_alpha(prob, alphas, seed=seed, solver=solver)
-    alpha = float(alpha)
-    theta, cr = prob.solve(alpha, None, solver)
-    if smoothness == "relative":
-        prob.set_penalty_weight(relative_weight(prob, theta))
-        if isinstance(alpha_in, str):
-            alpha, a2, s2 = choose_alpha(prob, [alpha * 10 ** e for e in (0, 0.5, 1, 1.5)],
-                                         seed=seed, solver=solver, extend=True)
-            cv_alphas, cv_scores = cv_alphas + a2, cv_scores + s2
-        theta, cr = prob.solve(alpha, None, solver)
+    alpha, theta, cr, cv_alphas, cv_scores = _regularised_solve(prob, alpha, alphas, smoothness,
+                                                                seed, solver)
     G = prob.to_grid(prob.unknowns(theta))
     G_std, s2, tr, bias_over_std = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes),
                                                seed=seed, solver=solver)

@@ -23,7 +23,7 @@ import numpy as np
 def check_n_harmonics(n_harmonics) -> int:
     """``n_harmonics`` as an int, or ValueError unless it is an odd integer >= 1."""
     if not (isinstance(n_harmonics, (int, np.integer)) and n_harmonics >= 1 and n_harmonics % 2 == 1):
-        raise ValueError(f"n_harmonics={n_harmonics!r} must be an odd integer >= 1 (n_h = 2N + 1)")
+        raise ValueError(f"n_harmonics={n_harmonics} must be an odd integer >= 1 (n_h = 2N + 1)")
     return int(n_harmonics)
 
 
@@ -73,7 +73,7 @@ class HTF:
         if len(self.omega) < 2 or np.ptp(np.diff(self.omega)) > 1e-9 * abs(self.omega[1] - self.omega[0]) + 1e-12:
             raise ValueError("omega must be a uniform increasing grid of at least 2 points")
         if not self.period > 0:
-            raise ValueError(f"period={self.period!r} must be > 0 (s)")
+            raise ValueError(f"period={self.period} must be > 0 (s)")
         if self.identified is None:
             self.identified = self.G != 0
         self.identified = np.asarray(self.identified, dtype=bool)
@@ -153,7 +153,7 @@ class HTF:
         """
         u = np.asarray(u, dtype=float)
         if not (np.isfinite(fs) and fs > 0):
-            raise ValueError(f"fs={fs!r} must be > 0 (Hz)")
+            raise ValueError(f"fs={fs} must be > 0 (Hz)")
         if u.ndim != 1 or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be a one-dimensional array of finite samples (shape {u.shape})")
         n = len(u)

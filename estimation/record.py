@@ -75,7 +75,7 @@ class Record:
     def from_arrays(cls, u, y, *, fs: float, period: float, t0: float = 0.0, metadata=None):
         """A record from samples at rate ``fs`` (Hz) starting at ``t0`` (s)."""
         if not (np.isfinite(fs) and fs > 0):
-            raise RecordError(f"fs={fs!r} must be > 0 (Hz)")
+            raise RecordError(f"fs={fs} must be > 0 (Hz)")
         u = np.asarray(u, dtype=float)
         return cls(t0 + np.arange(len(u)) / fs, u, y, period, dict(metadata or {}))
 

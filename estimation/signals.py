@@ -64,6 +64,29 @@ def _require(cond, message):
         raise ValueError(message)
 
 
+def _copy_starts(layout: Layout, n: int, D: float, T: float, gap_s: float):
+    """Start times, local-time origins (s) and total length (s) of ``n`` copies of length ``D``."""
+    idx = np.arange(n)
+    if layout == "paper":
+        starts = idx * D
+        return starts, starts - idx * T / n, n * D
+    # slot = D + pause with slot = T/n (mod T): copy i starts at phase (i-1)/n
+    pause = np.mod(T / n - D, T)
+    if pause < gap_s:
+        pause += np.ceil((gap_s - pause) / T) * T
+    starts = idx * (D + pause)
+    # the last slot keeps its pause too: n slots of D + pause are a whole
+    # number of periods, so harmonic shifts are whole FFT bins
+    return starts, starts.copy(), n * (D + pause)
+
+
+def _taper(since_start, until_end, taper_s: float):
+    """Raised-cosine weight over ``taper_s`` seconds at both ends of a copy."""
+    w = np.ones_like(since_start)
+    w = np.where(since_start < taper_s, 0.5 - 0.5 * np.cos(np.pi * since_start / taper_s), w)
+    return np.where(until_end < taper_s, 0.5 - 0.5 * np.cos(np.pi * until_end / taper_s), w)
+
+
 def chirp_train(*, period: float, f1_hz: float = 5.0, fs: float = 1000.0,
                 amplitude: float = 0.1, duration_s: float = 20.0, n_copies: int = 21,
                 layout: Layout = "jump-free", gap_s: float = 0.0,
@@ -104,10 +127,10 @@ def chirp_train(*, period: float, f1_hz: float = 5.0, fs: float = 1000.0,
     """
     for name, value in (("period", period), ("f1_hz", f1_hz), ("fs", fs),
                         ("duration_s", duration_s), ("amplitude", amplitude)):
-        _require(np.isfinite(value) and value > 0, f"{name}={value!r} must be a finite number > 0")
+        _require(np.isfinite(value) and value > 0, f"{name}={value} must be a finite number > 0")
     for name, value in (("gap_s", gap_s), ("taper_s", taper_s), ("tail_s", tail_s)):
-        _require(np.isfinite(value) and value >= 0, f"{name}={value!r} must be >= 0 (s)")
-    _require(int(n_copies) == n_copies and n_copies >= 1, f"n_copies={n_copies!r} must be an integer >= 1")
+        _require(np.isfinite(value) and value >= 0, f"{name}={value} must be >= 0 (s)")
+    _require(int(n_copies) == n_copies and n_copies >= 1, f"n_copies={n_copies} must be an integer >= 1")
     _require(layout in LAYOUTS, f"layout={layout!r} must be one of {LAYOUTS}")
     _require(f1_hz < fs / 2, f"f1_hz={f1_hz} must be below the Nyquist frequency fs/2={fs / 2}")
     _require(2 * taper_s <= duration_s, f"taper_s={taper_s} must be at most duration_s/2")
@@ -115,21 +138,7 @@ def chirp_train(*, period: float, f1_hz: float = 5.0, fs: float = 1000.0,
         _require(gap_s == 0, f"gap_s={gap_s}: the paper layout has no gaps; use layout='jump-free'")
     n = int(n_copies)
     D, T = float(duration_s), float(period)
-    idx = np.arange(n)
-    if layout == "paper":
-        starts = idx * D
-        origins = starts - idx * T / n
-        length = n * D
-    else:
-        # slot = D + pause with slot = T/n (mod T): copy i starts at phase (i-1)/n
-        pause = np.mod(T / n - D, T)
-        if pause < gap_s:
-            pause += np.ceil((gap_s - pause) / T) * T
-        starts = idx * (D + pause)
-        origins = starts.copy()
-        # the last slot keeps its pause too: n slots of D + pause are a whole
-        # number of periods, so harmonic shifts are whole FFT bins
-        length = n * (D + pause)
+    starts, origins, length = _copy_starts(layout, n, D, T, float(gap_s))
     length += tail_s
     n_samples = int(round(length * fs))
     t = np.arange(n_samples) / fs
@@ -140,12 +149,7 @@ def chirp_train(*, period: float, f1_hz: float = 5.0, fs: float = 1000.0,
         tau = t[sel] - origins[i]
         seg = amplitude * np.sin(np.pi * f1_hz / D * tau ** 2)
         if taper_s > 0:
-            w = np.ones_like(seg)
-            a = t[sel] - starts[i]
-            b = end - t[sel]
-            w = np.where(a < taper_s, 0.5 - 0.5 * np.cos(np.pi * a / taper_s), w)
-            w = np.where(b < taper_s, 0.5 - 0.5 * np.cos(np.pi * b / taper_s), w)
-            seg = seg * w
+            seg = seg * _taper(t[sel] - starts[i], end - t[sel], taper_s)
         if alternate_sign and i % 2:
             seg = -seg
         u[sel] = seg
@@ -158,7 +162,7 @@ def chirp_train(*, period: float, f1_hz: float = 5.0, fs: float = 1000.0,
 
 def sinusoid(t, f_hz: float, amplitude: float = 0.1, t_start: float = 0.0):
     """``amplitude * sin(2 pi f_hz (t - t_start))`` for ``t >= t_start``, else 0."""
-    _require(np.isfinite(f_hz) and f_hz > 0, f"f_hz={f_hz!r} must be > 0 (Hz)")
+    _require(np.isfinite(f_hz) and f_hz > 0, f"f_hz={f_hz} must be > 0 (Hz)")
     t = np.asarray(t, dtype=float)
     return np.where(t >= t_start, amplitude * np.sin(2 * np.pi * f_hz * (t - t_start)), 0.0)
 
@@ -270,7 +274,7 @@ def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5
     """
     for name, value in (("period", period), ("duration_s", duration_s), ("f_max_hz", f_max_hz),
                         ("rms", rms), ("fs", fs), ("lead_in_s", lead_in_s)):
-        _require(np.isfinite(value) and value > 0, f"{name}={value!r} must be a finite number > 0")
+        _require(np.isfinite(value) and value > 0, f"{name}={value} must be a finite number > 0")
     _require(f_max_hz < fs / 2, f"f_max_hz={f_max_hz} must be below the Nyquist frequency {fs / 2}")
     n_per = period * fs
     _require(abs(n_per - round(n_per)) < 1e-6 * n_per,

@@ -30,12 +30,15 @@ def compare_htfs(identified: HTF, reference: HTF, *, band_hz: float, n_points: i
 
 
 def plot_comparison(identified: HTF, reference: HTF, *, band_hz: float, harmonics=(-1, 0, 1, 2),
-                    axes=None, label="identified"):
-    """``|G_k|`` of both over output frequency, and the relative error, per harmonic."""
+                    ax=None, label="identified"):
+    """``|G_k|`` of both over output frequency, and the relative error, per harmonic.
+
+    ``ax``: a (2, len(harmonics)) array of axes to draw on. Returns the axes.
+    """
     import matplotlib.pyplot as plt
 
-    if axes is None:
-        _, axes = plt.subplots(2, len(harmonics), figsize=(3.4 * len(harmonics), 5.5), squeeze=False)
+    if ax is None:
+        _, ax = plt.subplots(2, len(harmonics), figsize=(3.4 * len(harmonics), 5.5), squeeze=False)
     wp = 2 * np.pi / reference.period
     nu = 2 * np.pi * np.linspace(-band_hz, band_hz, 2001)
     for c, k in enumerate(harmonics):
@@ -43,15 +46,15 @@ def plot_comparison(identified: HTF, reference: HTF, *, band_hz: float, harmonic
         g_ref = reference.evaluate(k, w)
         g_id = identified.evaluate(k, w)
         f = w / (2 * np.pi)
-        axes[0, c].semilogy(f, np.abs(g_ref), "k", lw=1.2, label="model-based")
-        axes[0, c].semilogy(f, np.abs(g_id), "--", lw=1, label=label)
-        axes[1, c].semilogy(f, np.abs(g_id - g_ref) / np.abs(g_ref), lw=0.8)
-        axes[0, c].set_title(f"G_{k}")
-        axes[1, c].set_xlabel("output frequency (Hz)")
-    axes[0, 0].set_ylabel("|G_k| (m/N)")
-    axes[1, 0].set_ylabel("relative error")
-    axes[0, 0].legend(fontsize=8)
-    return axes
+        ax[0, c].semilogy(f, np.abs(g_ref), "k", lw=1.2, label="model-based")
+        ax[0, c].semilogy(f, np.abs(g_id), "--", lw=1, label=label)
+        ax[1, c].semilogy(f, np.abs(g_id - g_ref) / np.abs(g_ref), lw=0.8)
+        ax[0, c].set_title(f"G_{k}")
+        ax[1, c].set_xlabel("output frequency (Hz)")
+    ax[0, 0].set_ylabel("|G_k| (m/N)")
+    ax[1, 0].set_ylabel("relative error")
+    ax[0, 0].legend(fontsize=8)
+    return ax
 
 
 def band_coverage(identified: HTF, reference: HTF, *, k_max: int = 2, f_lo_hz: float = 0.3,

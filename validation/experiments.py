@@ -115,7 +115,7 @@ def _noisy(x, snr, rng):
     if snr is None:
         return x
     if not snr > 0:
-        raise ValueError(f"snr={snr!r} must be > 0")
+        raise ValueError(f"snr={snr} must be > 0")
     sigma = np.sqrt(np.mean(x ** 2) / snr)
     return x + rng.normal(0.0, sigma, size=x.shape)
 

@@ -162,7 +162,7 @@ def _theory_figure(out, store):
     fig, axs = plt.subplots(2, 4, figsize=(14, 6))
     for name, style in (("layout_paper", "paper layout"), ("layout_jump-free", "jump-free")):
         if store.htf_path(name).exists():
-            plot_comparison(HTF.load(store.htf_path(name)), th, band_hz=5.0, axes=axs, label=style)
+            plot_comparison(HTF.load(store.htf_path(name)), th, band_hz=5.0, ax=axs, label=style)
     fig.suptitle("Identified against model-based G_k over |nu| <= 5 Hz")
     fig.savefig(out / "theory_comparison.png", dpi=110, bbox_inches="tight")
     plt.close(fig)

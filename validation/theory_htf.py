@@ -139,9 +139,9 @@ def theory_htf(lc, n_harmonics: int, *, band_hz: float, df_hz: float, max_step: 
     """
     check_n_harmonics(n_harmonics)
     if not (np.isfinite(band_hz) and band_hz > 0):
-        raise ValueError(f"band_hz={band_hz!r} must be > 0 (Hz)")
+        raise ValueError(f"band_hz={band_hz} must be > 0 (Hz)")
     if not (np.isfinite(df_hz) and df_hz > 0):
-        raise ValueError(f"df_hz={df_hz!r} must be > 0 (Hz)")
+        raise ValueError(f"df_hz={df_hz} must be > 0 (Hz)")
     N = (n_harmonics - 1) // 2
     fp = 1 / lc.period
     f_max = band_hz + N * fp

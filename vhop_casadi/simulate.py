@@ -294,6 +294,67 @@ class Simulator:
             return None
         return float(taus[pos[0]])
 
+    @staticmethod
+    def _first_crossing(prop, x, Xc, t, u):
+        """Index (1-based, in ``Xc``) of the first sample past a guard crossing, or None."""
+        first = None
+        for kind in prop.guard_kinds:
+            g = prop.guard_values(kind, np.vstack([x, Xc]), t, u)
+            hits = np.nonzero((g[:-1] > 0) & (g[1:] <= 0))[0]
+            if hits.size and (first is None or hits[0] + 1 < first):
+                first = int(hits[0]) + 1
+        return first
+
+    def _resolve_interval(self, mode, x, ta, ua, sigma, events, recent, partial_traj):
+        """Events within one sample interval from ``(x, ta)``: the mode and state at its end.
+
+        Appends each event to ``events``; raises ZenoError when more than
+        ``max_events_per_period`` fall within one clock period.
+        """
+        model = self.model
+        dt = self.h
+        t_start = ta
+        while True:
+            prop = self.props[mode]
+            x_end = prop.partial(x, ta, ua, sigma, dt)
+            best = None
+            for tr in model.transitions_from(mode):
+                g = prop.guard_values(tr.kind, np.vstack([x, x_end]),
+                                      np.array([ta, ta + dt]), np.array([ua, ua + sigma * dt]))
+                lo = 0.0
+                if g[0] <= 0 and g[1] <= 0:
+                    # Just reset onto this guard (g = 0): a crossing can
+                    # still follow within the interval (a short bounce).
+                    lo = self._probe(prop, tr.kind, x, ta, ua, sigma, dt)
+                    if lo is None:
+                        continue
+                elif not (g[0] > 0 and g[1] <= 0):
+                    continue
+                tau = prop.locate(tr.kind, x, ta, ua, sigma, dt, lo)
+                if best is None or tau < best[0]:
+                    best = (tau, tr)
+            if best is None:
+                return mode, x_end
+            tau, tr = best
+            x_minus = prop.partial(x, ta, ua, sigma, tau)
+            x_plus = tr.reset(x_minus).full().ravel()
+            te = ta + tau
+            events.append(Event(tr.kind, te, x_minus, x_plus))
+            recent.append(te)
+            while recent and recent[0] < te - model.period:
+                recent.popleft()
+            if len(recent) > self.max_events_per_period:
+                raise ZenoError(
+                    f"{len(recent)} events within one period ending at t={te:.6f} s "
+                    f"(max_events_per_period={self.max_events_per_period}): chattering "
+                    f"or Zeno behaviour; the trajectory up to t={t_start:.6f} s is in .partial",
+                    partial_traj())
+            mode = tr.target
+            x = x_plus
+            ua = ua + sigma * tau
+            ta = te
+            dt = dt - tau
+
     def simulate(self, x0, mode: str, n_samples: int, uc: InputLike = None, *,
                  t0: float = 0.0) -> Trajectory:
         """Simulate ``n_samples`` samples from state ``x0`` in ``mode`` at time ``t0`` (s).
@@ -335,13 +396,8 @@ class Simulator:
             prop = self.props[mode]
             m = min(self.chunk, n_samples - 1 - k)
             Xc = prop.run(x, t[k], u[k:k + m + 1])
-            first = m + 1
-            for kind in prop.guard_kinds:
-                g = prop.guard_values(kind, np.vstack([x, Xc]), t[k:k + m + 1], u[k:k + m + 1])
-                hits = np.nonzero((g[:-1] > 0) & (g[1:] <= 0))[0]
-                if hits.size:
-                    first = min(first, hits[0] + 1)
-            if first > m:
+            first = self._first_crossing(prop, x, Xc, t[k:k + m + 1], u[k:k + m + 1])
+            if first is None:
                 X[k + 1:k + m + 1] = Xc
                 modes[k + 1:k + m + 1] = model.mode_index(mode)
                 x = Xc[-1]
@@ -351,51 +407,8 @@ class Simulator:
             modes[k + 1:k + first] = model.mode_index(mode)
             k += first - 1
             x = Xc[first - 2] if first >= 2 else x
-            # Resolve the interval [t_k, t_k+1], which holds one or more events.
-            ta, dt = t[k], self.h
-            sigma = (u[k + 1] - u[k]) / self.h
-            ua = u[k]
-            while True:
-                prop = self.props[mode]
-                x_end = prop.partial(x, ta, ua, sigma, dt)
-                best = None
-                for tr in model.transitions_from(mode):
-                    g = prop.guard_values(tr.kind, np.vstack([x, x_end]),
-                                          np.array([ta, ta + dt]), np.array([ua, ua + sigma * dt]))
-                    lo = 0.0
-                    if g[0] <= 0 and g[1] <= 0:
-                        # Just reset onto this guard (g = 0): a crossing can
-                        # still follow within the interval (a short bounce).
-                        lo = self._probe(prop, tr.kind, x, ta, ua, sigma, dt)
-                        if lo is None:
-                            continue
-                    elif not (g[0] > 0 and g[1] <= 0):
-                        continue
-                    tau = prop.locate(tr.kind, x, ta, ua, sigma, dt, lo)
-                    if best is None or tau < best[0]:
-                        best = (tau, tr)
-                if best is None:
-                    x = x_end
-                    break
-                tau, tr = best
-                x_minus = prop.partial(x, ta, ua, sigma, tau)
-                x_plus = tr.reset(x_minus).full().ravel()
-                te = ta + tau
-                events.append(Event(tr.kind, te, x_minus, x_plus))
-                recent.append(te)
-                while recent and recent[0] < te - model.period:
-                    recent.popleft()
-                if len(recent) > self.max_events_per_period:
-                    raise ZenoError(
-                        f"{len(recent)} events within one period ending at t={te:.6f} s "
-                        f"(max_events_per_period={self.max_events_per_period}): chattering "
-                        f"or Zeno behaviour; the trajectory up to t={t[k]:.6f} s is in .partial",
-                        partial_traj())
-                mode = tr.target
-                x = x_plus
-                ua = ua + sigma * tau
-                ta = te
-                dt = dt - tau
+            mode, x = self._resolve_interval(mode, x, t[k], u[k], (u[k + 1] - u[k]) / self.h,
+                                             events, recent, partial_traj)
             k += 1
             X[k] = x
             modes[k] = model.mode_index(mode)

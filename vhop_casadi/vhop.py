@@ -65,11 +65,11 @@ class VhopParams:
         for name in ("M", "m", "k", "period", "l0", "g"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}={value!r} must be a finite number > 0")
+                raise ValueError(f"{name}={value} must be a finite number > 0")
         for name in ("d", "a"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}={value!r} must be a finite number >= 0")
+                raise ValueError(f"{name}={value} must be a finite number >= 0")
         if self.liftoff_guard not in ("reaction", "paper"):
             raise ValueError(
                 f"liftoff_guard={self.liftoff_guard!r} must be 'reaction' or 'paper'")
