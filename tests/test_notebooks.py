@@ -1,5 +1,6 @@
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -26,3 +27,25 @@ def test_notebook_runs_at_quick_settings(script, tmp_path):
     proc = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    check = NUMBERS.get(script.stem)
+    if check:
+        check(proc.stdout)
+
+
+def _identification_numbers(stdout):
+    # quick settings: 6 s jump-free chirps, n_h = 11; measured 3.11 % at 1 Hz
+    # and 3.15 % median relative error of G_0 against the model-based HTF
+    e = float(re.search(r"1 Hz sinusoid: E_rms = ([0-9.]+) %", stdout).group(1))
+    assert 1.0 < e < 5.0, e
+    g0 = float(re.search(r"k = \+0: median relative error ([0-9.]+) %", stdout).group(1))
+    assert g0 < 6.0, g0
+
+
+def _validation_numbers(stdout):
+    # the layouts table of the quick reproduction: gaps beat the paper's layout at 1 Hz
+    one_hz = {m.group(1): float(m.group(2)) for m in
+              re.finditer(r"^(\S+)\s+1 Hz\s+([0-9.]+) %", stdout, flags=re.M)}
+    assert one_hz["jump-free-gaps"] < one_hz["paper"], one_hz
+
+
+NUMBERS = {"02_identification": _identification_numbers, "03_validation": _validation_numbers}

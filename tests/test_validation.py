@@ -91,6 +91,24 @@ def test_reproduce_quick_writes_summary_and_resumes(tmp_path):
                 "fig11_noise", "fig11b_uncertainty", "layouts", "theory_comparison"):
         assert (out / f"{png}.png").stat().st_size > 5000
     assert "| E_rms, 1 Hz sinusoid" in (out / "summary.md").read_text()
+    # The numbers (quick settings: 6 s chirps, n_h 11 and 21, one noise seed),
+    # measured 7.2 % (paper layout), 2.8 % (jump-free), 0.75 % (gaps), 1.27 %
+    # (model-based, n_h 11) at 1 Hz. What must hold whatever the machine: the
+    # short paper-layout chirps do worse than the paper's 3.3 % at 20 s but stay
+    # within 10 %; each fix of the chirp layout helps (no jumps, then gaps); the
+    # segment-wise (naive) estimate is worse than the whole-record one; noise
+    # costs accuracy; the multisine beats the chirps at equal duration and rms.
+    one_hz = {r["name"]: r["e_rms_1hz_percent"] for r in summary["layouts"]}
+    assert 3.3 < summary["sinusoid_1hz"]["e_rms_percent"] < 10
+    assert one_hz["jump-free-gaps"] < one_hz["jump-free"] < one_hz["paper"]
+    assert one_hz["jump-free-gaps"] < 1.5
+    assert one_hz["paper-naive"] > 2 * one_hz["paper"]
+    assert summary["theory"]["e_rms_1hz_percent"] < 2.0
+    assert summary["noise_medians"]["none"] < summary["noise_medians"]["both"]
+    ms = summary["multisine"]
+    assert ms["multisine"]["median_e_rms_percent"] < ms["chirp"]["median_e_rms_percent"]
+    # 2-sigma bands of the noisy estimates cover the model-based HTF (the coverage test's band)
+    assert 0.80 <= summary["uncertainty"]["both"]["coverage_2sigma_median"] <= 0.995
     # an interrupted run: one case lost, one cut off mid-write; resume recomputes
     # those two and nothing else
     (out / "cases" / "noise.json").unlink()

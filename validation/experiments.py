@@ -224,17 +224,21 @@ class PredictionResult:
         return ax
 
 
-@lru_cache(maxsize=64)
-def _sinusoid_test(f_hz, amplitude, params, fs, settle_s, tail_s):
-    n_per = steady_window_periods(f_hz, params.period)
-    a = settle_s
-    b = a + n_per * params.period
+def _test_response(signal, a, b, params, fs, tail_s):
+    """``(t, u, y, (a, b))`` of the VHOP under ``signal(t)`` until ``b + tail_s``; read-only
+    arrays, since the callers cache them and share them with every caller."""
     t = np.arange(int(round((b + tail_s) * fs))) / fs
-    u = sinusoid(t, f_hz, amplitude)
+    u = signal(t)
     y, _ = vhop_response(u, fs=fs, params=params)
     for x in (t, u, y):
-        x.setflags(write=False)  # cached: shared by every caller
+        x.setflags(write=False)
     return t, u, y, (a, b)
+
+
+@lru_cache(maxsize=64)
+def _sinusoid_test(f_hz, amplitude, params, fs, settle_s, tail_s):
+    b = settle_s + steady_window_periods(f_hz, params.period) * params.period
+    return _test_response(lambda t: sinusoid(t, f_hz, amplitude), settle_s, b, params, fs, tail_s)
 
 
 def sinusoid_test(htf: HTF, f_hz: float, *, amplitude: float = 0.1,
@@ -254,12 +258,7 @@ def sinusoid_test(htf: HTF, f_hz: float, *, amplitude: float = 0.1,
 def _step_test(amplitude, after_cycles, judge_periods, params, fs, tail_s):
     a = after_cycles * params.period
     b = a + judge_periods * params.period
-    t = np.arange(int(round((b + tail_s) * fs))) / fs
-    u = step(t, a, amplitude)
-    y, _ = vhop_response(u, fs=fs, params=params)
-    for x in (t, u, y):
-        x.setflags(write=False)  # cached: shared by every caller
-    return t, u, y, (a, b)
+    return _test_response(lambda t: step(t, a, amplitude), a, b, params, fs, tail_s)
 
 
 def step_test(htf: HTF, *, amplitude: float = 0.01, after_cycles: int = 200,
