@@ -225,12 +225,15 @@ class HTFProblem:
     input_noise_variance : float
         Mean ``|DFT(u)|^2`` of white noise on the input; its expected
         contribution to the normal matrix is taken off (errors in variables).
+    linsol : str
+        CasADi ``Linsol`` plugin used with ``solver="casadi"`` (e.g. "csparse", "ma27").
     """
 
     def __init__(self, records, n_harmonics: int, band_hz: float, windows=None, *,
-                 peak_exponents=None, input_noise_variance: float = 0.0):
-        self.records = list(records)
-        rec0 = self.records[0]
+                 peak_exponents=None, input_noise_variance: float = 0.0, linsol: str = "csparse"):
+        self.linsol = linsol
+        records = list(records)
+        rec0 = records[0]
         self.period = rec0.period
         self.fs = rec0.fs
         N = (n_harmonics - 1) // 2
@@ -238,7 +241,7 @@ class HTFProblem:
         n_h = len(self.harmonics)
         wp = 2 * np.pi / self.period
         spans = []
-        for rec in self.records:
+        for rec in records:
             wins, steady = _windows(rec, windows)
             spans += [(rec, a, b, steady) for a, b in wins]
         L_max = max(b - a for _, a, b, _ in spans)
@@ -285,24 +288,25 @@ class HTFProblem:
         self.steady_rows = np.concatenate([np.full(len(w.Y), w.steady) for w in self.windows])
         self.prior = (np.ones(n_bins, complex) if peak_exponents is None
                       else peak_prior(self.omega, peak_exponents))
-        self.A, self.A_noise = self._design()
+        self.A, A_noise = self._design(noise_design=bool(input_noise_variance))
         if self.A.nnz == 0:
             raise RecordError("the input has no energy in the band asked for")
         self.P = self._symmetry_map()
         self.set_penalty_weight(None)
         Kc = (self.A.conj().T @ self.A).tocsr()
         if input_noise_variance:
-            Kc = Kc - input_noise_variance * self.norm * (self.A_noise.conj().T @ self.A_noise)
+            Kc = Kc - input_noise_variance * self.norm * (A_noise.conj().T @ A_noise)
         self.data_normal = (self.P.T @ _real_form(Kc) @ self.P).tocsc()
         self.Ys = np.concatenate([w.Y for w in self.windows]) * np.sqrt(self.norm)
         self.set_poles(None)
 
-    def _design(self):
+    def _design(self, noise_design: bool = False):
         """Complex sparse ``A`` (window bins x unknowns), scaled by ``sqrt(1/(R s))``.
 
-        Also ``A_noise``: the same with every input value replaced by 1, so
-        that ``s_u^2 A_noise^H A_noise`` is the expected part of ``A^H A``
-        that white input noise of bin variance ``s_u^2`` adds.
+        With ``noise_design`` also ``A_noise`` (else None): the same with every
+        input value replaced by 1, so that ``s_u^2 A_noise^H A_noise`` is the
+        expected part of ``A^H A`` that white input noise of bin variance
+        ``s_u^2`` adds.
         """
         rows, cols, vals, ones, raw = [], [], [], [], []
         offset = 0
@@ -330,11 +334,10 @@ class HTFProblem:
         scale = float(np.mean(np.abs(np.concatenate(raw)) ** 2))
         if scale == 0:
             raise RecordError("the input has no energy in the band asked for")
-        self.scale = scale
         self.norm = 1.0 / (self.n_windows * scale)
         r = np.sqrt(self.norm)
         A = sp.csr_matrix((vals * r, (rows, cols)), shape=shape)
-        A_noise = sp.csr_matrix((ones, (rows, cols)), shape=shape)
+        A_noise = sp.csr_matrix((ones, (rows, cols)), shape=shape) if noise_design else None
         return A, A_noise
 
     def set_poles(self, transient_poles):
@@ -452,7 +455,7 @@ class HTFProblem:
             if solver == "scipy":
                 f = banded_cholesky(K)
             elif solver == "casadi":
-                f = casadi_solver(K)
+                f = casadi_solver(K, self.linsol)
             else:
                 raise ValueError(f"solver={solver!r} must be one of {SOLVERS}")
             self._factors = {key: f}
@@ -827,7 +830,8 @@ def _regularised_solve(prob: HTFProblem, alpha, alphas, smoothness, seed, solver
 
 def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                  alpha: float | str = "auto", band_hz: float | None = None, windows=None,
-                 solver: Solver = "scipy", alphas=None, floquet_multipliers=None,
+                 solver: Solver = "scipy", linsol: str = "csparse", alphas=None,
+                 floquet_multipliers=None,
                  transient: bool = True, peak_prior: bool = True,
                  transient_harmonics: int = 5, input_noise: InputNoise = "ignore",
                  smoothness: Smoothness = "relative",
@@ -855,7 +859,9 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         splits each record into that many equal windows (the naive estimate
         when the record is gap-free); a list gives equal-length windows.
     solver : {"scipy", "casadi"}
-        Banded Cholesky (LAPACK, SuperLU as fallback) or CasADi's csparse.
+        Banded Cholesky (LAPACK, SuperLU as fallback) or CasADi's ``Linsol``.
+    linsol : str
+        The CasADi ``Linsol`` plugin of ``solver="casadi"`` (default "csparse").
     floquet_multipliers : array_like of complex, "auto" or None
         Non-zero Floquet multipliers of the orbit (``0 < |mu| < 1``), or
         ``"auto"`` to estimate the slow one from the records
@@ -910,7 +916,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                                       n_harmonics // 2 + int(np.ceil(band_hz * period)) + 1)
     s_u = float(np.mean([input_noise_floor(r) for r in records])) if input_noise == "correct" else 0.0
     prob = HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior_exp,
-                      input_noise_variance=s_u)
+                      input_noise_variance=s_u, linsol=linsol)
     if transient and poles is not None:
         prob.set_poles(poles)
     alpha, theta, cr, cv_alphas, cv_scores = _regularised_solve(prob, alpha, alphas, smoothness,

@@ -50,6 +50,10 @@ def test_scipy_and_casadi_solvers_agree():
     a, _ = estimate_htf(rec, 3, alpha=1e-6, band_hz=3.0, solver="scipy", floquet_multipliers=[MU])
     b, _ = estimate_htf(rec, 3, alpha=1e-6, band_hz=3.0, solver="casadi", floquet_multipliers=[MU])
     np.testing.assert_allclose(a.G, b.G, rtol=0, atol=1e-9 * np.abs(a.G).max())
+    # the Linsol plugin is passed through to CasADi
+    c, _ = estimate_htf(rec, 3, alpha=1e-6, band_hz=3.0, solver="casadi", linsol="lapacklu",
+                        floquet_multipliers=[MU])
+    np.testing.assert_allclose(c.G, a.G, rtol=0, atol=1e-9 * np.abs(a.G).max())
 
 
 def test_auto_alpha_reports_choice(ltp_record):

@@ -88,3 +88,14 @@ def test_initial_state_is_checked(vhop):
     with pytest.raises(ValueError, match="'air'"):
         dataclasses.replace(vhop, initial_state=(np.zeros(4), "air"))
     assert vhop.initial_state[1] == "flight" and vhop.initial_state[0].shape == (4,)
+
+
+def test_solver_options_reach_casadi(vhop, vhop_lc):
+    from vhop_casadi import LimitCycleError
+
+    # no Newton step allowed: the simulated guess (residual ~1e-6) is refused
+    with pytest.raises(LimitCycleError, match="did not converge"):
+        find_limit_cycle(vhop, rootfinder_options={"max_iter": 0})
+    # looser CVODES tolerances still converge, to the same orbit within their accuracy
+    loose = find_limit_cycle(vhop, tol=1e-7, integrator_options={"abstol": 1e-9, "reltol": 1e-9})
+    assert loose.events[0][1] == pytest.approx(vhop_lc.events[0][1], abs=1e-6)
