@@ -1,8 +1,9 @@
-"""Benchmark: the model-based HTF, n_h = 31, |nu| <= 5 Hz on a 0.005 Hz grid.
+"""Benchmark: the model-based HTF, n_h = 31, |nu| <= 5 Hz on a 0.005 Hz grid (62,001 values).
 
-Prints its wall time beside the time of one batch of a single frequency, to
-show that a frequency costs only a scalar factor once the orbit's step
-matrices exist. Run by hand: ``python benchmarks/bench_theory.py``.
+Times the closed form (:class:`AffineTheoryHTF`, every VHOP mode is affine)
+against the grid method (:class:`TheoryHTF`, 1e-4 s steps) in the same run,
+and prints their largest difference relative to each harmonic's peak.
+Run by hand: ``python benchmarks/bench_theory.py``.
 """
 import os
 import time
@@ -12,27 +13,25 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from validation.theory_htf import TheoryHTF, theory_htf  # noqa: E402
-from vhop_casadi import vhop_model  # noqa: E402
-from vhop_casadi.limit_cycle import find_limit_cycle  # noqa: E402
-from vhop_casadi.linearize import orbit_linearization  # noqa: E402
+from validation.theory_htf import theory_htf  # noqa: E402
+from vhop_casadi import find_limit_cycle, vhop_model  # noqa: E402
 
 
 def main():
     lc = find_limit_cycle(vhop_model())
     t0 = time.perf_counter()
-    th = TheoryHTF(orbit_linearization(lc))
-    t_setup = time.perf_counter() - t0
+    fast = theory_htf(lc, 31, band_hz=5.0, df_hz=0.005)
+    t_fast = time.perf_counter() - t0
     t0 = time.perf_counter()
-    th.harmonics(np.array([2j * np.pi]), 31)
-    t_one = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    htf = theory_htf(lc, 31, band_hz=5.0, df_hz=0.005)
+    grid = theory_htf(lc, 31, band_hz=5.0, df_hz=0.005, method="grid")
     t_grid = time.perf_counter() - t0
-    n_values = int(htf.identified.sum())
-    print(f"linearisation along the orbit: {t_setup:.2f} s")
-    print(f"one frequency: {t_one:.3f} s; whole grid ({n_values} values of G_k): {t_grid:.1f} s, "
-          f"{t_grid / n_values * 1e6:.0f} us per value ({t_grid / t_one:.0f} x one frequency)")
+    n = int(fast.identified.sum())
+    diff = max(np.abs(fast.G[i] - grid.G[i]).max() / np.abs(grid.G[i]).max() for i in range(31))
+    print(f"{n} values of G_k")
+    print(f"closed form: {t_fast:.2f} s ({t_fast / n * 1e6:.1f} us a value)")
+    print(f"grid method: {t_grid:.2f} s ({t_grid / n * 1e6:.0f} us a value)")
+    print(f"speed-up {t_grid / t_fast:.0f}x; largest difference {diff:.1e} of a harmonic's peak "
+          "(the grid's Filon error, ~(w h)^2 / 12)")
 
 
 if __name__ == "__main__":

@@ -99,3 +99,33 @@ def test_theory_htf_grid_and_validation(vhop_lc):
         theory_htf(vhop_lc, 3, band_hz=0, df_hz=0.05)
     with pytest.raises(ValueError, match="df_hz=-1"):
         theory_htf(vhop_lc, 3, band_hz=1.0, df_hz=-1)
+
+
+def test_closed_form_is_the_limit_of_the_grid_method(vhop_lc):
+    from validation.theory_htf import AffineTheoryHTF
+
+    af = AffineTheoryHTF(vhop_lc)
+    coarse = TheoryHTF(orbit_linearization(vhop_lc, max_step=1e-4))
+    fine = TheoryHTF(orbit_linearization(vhop_lc, max_step=2.5e-5))
+    nu = 2 * np.pi * np.linspace(-5, 5, 40)  # nu = 0 excluded: see the next test
+    for k in (0, 1, 3, 8):
+        exact = af.values(1j * nu, k)
+        e_coarse = np.abs(coarse.harmonics(1j * nu, 17, only=[k])[:, 0] - exact).max()
+        e_fine = np.abs(fine.harmonics(1j * nu, 17, only=[k])[:, 0] - exact).max()
+        peak = np.abs(exact).max()
+        # the grid's Filon rule errs by ~(w h)^2 / 12: 4x smaller steps, ~16x smaller error
+        assert e_fine < 1e-5 * peak, (k, e_fine / peak)
+        assert e_fine < e_coarse / 8, (k, e_coarse / peak, e_fine / peak)
+
+
+def test_theory_htf_methods_agree_and_nu_zero_is_filled(vhop_lc):
+    a = theory_htf(vhop_lc, 5, band_hz=2.0, df_hz=0.05)
+    b = theory_htf(vhop_lc, 5, band_hz=2.0, df_hz=0.05, method="grid")
+    assert a.metadata["method"] == "closed-form" and b.metadata["method"] == "grid"
+    np.testing.assert_array_equal(a.identified, b.identified)
+    for i in range(5):
+        assert np.abs(a.G[i] - b.G[i]).max() < 2e-5 * np.abs(b.G[i]).max()
+    # nu = 0 (k = 0, w = 0) goes to the grid method and is filled, not NaN
+    assert np.all(np.isfinite(a.G))
+    with pytest.raises(ValueError, match="method='simplex' must be one of"):
+        theory_htf(vhop_lc, 5, band_hz=2.0, df_hz=0.05, method="simplex")
