@@ -18,3 +18,16 @@ def vhop():
 def vhop_lc(vhop):
     from vhop_casadi.limit_cycle import find_limit_cycle
     return find_limit_cycle(vhop)
+
+
+@pytest.fixture(scope="session")
+def quick_reproduction(tmp_path_factory):
+    """``(out, summary)`` of one quick reproduction (figures on, two worker processes),
+    shared by the tests that read it: it is the suite's longest computation."""
+    from validation.reproduce import Settings, reproduce
+    from validation.sweeps import default_executor
+
+    out = tmp_path_factory.mktemp("quick") / "rep"
+    with default_executor(2) as ex:
+        summary = reproduce(out, settings=Settings.quick(), executor=ex, progress=False)
+    return out, summary

@@ -22,8 +22,12 @@ def test_notebook_is_in_sync_with_its_script(script):
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
-def test_notebook_runs_at_quick_settings(script, tmp_path):
-    env = dict(os.environ, VHOP_QUICK="1", MPLBACKEND="Agg", VHOP_OUT=str(tmp_path / "out"))
+def test_notebook_runs_at_quick_settings(script, tmp_path, request):
+    out = tmp_path / "out"
+    if script.stem == "03_validation":
+        # it runs the quick reproduction with resume: reuse the suite's, do not redo it
+        out = request.getfixturevalue("quick_reproduction")[0]
+    env = dict(os.environ, VHOP_QUICK="1", MPLBACKEND="Agg", VHOP_OUT=str(out))
     proc = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -78,11 +78,10 @@ def test_sweep_same_on_local_dask_cluster(small_htf):
     assert dasked == pooled
 
 
-def test_reproduce_quick_writes_summary_and_resumes(tmp_path):
+def test_reproduce_quick_writes_summary_and_resumes(quick_reproduction):
     from validation.reproduce import Settings, reproduce
 
-    out = tmp_path / "rep"
-    s1 = reproduce(out, settings=Settings.quick(), progress=False)
+    out, s1 = quick_reproduction
     summary = json.loads((out / "summary.json").read_text())
     for key in ("sinusoid_sweep", "sinusoid_1hz", "step", "layouts", "noise", "settings", "theory"):
         assert key in summary
@@ -109,17 +108,20 @@ def test_reproduce_quick_writes_summary_and_resumes(tmp_path):
     assert ms["multisine"]["median_e_rms_percent"] < ms["chirp"]["median_e_rms_percent"]
     # 2-sigma bands of the noisy estimates cover the model-based HTF (the coverage test's band)
     assert 0.80 <= summary["uncertainty"]["both"]["coverage_2sigma_median"] <= 0.995
-    # an interrupted run: one case lost, one cut off mid-write; resume recomputes
-    # those two and nothing else
-    (out / "cases" / "noise.json").unlink()
-    cut = out / "cases" / "multisine.json"
+    # an interrupted run: one case lost, one cut off mid-write; resume (here, with
+    # no executor) recomputes those two and nothing else, to the same numbers
+    (out / "cases" / "tests_theory.json").unlink()
+    cut = out / "cases" / "ident_paper_f5_nh11.json"
+    before = json.loads(cut.read_text())
     cut.write_text(cut.read_text()[:100])
     mtime = (out / "cases" / "sinusoid_sweep.json").stat().st_mtime_ns
     s2 = reproduce(out, settings=Settings.quick(), progress=False, resume=True, figures=False)
     assert (out / "cases" / "sinusoid_sweep.json").stat().st_mtime_ns == mtime
-    assert s2["noise"] == s1["noise"]  # seeded noise: the same numbers again
-    assert s2["sinusoid_1hz"] == s1["sinusoid_1hz"]
-    assert s2["multisine"] == s1["multisine"]
+    after = json.loads(cut.read_text())
+    assert after["training_e_rms_percent"] == pytest.approx(before["training_e_rms_percent"], rel=1e-9)
+    for key in ("noise", "sinusoid_1hz", "step", "multisine", "layouts"):
+        assert s2[key] == s1[key], key
+    assert s2["theory"]["e_rms_1hz_percent"] == s1["theory"]["e_rms_1hz_percent"]
     # a resume with other settings is refused, naming what differs
     with pytest.raises(ValueError, match="noise_seeds"):
         reproduce(out, settings=dataclasses.replace(Settings.quick(), noise_seeds=(0, 1)),

@@ -25,6 +25,11 @@ from .sweeps import ident_sweep, noise_sweep, sinusoid_sweep
 PAPER = {"sinusoid_1hz_percent": 3.3, "step_percent": 68.0}
 
 
+LAYOUT_NAMES = ("paper", "jump-free", "jump-free-taper", "jump-free-gaps", "jump-free-alternating",
+                "jump-free-gaps-alternating", "paper-data-multiplier", "jump-free-data-multiplier",
+                "paper-naive", "jump-free-naive", "jump-free-gaps-naive")
+
+
 @dataclasses.dataclass(frozen=True)
 class Settings:
     """What a reproduction runs; ``quick()`` is the small version for CI."""
@@ -47,13 +52,20 @@ class Settings:
     alpha: float = IdentConfig.alpha
     multisine_duration_s: float = 440.0
     multisine_hz: tuple = (0.2, 0.5, 1.0, 2.0, 3.0, 4.0)
+    layouts: tuple = LAYOUT_NAMES
 
     @classmethod
     def quick(cls):
         return cls(f1s_hz=(5.0,), n_harmonics=(11, 21), sweep_hz=(0.5, 1.0, 2.0, 4.0),
                    duration_s=6.0, gap_s=6.0, noise_seeds=(0,), noise_cases=("both",),
                    noise_hz=(0.5, 1.0), theory_n_harmonics=11, theory_band_hz=5.0,
-                   theory_df_hz=0.02, multisine_duration_s=60.0, multisine_hz=(1.0,))
+                   theory_df_hz=0.02, multisine_duration_s=60.0, multisine_hz=(1.0,),
+                   layouts=("paper", "jump-free", "jump-free-gaps", "paper-naive"))
+
+    def __post_init__(self):
+        unknown = sorted(set(self.layouts) - set(LAYOUT_NAMES))
+        if unknown:
+            raise ValueError(f"layouts {unknown} are not among {LAYOUT_NAMES}")
 
     def to_dict(self):
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
@@ -213,9 +225,9 @@ def paper_configs(s: Settings) -> dict:
 
 
 def layout_configs(s: Settings) -> dict:
-    """Chirp layouts and estimators at n_h = 21, 0-5 Hz."""
+    """Chirp layouts and estimators at n_h = 21, 0-5 Hz (those ``s.layouts`` names)."""
     base = dict(duration_s=s.duration_s, n_copies=s.n_copies, alpha=s.alpha)
-    return {
+    every = {
         "paper": IdentConfig(**base),
         "jump-free": IdentConfig(layout="jump-free", **base),
         "jump-free-taper": IdentConfig(layout="jump-free", taper_s=s.taper_s, **base),
@@ -232,6 +244,7 @@ def layout_configs(s: Settings) -> dict:
         "jump-free-gaps-naive": IdentConfig(layout="jump-free", gap_s=s.gap_s, transient=False,
                                             windows=s.n_copies, **base),
     }
+    return {name: every[name] for name in s.layouts}
 
 
 def reproduce(out, *, settings: Settings | None = None, executor=None, resume: bool = False,
@@ -288,7 +301,7 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
     snr = s.noise_snr
     cases = {"input": (snr, None), "output": (None, snr), "both": (snr, snr), "none": (None, None)}
     cases = {k: cases[k] for k in (*s.noise_cases, "none")}
-    robust = layouts["jump-free"].robust()
+    robust = IdentConfig(layout="jump-free", duration_s=s.duration_s, n_copies=s.n_copies).robust()
     noise_rows = store.case("noise", lambda: noise_sweep(
         robust, cases, s.noise_seeds, s.noise_hz, executor=executor,
         progress=bar("noise runs"), theory_path=store.htf_path("theory"),
