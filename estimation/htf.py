@@ -106,10 +106,14 @@ class HTF:
         w0, dw = self.omega[0], self.omega[1] - self.omega[0]
         x = (w - w0) / dw
         inside = (x >= 0) & (x <= len(self.omega) - 1)
-        j = np.clip(np.floor(x).astype(int), 0, len(self.omega) - 2)
-        frac = x - j
-        g = (1 - frac) * values[i, j] + frac * values[i, j + 1]
-        return np.where(inside, g, 0.0), inside
+        # only the frequencies on the grid: a prediction's FFT grid reaches far past it
+        idx = np.flatnonzero(inside)
+        xi = x.ravel()[idx]
+        j = np.minimum(xi.astype(np.int64), len(self.omega) - 2)
+        frac = xi - j
+        g = np.zeros(w.shape, dtype=values.dtype)
+        g.ravel()[idx] = (1 - frac) * values[i, j] + frac * values[i, j + 1]
+        return g, inside
 
     def evaluate_std(self, k: int, omega) -> np.ndarray:
         """``G_std`` of harmonic ``k`` at ``omega`` (rad/s), interpolated as :meth:`evaluate`."""

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
-from validation.reproduce import Settings, reproduce
+from validation import Settings, reproduce
 
 QUICK = os.environ.get("VHOP_QUICK") == "1"
 out = Path(os.environ.get("VHOP_OUT", tempfile.mkdtemp(prefix="vhop-")))

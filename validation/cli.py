@@ -262,6 +262,8 @@ def cmd_reproduce(args) -> int:
             from dask.distributed import Client, LocalCluster
         except ImportError:
             raise ValueError("--dask needs the optional extra: pip install 'vhop-htf[dask]'") from None
+        from validation.sweeps import single_threaded_blas_for_workers
+        single_threaded_blas_for_workers()
         client = Client(LocalCluster(n_workers=args.workers or 2, threads_per_worker=1)) \
             if args.dask == "local" else Client(args.dask)
         executor = client.get_executor()

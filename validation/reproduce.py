@@ -148,6 +148,7 @@ class CaseStore:
             if progress:
                 progress(i, len(todo))
 
+        t0 = time.perf_counter()
         if executor is None:
             for i, key in enumerate(todo):
                 fn, args = tasks[key]
@@ -156,6 +157,8 @@ class CaseStore:
             futures = {executor.submit(tasks[k][0], *tasks[k][1]): k for k in todo}
             for i, fut in enumerate(as_completed(futures)):
                 finish(futures[fut], fut.result(), i + 1)
+        if todo:
+            self.log(f"  {len(todo)} cases: {time.perf_counter() - t0:.1f} s")
         return {k: values[k] for k in tasks}
 
     def htf_path(self, key):
@@ -174,7 +177,6 @@ def ident_case(cfg: dict, htf_path: str, fit_path: str | None = None) -> dict:
 
     With ``fit_path`` the training fit over ``FIT_SPAN_S`` is saved too (Fig. 7).
     """
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     cfg = IdentConfig(**cfg)
     htf, info, rec = identify(cfg)
     htf.save(htf_path)
@@ -200,7 +202,6 @@ def prediction_case(htf_path: str, sine_path: str | None = None, step_path: str 
 
     With ``sine_path``, ``step_path`` the part of each prediction Fig. 9 draws is saved.
     """
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     h = HTF.load(htf_path)
     sine, st = sinusoid_test(h, 1.0), step_test(h)
     if sine_path:

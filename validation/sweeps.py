@@ -6,6 +6,7 @@ process pool or a Dask cluster (``Client.get_executor()``) work alike.
 """
 from __future__ import annotations
 
+import multiprocessing
 import os
 import re
 from concurrent.futures import Executor, ProcessPoolExecutor
@@ -18,9 +19,27 @@ from vhop_casadi import VhopParams
 from .experiments import IdentConfig, identify, sinusoid_test
 
 
+BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def single_threaded_blas_for_workers():
+    """Make worker processes started from now on use one BLAS thread each.
+
+    Several processes with a multithreaded BLAS each oversubscribe the cores:
+    two identifications side by side on 2 cores took 43 s each instead of
+    12 s. The variables are read when a process loads its BLAS, so they are
+    set here, in this process's environment, for the children (a value the
+    user set is kept).
+    """
+    for var in BLAS_THREAD_VARS:
+        os.environ.setdefault(var, "1")
+
+
 def default_executor(max_workers: int | None = None) -> Executor:
-    """A local process pool over the machine's cores."""
-    return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1)
+    """A local pool of freshly started processes over the machine's cores, one BLAS thread each."""
+    single_threaded_blas_for_workers()
+    return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1,
+                               mp_context=multiprocessing.get_context("spawn"))
 
 
 @lru_cache(maxsize=32)
@@ -30,7 +49,6 @@ def _load_htf(path: str) -> HTF:
 
 def _sinusoid_task(task: dict) -> list:
     """Worker: one sinusoid frequency, simulated once, predicted by several HTFs."""
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     params = VhopParams(**task["params"])
     out = []
     for name, path in task["htfs"]:
@@ -55,7 +73,6 @@ def sinusoid_sweep(htf_paths: dict, freqs_hz, *, executor: Executor | None = Non
 
 def _ident_task(task: dict) -> list:
     """Worker: identify (noise as the config says), then predict sinusoids."""
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     cfg = IdentConfig(**task["config"])
     htf, info, _ = identify(cfg)
     if task.get("htf_path"):
@@ -95,9 +112,12 @@ def noise_sweep(base: IdentConfig, cases: dict, seeds, freqs_hz, *,
     """E_rms over ``freqs_hz`` for identifications with noisy data.
 
     ``cases`` maps a name to ``(input_snr, output_snr)`` (None for no noise).
+    A noise-free case runs once, with the first seed: its data do not depend on it.
     """
+    seeds = [int(x) for x in seeds]
     configs = {case: [IdentConfig(**{**base.to_dict(), "input_snr": snr_in, "output_snr": snr_out,
-                                     "seed": int(seed)}) for seed in seeds]
+                                     "seed": seed})
+                      for seed in (seeds if (snr_in, snr_out) != (None, None) else seeds[:1])]
                for case, (snr_in, snr_out) in cases.items()}
     return ident_sweep(configs, freqs_hz, executor=executor, progress=progress,
                        theory_path=theory_path, htf_dir=htf_dir)
