@@ -126,3 +126,29 @@ def test_reproduce_quick_writes_summary_and_resumes(quick_reproduction):
     with pytest.raises(ValueError, match="noise_seeds"):
         reproduce(out, settings=dataclasses.replace(Settings.quick(), noise_seeds=(0, 1)),
                   progress=False, resume=True, figures=False)
+
+
+def _double(x):
+    return 2 * x
+
+
+def _fail_on_two(x):
+    if x == 2:
+        raise ValueError("no solution for 2")
+    return 2 * x
+
+
+def test_case_store_keeps_finished_cases_when_one_fails(tmp_path):
+    from validation.reproduce import CaseStore
+
+    tasks = {f"c{i}": (_fail_on_two, (i,)) for i in (1, 2, 3)}
+    store = CaseStore(tmp_path, False, lambda msg: None, {"s": 1})
+    with ProcessPoolExecutor(max_workers=2) as ex, pytest.raises(RuntimeError, match="c2.*no solution"):
+        store.run_cases(tasks, ex)
+    assert sorted(p.stem for p in (tmp_path / "cases").glob("*.json")) == ["c1", "c3"]
+    # a resume reruns only the failed case
+    again = CaseStore(tmp_path, True, lambda msg: None, {"s": 1})
+    ran = []
+    values = again.run_cases({k: (_double, a) for k, (_, a) in tasks.items()},
+                             progress=lambda i, n: ran.append(n))
+    assert values == {"c1": 2, "c2": 4, "c3": 6} and ran == [1]

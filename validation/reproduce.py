@@ -108,18 +108,29 @@ class CaseStore:
         tmp.write_text(text)
         os.replace(tmp, path)
 
-    def case(self, key, fn):
+    def load(self, key):
+        """The value of case ``key`` saved before (with ``resume``), or None."""
         path = self.out / "cases" / f"{key}.json"
-        if self.resume and path.exists():
-            try:
-                value = json.loads(path.read_text())
-                self.log(f"  {key}: done before, skipped")
-                return value
-            except json.JSONDecodeError:
-                self.log(f"  {key}: unreadable case file, recomputed")
+        if not (self.resume and path.exists()):
+            return None
+        try:
+            return json.loads(path.read_text())
+        except json.JSONDecodeError:
+            self.log(f"  {key}: unreadable case file, recomputed")
+            return None
+
+    def save(self, key, value):
+        self.write_text(self.out / "cases" / f"{key}.json", json.dumps(value, indent=1))
+
+    def case(self, key, fn):
+        """The value of ``fn()``, from disk if done before; written as soon as it is computed."""
+        value = self.load(key)
+        if value is not None:
+            self.log(f"  {key}: done before, skipped")
+            return value
         t0 = time.perf_counter()
         value = fn()
-        self.write_text(path, json.dumps(value, indent=1))
+        self.save(key, value)
         self.log(f"  {key}: {time.perf_counter() - t0:.1f} s")
         return value
 
@@ -128,37 +139,36 @@ class CaseStore:
 
         Those on disk (with ``resume``) are read; the others run on
         ``executor`` (None: here, in order) and each is written as soon as it
-        is done, so an interrupted run keeps every finished case.
+        is done. A failing case does not stop the others: every case that
+        finishes is written, then the first failure is raised.
         """
-        values = {}
-        for key in tasks:
-            path = self.out / "cases" / f"{key}.json"
-            if self.resume and path.exists():
-                try:
-                    values[key] = json.loads(path.read_text())
-                except json.JSONDecodeError:
-                    self.log(f"  {key}: unreadable case file, recomputed")
+        values = {k: v for k in tasks if (v := self.load(k)) is not None}
         todo = [k for k in tasks if k not in values]
-        if todo and len(values):
+        if todo and values:
             self.log(f"  {len(values)} cases done before, skipped")
-
-        def finish(key, value, i):
-            self.write_text(self.out / "cases" / f"{key}.json", json.dumps(value, indent=1))
-            values[key] = value
-            if progress:
-                progress(i, len(todo))
-
+        failed = []
         t0 = time.perf_counter()
         if executor is None:
-            for i, key in enumerate(todo):
-                fn, args = tasks[key]
-                finish(key, fn(*args), i + 1)
+            outcomes = ((key, lambda key=key: tasks[key][0](*tasks[key][1])) for key in todo)
         else:
             futures = {executor.submit(tasks[k][0], *tasks[k][1]): k for k in todo}
-            for i, fut in enumerate(as_completed(futures)):
-                finish(futures[fut], fut.result(), i + 1)
+            outcomes = ((futures[fut], fut.result) for fut in as_completed(futures))
+        for i, (key, result) in enumerate(outcomes):
+            try:
+                values[key] = result()
+            except Exception as err:  # noqa: BLE001 - reported after the others are saved
+                failed.append((key, err))
+                continue
+            self.save(key, values[key])
+            if progress:
+                progress(i + 1, len(todo))
         if todo:
             self.log(f"  {len(todo)} cases: {time.perf_counter() - t0:.1f} s")
+        if failed:
+            key, err = failed[0]
+            raise RuntimeError(f"{len(failed)} case(s) failed ({', '.join(k for k, _ in failed)}); "
+                               f"the others are saved, --resume reruns only these. First: {key}: "
+                               f"{err}") from err
         return {k: values[k] for k in tasks}
 
     def htf_path(self, key):
