@@ -123,3 +123,13 @@ def test_identify_empty_csv_is_a_clear_error(tmp_path, capsys):
         main(["identify", "--data", str(empty), "--period", "0.33", "--out", str(tmp_path / "h.npz")])
     assert ex.value.code == 2
     assert "empty.csv is empty" in capsys.readouterr().err
+
+
+def test_vhop_entry_point_sets_one_blas_thread_before_numpy_loads():
+    import os
+
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    code = "import vhop_cli, os, sys; print(os.environ['OPENBLAS_NUM_THREADS'], 'numpy' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.split() == ["1", "False"], out.stderr
