@@ -71,8 +71,10 @@ def sinusoid_sweep(htf_paths: dict, freqs_hz, *, executor: Executor | None = Non
     return _run(_sinusoid_task, tasks, executor, progress)
 
 
-def _ident_task(task: dict) -> list:
-    """Worker: identify (noise as the config says), then predict sinusoids."""
+def ident_rows(task: dict) -> list:
+    """Worker: one task of :func:`ident_tasks`: identify (noise as the config says), then
+    predict sinusoids; rows ``{"case", "seed", "f_hz", "e_rms_percent", "alpha"[,
+    "coverage_2sigma"]}``."""
     cfg = IdentConfig(**task["config"])
     htf, info, _ = identify(cfg)
     if task.get("htf_path"):
@@ -85,10 +87,22 @@ def _ident_task(task: dict) -> list:
              "e_rms_percent": sinusoid_test(htf, f).e_rms_percent, **extra} for f in task["freqs_hz"]]
 
 
+def sweep_key(case: str, seed: int) -> str:
+    """``"chirp-SNR-12.5_seed0"``: a file-name key for ``case`` with noise ``seed``."""
+    return f"{re.sub(r'[^A-Za-z0-9.]+', '-', case).strip('-')}_seed{int(seed)}"
+
+
 def sweep_htf_path(htf_dir, case: str, seed: int) -> Path:
     """Where :func:`ident_sweep` saves the HTF of ``case`` with noise ``seed``."""
-    slug = re.sub(r"[^A-Za-z0-9.]+", "-", case).strip("-")
-    return Path(htf_dir) / f"{slug}_seed{int(seed)}.npz"
+    return Path(htf_dir) / f"{sweep_key(case, seed)}.npz"
+
+
+def ident_tasks(configs: dict, freqs_hz, *, theory_path=None, htf_dir=None) -> list:
+    """The tasks (plain dicts) of :func:`ident_sweep`, one per identification."""
+    return [{"case": name, "config": cfg.to_dict(), "freqs_hz": [float(f) for f in freqs_hz],
+             "theory": None if theory_path is None else str(theory_path),
+             "htf_path": None if htf_dir is None else str(sweep_htf_path(htf_dir, name, cfg.seed))}
+            for name, cfgs in configs.items() for cfg in cfgs]
 
 
 def ident_sweep(configs: dict, freqs_hz, *, executor: Executor | None = None, progress=None,
@@ -99,27 +113,26 @@ def ident_sweep(configs: dict, freqs_hz, *, executor: Executor | None = None, pr
     2-sigma coverage of the model-based ``G_k`` by the estimate's ``G_std``.
     With ``htf_dir`` every HTF is saved there (see :func:`sweep_htf_path`).
     """
-    tasks = [{"case": name, "config": cfg.to_dict(), "freqs_hz": [float(f) for f in freqs_hz],
-              "theory": None if theory_path is None else str(theory_path),
-              "htf_path": None if htf_dir is None else str(sweep_htf_path(htf_dir, name, cfg.seed))}
-             for name, cfgs in configs.items() for cfg in cfgs]
-    return _run(_ident_task, tasks, executor, progress)
+    tasks = ident_tasks(configs, freqs_hz, theory_path=theory_path, htf_dir=htf_dir)
+    return _run(ident_rows, tasks, executor, progress)
+
+
+def noise_configs(base: IdentConfig, cases: dict, seeds) -> dict:
+    """``case -> [IdentConfig per seed]``; ``cases`` maps a name to ``(input_snr, output_snr)``
+    (None for no noise). A noise-free case runs once, with the first seed: its data do not
+    depend on it."""
+    seeds = [int(x) for x in seeds]
+    return {case: [IdentConfig(**{**base.to_dict(), "input_snr": snr_in, "output_snr": snr_out,
+                                  "seed": seed})
+                   for seed in (seeds if (snr_in, snr_out) != (None, None) else seeds[:1])]
+            for case, (snr_in, snr_out) in cases.items()}
 
 
 def noise_sweep(base: IdentConfig, cases: dict, seeds, freqs_hz, *,
                 executor: Executor | None = None, progress=None, theory_path=None,
                 htf_dir=None) -> list:
-    """E_rms over ``freqs_hz`` for identifications with noisy data.
-
-    ``cases`` maps a name to ``(input_snr, output_snr)`` (None for no noise).
-    A noise-free case runs once, with the first seed: its data do not depend on it.
-    """
-    seeds = [int(x) for x in seeds]
-    configs = {case: [IdentConfig(**{**base.to_dict(), "input_snr": snr_in, "output_snr": snr_out,
-                                     "seed": seed})
-                      for seed in (seeds if (snr_in, snr_out) != (None, None) else seeds[:1])]
-               for case, (snr_in, snr_out) in cases.items()}
-    return ident_sweep(configs, freqs_hz, executor=executor, progress=progress,
+    """E_rms over ``freqs_hz`` for identifications with noisy data (see :func:`noise_configs`)."""
+    return ident_sweep(noise_configs(base, cases, seeds), freqs_hz, executor=executor, progress=progress,
                        theory_path=theory_path, htf_dir=htf_dir)
 
 
