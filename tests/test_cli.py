@@ -107,7 +107,7 @@ def test_limit_cycle_failure_exits_2(monkeypatch, capsys):
     import vhop_casadi.design as design
     from vhop_casadi import LimitCycleError
 
-    def fail(model):
+    def fail(model, **kw):
         raise LimitCycleError("shooting did not converge: residual 0.3 > 1e-10", 0.3)
 
     monkeypatch.setattr(design, "find_limit_cycle", fail)
@@ -133,3 +133,11 @@ def test_vhop_entry_point_sets_one_blas_thread_before_numpy_loads():
     code = "import vhop_cli, os, sys; print(os.environ['OPENBLAS_NUM_THREADS'], 'numpy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.stdout.split() == ["1", "False"], out.stderr
+
+
+def test_limit_cycle_periods_json(capsys):
+    assert main(["limit-cycle", "--a", "200", "--periods", "2", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["periods"] == 2 and len(rep["apex_heights"]) == 2
+    assert rep["apex_height"] == max(rep["apex_heights"]) and rep["stable"]
+    assert rep["period"] == 0.33 and len(rep["events"]) == 4

@@ -99,3 +99,32 @@ def test_solver_options_reach_casadi(vhop, vhop_lc):
     # looser CVODES tolerances still converge, to the same orbit within their accuracy
     loose = find_limit_cycle(vhop, tol=1e-7, integrator_options={"abstol": 1e-9, "reltol": 1e-9})
     assert loose.events[0][1] == pytest.approx(vhop_lc.events[0][1], abs=1e-6)
+
+
+def test_period_one_orbit_solved_over_two_periods(vhop, vhop_lc):
+    # the same orbit closed over 2 T: events twice, equal apexes, and the
+    # monodromy over 2 T is the square of the one over T (multipliers squared)
+    lc2 = find_limit_cycle(vhop, periods=2)
+    assert lc2.periods == 2 and lc2.period == pytest.approx(0.66)
+    assert [k for k, _ in lc2.events] == ["liftoff", "touchdown"] * 2
+    assert lc2.events[2][1] == pytest.approx(vhop_lc.events[0][1] + 0.33, abs=1e-9)
+    h = lc2.apex_heights()
+    assert h[0] == pytest.approx(h[1], abs=1e-9)
+    mu1 = np.sort_complex(stability(vhop_lc).multipliers ** 2)
+    mu2 = np.sort_complex(stability(lc2).multipliers)
+    np.testing.assert_allclose(mu2, mu1, atol=1e-8)
+
+
+def test_period_two_orbit_past_the_period_doubling():
+    # a = 200 N: the period-1 orbit has a real multiplier beyond -1; the drop
+    # settles on a stable orbit of two clock periods with two different apexes
+    model = vhop_model(VhopParams(a=200.0))
+    mu1 = stability(find_limit_cycle(model)).multipliers
+    assert np.min(mu1.real) < -1 and abs(mu1[np.argmin(mu1.real)].imag) < 1e-9
+    lc2 = find_limit_cycle(model, periods=2)
+    st = stability(lc2)
+    assert st.stable and lc2.residual < 1e-10
+    low, high = sorted(lc2.apex_heights())
+    assert high - low > 0.05  # measured 0.265 and 0.356 m
+    with pytest.raises(ValueError, match="periods=0"):
+        find_limit_cycle(model, periods=0)

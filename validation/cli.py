@@ -36,11 +36,17 @@ def _params(args):
 
 
 def _print_orbit(rep):
-    print(f"orbit: {rep['orbit']}   period {rep['period']:g} s   residual {rep['residual']:.2e}")
+    P = rep.get("periods", 1)
+    print(f"orbit: {rep['orbit']}   period {rep['period']:g} s" + (f" x {P}" if P > 1 else "")
+          + f"   residual {rep['residual']:.2e}")
     print("state at t=0 (h, ht, hd, htd): " + ", ".join(f"{v:.6g}" for v in rep["state0"]))
     for e in rep["events"]:
         print(f"  {e['kind']:<10s} t = {e['time']:.9f} s   phase {e['phase']:.6f}")
-    print(f"apex height: {rep['apex_height']:.6f} m")
+    if P > 1:
+        print("apex heights (one per clock period): "
+              + ", ".join(f"{h:.6f}" for h in rep["apex_heights"]) + " m")
+    else:
+        print(f"apex height: {rep['apex_height']:.6f} m")
     mus = ", ".join(f"{complex(r, i):.6f}" for r, i in rep["floquet_multipliers"])
     print(f"Floquet multipliers: {mus}")
     print(f"spectral radius {rep['spectral_radius']:.6f}: "
@@ -69,6 +75,11 @@ def cmd_limit_cycle(args) -> int:
     from vhop_casadi.limit_cycle import LimitCycleError
 
     base = _params(args)
+    if args.periods < 1:
+        raise ValueError(f"--periods {args.periods} must be >= 1")
+    if args.sweep and args.periods != 1:
+        raise ValueError("--periods with --sweep is not supported yet: the sweep continues the "
+                         "period-1 orbit")
     if args.sweep:
         name, values = parse_sweep(args.sweep)
         rows = sweep(base, name, values)
@@ -88,7 +99,7 @@ def cmd_limit_cycle(args) -> int:
             ax.figure.savefig(args.plot, dpi=120, bbox_inches="tight")
         return 0 if any(r["hopping"] for r in rows) else 1
     try:
-        lc, rep = design(base)
+        lc, rep = design(base, periods=args.periods)
     except LimitCycleError as err:
         print(f"error: no limit cycle found: {err} (residual {err.residual:.3g})", file=sys.stderr)
         return 2
@@ -293,6 +304,8 @@ def build_parser():
     p.add_argument("--plot", metavar="FILE.png", help="draw the orbit (Figure 5)")
     p.add_argument("--sweep", metavar="NAME=START:STOP:N",
                    help="continue the orbit along one parameter")
+    p.add_argument("--periods", type=int, default=1, metavar="P",
+                   help="find an orbit that closes after P clock periods (2 past a period-doubling)")
     p.set_defaults(func=cmd_limit_cycle)
 
     p = sub.add_parser("identify", help="estimate the HTF from chirp data (simulated VHOP or a record)")

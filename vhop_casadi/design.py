@@ -19,16 +19,18 @@ def orbit_report(lc: LimitCycle) -> dict:
     """Summary of an orbit with its Floquet multipliers, as plain JSON types."""
     st = stability(lc)
     out = lc.summary()
-    out["apex_height"] = lc.apex_height()
+    out["apex_heights"] = lc.apex_heights()
+    out["apex_height"] = max(out["apex_heights"])
     out["floquet_multipliers"] = [[float(m.real), float(m.imag)] for m in st.multipliers]
     out["spectral_radius"] = st.spectral_radius
     out["stable"] = bool(st.stable)
     return out
 
 
-def design(params: VhopParams) -> tuple:
-    """Find the orbit of ``params`` from the default drop; ``(LimitCycle, report)``."""
-    lc = find_limit_cycle(vhop_model(params))
+def design(params: VhopParams, periods: int = 1) -> tuple:
+    """Find the orbit of ``params`` (closing after ``periods`` clock periods) from the default
+    drop; ``(LimitCycle, report)``."""
+    lc = find_limit_cycle(vhop_model(params), periods=periods)
     return lc, orbit_report(lc)
 
 
@@ -72,6 +74,6 @@ def sweep(base: VhopParams, name: str, values) -> list:
 
 def _rescaled(lc: LimitCycle, model) -> LimitCycle:
     """The orbit ``lc`` as a guess for ``model`` (event times scaled to its period)."""
-    scale = model.period / lc.period
+    scale = model.period / lc.model.period
     return LimitCycle(model, lc.state0, lc.modes, [(k, t * scale) for k, t in lc.events],
-                      lc.segment_states, lc.residual, lc.pre_event_states)
+                      lc.segment_states, lc.residual, lc.pre_event_states, lc.periods)

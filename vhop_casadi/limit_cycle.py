@@ -29,7 +29,7 @@ class LimitCycleError(RuntimeError):
 
 @dataclass
 class LimitCycle:
-    """A periodic orbit over one clock period.
+    """A periodic orbit over ``periods`` clock periods (1: the clock's own period).
 
     Attributes
     ----------
@@ -39,11 +39,13 @@ class LimitCycle:
     modes : list of str
         Mode of each segment, ``len(events) + 1`` entries.
     events : list of (kind, time)
-        Event kinds and times (s) in ``(0, T)``.
+        Event kinds and times (s) in ``(0, P T)``.
     segment_states : ndarray, shape (K + 1, n_x)
         State at the start of each segment (after the event's reset).
     residual : float
         Infinity norm of the shooting equations at the solution.
+    periods : int
+        ``P``: the orbit repeats after ``P`` clock periods (2 past a period-doubling).
     """
 
     model: HybridModel
@@ -53,10 +55,12 @@ class LimitCycle:
     segment_states: np.ndarray
     residual: float
     pre_event_states: np.ndarray = field(default=None)
+    periods: int = 1
 
     @property
     def period(self) -> float:
-        return self.model.period
+        """The orbit's period ``P T`` (s)."""
+        return self.periods * self.model.period
 
     @property
     def segment_bounds(self) -> np.ndarray:
@@ -95,8 +99,14 @@ class LimitCycle:
 
     def apex_height(self, fs: float = 1e5) -> float:
         """Largest body output ``y = C x`` over the orbit (m for the VHOP)."""
+        return max(self.apex_heights(fs))
+
+    def apex_heights(self, fs: float = 1e5) -> list:
+        """Largest output ``y = C x`` within each clock period of the orbit, in order (m)."""
         traj = self.trajectory(fs)
-        return float(np.max(traj.x @ self.model.output_row))
+        y = traj.x @ self.model.output_row
+        which = np.minimum((traj.t // self.model.period).astype(int), self.periods - 1)
+        return [float(np.max(y[which == i])) for i in range(self.periods)]
 
     def output_reference(self, t: np.ndarray) -> np.ndarray:
         """Output of the orbit, ``y_lc(t) = C x_lc(t)``, at uniform times ``t`` (s)."""
@@ -114,11 +124,14 @@ class LimitCycle:
         return Simulator(self.model, 1.0 / h).simulate(x, mode, len(t), t0=t[0]).x @ C
 
     def summary(self) -> dict:
+        T = self.model.period
         return {
-            "period": self.period,
+            "period": T,
+            "periods": self.periods,
             "state0": self.state0.tolist(),
             "mode0": self.modes[0],
-            "events": [{"kind": k, "time": t, "phase": t / self.period} for k, t in self.events],
+            # phase in clock periods: in [0, P)
+            "events": [{"kind": k, "time": t, "phase": t / T} for k, t in self.events],
             "orbit": self.orbit,
             "residual": self.residual,
         }
@@ -136,11 +149,14 @@ class Shooting:
         CVODES absolute and relative tolerance.
     integrator_options : dict, optional
         Further CVODES options (see :func:`~vhop_casadi.integrators.segment_integrator`).
+    periods : int
+        ``P``: the orbit closes after ``P`` clock periods.
     """
 
     def __init__(self, model: HybridModel, modes: list, tol: float = 1e-13,
-                 integrator_options: dict | None = None):
+                 integrator_options: dict | None = None, periods: int = 1):
         self.model = model
+        self.periods = int(periods)
         self.modes = list(modes)
         self.transitions = [model.transition_between(a, b)
                             for a, b in zip(self.modes[:-1], self.modes[1:])]
@@ -150,7 +166,7 @@ class Shooting:
                             for m in set(self.modes)}
         w = ca.MX.sym("w", self.n_unknowns)
         X = [w[j * n:(j + 1) * n] for j in range(K + 1)]
-        times = [ca.MX(0.0)] + [w[n * (K + 1) + j] for j in range(K)] + [ca.MX(model.period)]
+        times = [ca.MX(0.0)] + [w[n * (K + 1) + j] for j in range(K)] + [ca.MX(self.periods * model.period)]
         wp = model.omega_p
         res = []
         ends = []
@@ -185,10 +201,14 @@ class Shooting:
         if rootfinder != "newton":
             opts = {"error_on_fail": False}
         rf = ca.rootfinder("lc", rootfinder, G, {**opts, **(rootfinder_options or {})})
-        w = np.asarray(rf(w0), dtype=float).ravel()
+        try:
+            w = np.asarray(rf(w0), dtype=float).ravel()
+        except RuntimeError as err:  # the integrator gave up on a Newton iterate
+            first = str(err).strip().splitlines()[-1][:200]
+            raise LimitCycleError(f"shooting failed inside CasADi: {first}") from None
         r = float(np.max(np.abs(np.asarray(self.residual(w)))))
         states, times = self.unpack(w)
-        T = self.model.period
+        T = self.periods * self.model.period
         if not np.isfinite(r) or r > tol:
             raise LimitCycleError(f"shooting did not converge: residual {r:.3g} > {tol:g}", r)
         if len(times) and (np.any(np.diff(np.concatenate([[0.0], times, [T]])) <= 0)):
@@ -196,12 +216,12 @@ class Shooting:
         kinds = [tr.kind for tr in self.transitions]
         pre = np.asarray(self.ends(w), dtype=float).T
         return LimitCycle(self.model, states[0].copy(), self.modes, list(zip(kinds, times.tolist())),
-                          states, r, pre)
+                          states, r, pre, self.periods)
 
 
 def guess_from_simulation(model: HybridModel, x0, mode: str, *, n_periods: int = 100,
-                          samples_per_period: int = 400):
-    """Mode sequence and shooting guess from the last period of a simulation.
+                          samples_per_period: int = 400, periods: int = 1):
+    """Mode sequence and shooting guess from the last ``periods`` periods of a simulation.
 
     Returns
     -------
@@ -212,8 +232,10 @@ def guess_from_simulation(model: HybridModel, x0, mode: str, *, n_periods: int =
     fs = samples_per_period / model.period
     sim = Simulator(model, fs)
     traj = sim.simulate(x0, mode, n_periods * samples_per_period + 1)
-    t_start = (n_periods - 1) * model.period
-    i_start = (n_periods - 1) * samples_per_period
+    if not 1 <= periods < n_periods:
+        raise ValueError(f"periods={periods} must be an integer in [1, n_periods={n_periods})")
+    t_start = (n_periods - periods) * model.period
+    i_start = (n_periods - periods) * samples_per_period
     mode0 = traj.mode_names[traj.mode[i_start]]
     last = [e for e in traj.events if e.time >= t_start]
     modes = [mode0]
@@ -227,26 +249,32 @@ def guess_from_simulation(model: HybridModel, x0, mode: str, *, n_periods: int =
 def find_limit_cycle(model: HybridModel, x0=None, mode: str | None = None, *,
                      guess: LimitCycle | None = None, n_periods: int = 100,
                      tol: float = 1e-10, integrator_options: dict | None = None,
-                     rootfinder: str = "newton", rootfinder_options: dict | None = None
-                     ) -> LimitCycle:
+                     rootfinder: str = "newton", rootfinder_options: dict | None = None,
+                     periods: int = 1) -> LimitCycle:
     """Periodic orbit from a warm start or from a simulation started at ``(x0, mode)``.
 
     With neither, the model's ``initial_state`` is used: for the VHOP a drop
     from 0.1 m, which reaches the hopping orbit. ``tol`` is the largest
     shooting residual accepted; ``integrator_options`` go to CVODES,
     ``rootfinder`` (a CasADi plugin name) and ``rootfinder_options`` to the
-    Newton solve (see :meth:`Shooting.solve`).
+    Newton solve (see :meth:`Shooting.solve`). ``periods = P`` looks for an
+    orbit that closes after ``P`` clock periods (mode sequence and guess from
+    the last ``P`` periods of the simulation; a ``guess`` brings its own).
     """
+    if not (isinstance(periods, (int, np.integer)) and periods >= 1):
+        raise ValueError(f"periods={periods!r} must be an integer >= 1")
     if guess is not None:
         modes, states = guess.modes, guess.segment_states
         times = np.array([t for _, t in guess.events])
+        periods = guess.periods
     else:
         if x0 is None:
             if model.initial_state is None:
                 raise ValueError(f"model {model.name!r} has no initial_state: give x0 and mode")
             x0, mode = model.initial_state
-        modes, states, times = guess_from_simulation(model, x0, mode, n_periods=n_periods)
-    return Shooting(model, modes, integrator_options=integrator_options).solve(
+        modes, states, times = guess_from_simulation(model, x0, mode, n_periods=n_periods,
+                                                     periods=int(periods))
+    return Shooting(model, modes, integrator_options=integrator_options, periods=periods).solve(
         states, times, tol=tol, rootfinder=rootfinder, rootfinder_options=rootfinder_options)
 
 
