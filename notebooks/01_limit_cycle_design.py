@@ -34,8 +34,10 @@ plt.show()
 
 # %%
 values = np.linspace(60, 90, 3 if QUICK else 7)
-rows = sweep(VhopParams(), "a", values)
+result = sweep(VhopParams(), "a", values)
+rows = result["rows"]
 for r in rows:
     print(f"a = {r['value']:5.1f} N: {r['orbit']:<12s} spectral radius {r.get('spectral_radius', float('nan')):.4f}")
-plot_sweep(rows, "a (N)")
+print("bifurcations:", result["bifurcations"])
+plot_sweep(rows, "a (N)", bifurcations=result["bifurcations"])
 plt.show()

@@ -33,7 +33,10 @@ def test_limit_cycle_plot_and_sweep(tmp_path, capsys):
     assert png.stat().st_size > 10000
     sweep_png = tmp_path / "sweep.png"
     assert main(["limit-cycle", "--sweep", "a=70:80:3", "--json", "--plot", str(sweep_png)]) == 0
-    rows = json.loads(capsys.readouterr().out.splitlines()[-1])["rows"]
+    out = json.loads(capsys.readouterr().out.splitlines()[-1])
+    rows = out["rows"]
+    assert out["bifurcations"] == []  # 70-80 N: stable hopping throughout
+    assert all(r["periods"] == 1 for r in rows)
     assert [r["value"] for r in rows] == [70.0, 75.0, 80.0]
     assert all(r["hopping"] for r in rows)
     assert sweep_png.stat().st_size > 5000

@@ -128,3 +128,22 @@ def test_period_two_orbit_past_the_period_doubling():
     assert high - low > 0.05  # measured 0.265 and 0.356 m
     with pytest.raises(ValueError, match="periods=0"):
         find_limit_cycle(model, periods=0)
+
+
+def test_continuation_locates_the_period_doubling():
+    from vhop_casadi.continuation import continue_orbit
+
+    def family(a):
+        return vhop_model(VhopParams(a=a))
+
+    out = continue_orbit(family, [180.0, 200.0])
+    assert [r["stable"] for r in out["rows"]] == [True, False]
+    (pd,) = out["bifurcations"]
+    assert pd["kind"] == "period-doubling" and pd["periods"] == 1
+    # located to 1e-3 of the parameter range (0.02 N); the multiplier there is -1
+    assert abs(pd["multiplier"][0] + 1) < 1e-2 and pd["multiplier"][1] == 0
+    # an independent look on either side, continued from the orbit at 180 N
+    side = continue_orbit(family, [180.0, pd["value"] - 0.05, pd["value"] + 0.05])["rows"]
+    mu_below = min(m[0] for m in side[1]["floquet_multipliers"])
+    mu_above = min(m[0] for m in side[2]["floquet_multipliers"])
+    assert -1 < mu_below and mu_above < -1, (mu_below, mu_above)

@@ -53,6 +53,21 @@ def _print_orbit(rep):
           f"{'stable' if rep['stable'] else 'NOT stable'}")
 
 
+def describe_bifurcation(name: str, b: dict) -> str:
+    """One bifurcation of a sweep in words."""
+    mu = complex(*b["multiplier"])
+    words = {"period-doubling": "period-doubling: a multiplier passes through -1; past it the "
+                                "hopper settles on an orbit of twice the period (--periods 2)",
+             "fold": "fold: a multiplier passes through +1; the orbit meets another and both vanish",
+             "neimark-sacker": "Neimark-Sacker: a complex pair leaves the unit circle; the hop "
+                               "gains a slow quasi-periodic modulation",
+             "loss-of-hopping": "loss of hopping: no orbit with flight is found from here on"}
+    where = f"{name} = {b['value']:.6g}"
+    if b["kind"] == "loss-of-hopping":
+        return f"{where}: {words[b['kind']]}"
+    return f"{where}: {words[b['kind']]} (multiplier {mu:.4f})"
+
+
 def parse_sweep(spec: str) -> tuple:
     """``"NAME=START:STOP:N"`` -> ``(name, values)``; N >= 2 values, inclusive."""
     try:
@@ -82,20 +97,23 @@ def cmd_limit_cycle(args) -> int:
                          "period-1 orbit")
     if args.sweep:
         name, values = parse_sweep(args.sweep)
-        rows = sweep(base, name, values)
+        result = sweep(base, name, values)
+        rows, bifs = result["rows"], result["bifurcations"]
         if args.json:
-            print(json.dumps({"parameter": name, "rows": rows}))
+            print(json.dumps({"parameter": name, "rows": rows, "bifurcations": bifs}))
         else:
             print(f"{name:>10s}  {'orbit':<12s} {'radius':>8s}  stable  residual")
             for r in rows:
                 rho = r.get("spectral_radius", float("nan"))
                 print(f"{r['value']:10.5g}  {r['orbit']:<12s} {rho:8.5f}  "
                       f"{str(r.get('stable', '-')):<6s}  {r['residual']:.1e}")
+            for b in bifs:
+                print(describe_bifurcation(name, b))
         if args.plot:
             import matplotlib
             matplotlib.use("Agg")
             from validation.orbit_plot import plot_sweep
-            ax = plot_sweep(rows, name)
+            ax = plot_sweep(rows, name, bifurcations=bifs)
             ax.figure.savefig(args.plot, dpi=120, bbox_inches="tight")
         return 0 if any(r["hopping"] for r in rows) else 1
     try:

@@ -35,8 +35,8 @@ def plot_orbit(traj, ax=None, title: str = "VHOP limit cycle"):
     return ax
 
 
-def plot_sweep(rows, name: str, ax=None):
-    """Spectral radius against the swept parameter; hopping points filled."""
+def plot_sweep(rows, name: str, ax=None, bifurcations=()):
+    """Spectral radius against the swept parameter; hopping points filled, bifurcations marked."""
     import matplotlib.pyplot as plt
 
     if ax is None:
@@ -49,6 +49,10 @@ def plot_sweep(rows, name: str, ax=None):
     ax.plot(v[~hop], np.where(np.isfinite(rho[~hop]), rho[~hop], 1.0), "x", color="tab:red",
             label="no hopping orbit")
     ax.axhline(1.0, color="k", lw=0.8)
+    for b in bifurcations:
+        ax.axvline(b["value"], color="tab:orange", ls="--", lw=1)
+        ax.annotate(b["kind"], (b["value"], 1.0), rotation=90, fontsize=8, va="bottom",
+                    ha="right", color="tab:orange")
     ax.set_xlabel(name)
     ax.set_ylabel("spectral radius of the monodromy")
     ax.legend()

@@ -7,9 +7,10 @@ from .simulate import Simulator, Trajectory, Event, ZenoError
 from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
 from .stability import Stability, stability
 from .linearize import orbit_linearization
+from .continuation import continue_orbit
 from .design import orbit_report, sweep
 
 __all__ = ["HybridModel", "Mode", "Transition", "symbols", "segment_integrator", "VhopParams",
            "vhop_model", "drop_state", "rest_state", "Simulator", "Trajectory", "Event",
            "ZenoError", "LimitCycle", "LimitCycleError", "find_limit_cycle", "Stability",
-           "stability", "orbit_linearization", "orbit_report", "sweep"]
+           "stability", "orbit_linearization", "continue_orbit", "orbit_report", "sweep"]

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
+from .continuation import continue_orbit
+from .limit_cycle import LimitCycle, find_limit_cycle
 from .stability import stability
 from .vhop import VhopParams, vhop_model
 
@@ -34,46 +35,17 @@ def design(params: VhopParams, periods: int = 1) -> tuple:
     return lc, orbit_report(lc)
 
 
-def sweep(base: VhopParams, name: str, values) -> list:
-    """Continue the hopping orbit along one parameter, warm-starting each solve.
+def sweep(base: VhopParams, name: str, values) -> dict:
+    """Continue the VHOP's hopping orbit along parameter ``name`` over ``values``.
 
-    For each value: the multipliers and stability of the hopping orbit, or
-    ``hopping = False`` where none is found (warm start failed, and a fresh
-    start from a drop settles on an orbit without flight). Returns a list of
-    dicts with keys ``value``, ``hopping``, ``orbit``, ``residual`` and, where
-    found, the :func:`orbit_report` keys.
+    :func:`~vhop_casadi.continuation.continue_orbit` on the family
+    ``value -> vhop_model(base with name = value)``. Returns ``{"rows",
+    "bifurcations"}``: a row has ``value``, ``hopping``, ``periods``,
+    ``orbit``, ``residual`` and, where an orbit is found, the
+    :func:`orbit_report` keys; a bifurcation has ``kind``, ``value``,
+    ``multiplier`` and ``periods``.
     """
-    rows = []
-    prev = None
-    for v in values:
-        params = dataclasses.replace(base, **{name: float(v)})
-        model = vhop_model(params)
-        row = {"value": float(v)}
-        lc = None
-        residual = float("nan")
-        if prev is not None:
-            try:
-                lc = find_limit_cycle(model, guess=_rescaled(prev, model))
-            except LimitCycleError as err:
-                residual = err.residual
-        if lc is None:
-            try:
-                lc = find_limit_cycle(model)
-            except LimitCycleError as err:
-                residual = err.residual
-        if lc is None:
-            row.update(hopping=False, orbit="not found", residual=residual)
-            prev = None
-        else:
-            rep = orbit_report(lc)
-            row.update(rep, hopping=rep["orbit"] == "hopping")
-            prev = lc if row["hopping"] else None
-        rows.append(row)
-    return rows
+    def family(v):
+        return vhop_model(dataclasses.replace(base, **{name: float(v)}))
 
-
-def _rescaled(lc: LimitCycle, model) -> LimitCycle:
-    """The orbit ``lc`` as a guess for ``model`` (event times scaled to its period)."""
-    scale = model.period / lc.model.period
-    return LimitCycle(model, lc.state0, lc.modes, [(k, t * scale) for k, t in lc.events],
-                      lc.segment_states, lc.residual, lc.pre_event_states, lc.periods)
+    return continue_orbit(family, values, report=orbit_report)
