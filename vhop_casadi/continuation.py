@@ -57,7 +57,9 @@ def _predict(prev: list, model: HybridModel, value: float) -> LimitCycle | None:
 
 def _solve(family, value, prev, periods):
     model = family(value)
-    for guess in (_predict(prev, model, value), _predict(prev[-1:], model, value)):
+    guesses = [_predict(prev, model, value)] + ([_predict(prev[-1:], model, value)]
+                                                if len(prev) >= 2 else [])
+    for guess in guesses:
         if guess is None:
             continue
         try:
