@@ -9,13 +9,16 @@ from validation.cli import main
 
 def test_limit_cycle_json(capsys, vhop_lc):
     assert main(["limit-cycle", "--json"]) == 0
-    rep = json.loads(capsys.readouterr().out)
+    cap = capsys.readouterr()
+    rep = json.loads(cap.out)
     for key in ("period", "state0", "events", "apex_height", "floquet_multipliers",
                 "spectral_radius", "stable", "orbit", "residual"):
         assert key in rep
     assert rep["orbit"] == "hopping" and rep["stable"] and rep["residual"] < 1e-10
     assert len(rep["state0"]) == 4
     assert [e["kind"] for e in rep["events"]] == ["liftoff", "touchdown"]
+    assert {f["orbit"] for f in rep["attractors"]} == {"hopping", "stance-only"}
+    assert "coexisting attractors" in cap.err
     # the same orbit as the Python API (a second solve from the same guess)
     assert rep["events"][0]["time"] == pytest.approx(vhop_lc.events[0][1], abs=1e-12)
     assert rep["events"][1]["phase"] == pytest.approx(vhop_lc.events[1][1] / 0.33, abs=1e-12)

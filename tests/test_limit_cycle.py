@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from vhop_casadi import Simulator, VhopParams, rest_state, vhop_model
+from vhop_casadi import Simulator, VhopParams, drop_state, rest_state, vhop_model
 from vhop_casadi.limit_cycle import find_limit_cycle
 from vhop_casadi.stability import stability
 
@@ -147,3 +147,19 @@ def test_continuation_locates_the_period_doubling():
     mu_below = min(m[0] for m in side[1]["floquet_multipliers"])
     mu_above = min(m[0] for m in side[2]["floquet_multipliers"])
     assert -1 < mu_below and mu_above < -1, (mu_below, mu_above)
+
+
+def test_coexisting_attractors_of_the_default_hopper():
+    from vhop_casadi.design import coexisting_attractors, settled_motion
+
+    # a = 75 N: a 0.1 m drop hops (apex 0.292 m, the continued orbit); drops from
+    # 0.02 m and 0.3 m come to rest in stance: two attractors side by side
+    found = coexisting_attractors(VhopParams())
+    kinds = {f["orbit"]: f for f in found}
+    assert set(kinds) == {"hopping", "stance-only"}
+    assert kinds["hopping"]["clearances"] == [0.1] and kinds["hopping"]["periods"] == 1
+    assert kinds["hopping"]["apex_heights"][0] == pytest.approx(0.29216, abs=1e-3)
+    # a = 200 N: the drop settles on the period-2 orbit that --periods 2 finds
+    m = settled_motion(vhop_model(VhopParams(a=200.0)), drop_state(VhopParams(a=200.0)), "flight")
+    assert m["periods"] == 2
+    assert sorted(m["apex_heights"]) == pytest.approx([0.26496, 0.35636], abs=2e-3)

@@ -121,10 +121,23 @@ def cmd_limit_cycle(args) -> int:
     except LimitCycleError as err:
         print(f"error: no limit cycle found: {err} (residual {err.residual:.3g})", file=sys.stderr)
         return 2
+    from vhop_casadi.design import coexisting_attractors
+
+    found = coexisting_attractors(base)
+    rep["attractors"] = found
     if args.json:
         print(json.dumps(rep))
     else:
         _print_orbit(rep)
+    if len(found) > 1:
+        print("warning: drops from different heights settle on different motions "
+              "(coexisting attractors):", file=sys.stderr)
+        for f in found:
+            kind = (f"{f['orbit']}, {f['periods']} period(s)" if f["periods"]
+                    else f"{f['orbit']}, no period up to 4 (chaotic or longer)")
+            apex = ", ".join(f"{h:.4f}" for h in f["apex_heights"][:4])
+            print(f"  toe clearance {', '.join(f'{c:g}' for c in f['clearances'])} m: {kind}; "
+                  f"apex {apex} m", file=sys.stderr)
     if args.plot:
         import matplotlib
         matplotlib.use("Agg")

@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from .continuation import continue_orbit
 from .limit_cycle import LimitCycle, find_limit_cycle
 from .stability import stability
-from .vhop import VhopParams, vhop_model
+from .simulate import Simulator
+from .vhop import VhopParams, drop_state, vhop_model
 
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(VhopParams) if f.name != "liftoff_guard")
 
@@ -49,3 +52,50 @@ def sweep(base: VhopParams, name: str, values) -> dict:
         return vhop_model(dataclasses.replace(base, **{name: float(v)}))
 
     return continue_orbit(family, values, report=orbit_report)
+
+
+def settled_motion(model, x0, mode: str, *, n_periods: int = 80, samples_per_period: int = 200,
+                   max_periods: int = 4, tol: float = 2e-3) -> dict:
+    """What a simulation from ``(x0, mode)`` settles on after ``n_periods`` clock periods.
+
+    Returns ``{"orbit": "hopping" | "<mode>-only", "periods": P, "apex_heights": [...]}``:
+    ``P`` is the smallest of 1, 2, .., ``max_periods`` with which the apexes of the
+    last ``2 max_periods`` periods repeat to ``tol`` (m); None when none does
+    (a longer period, or no orbit at all yet).
+    """
+    sim = Simulator(model, samples_per_period / model.period)
+    traj = sim.simulate(x0, mode, n_periods * samples_per_period + 1)
+    t_last = (n_periods - 2 * max_periods) * model.period
+    if not [e for e in traj.events if e.time >= t_last]:
+        return {"orbit": f"{traj.final_mode}-only", "periods": 1,
+                "apex_heights": [float(traj.x[-1] @ model.output_row)]}
+    y = traj.x @ model.output_row
+    cycle = (traj.t // model.period).astype(int)
+    apex = np.array([y[cycle == c].max() for c in range(n_periods - 2 * max_periods, n_periods)])
+    for P in range(1, max_periods + 1):
+        if np.all(np.abs(apex[P:] - apex[:-P]) < tol):
+            return {"orbit": "hopping", "periods": P, "apex_heights": apex[-P:].tolist()}
+    return {"orbit": "hopping", "periods": None, "apex_heights": apex.tolist()}
+
+
+def coexisting_attractors(params: VhopParams, clearances=(0.02, 0.1, 0.3)) -> list:
+    """The distinct motions drops from toe ``clearances`` (m) settle on.
+
+    Returns a list of ``{"orbit", "periods", "apex_heights", "clearances"}``,
+    one per distinct motion (apexes compared to 1 mm; motions with no period
+    up to 4, chaotic or longer, count as one); more than one entry means
+    coexisting attractors.
+    """
+    model = vhop_model(params)
+    found = []
+    for c in clearances:
+        m = settled_motion(model, drop_state(params, c), "flight")
+        for f in found:
+            same_kind = (f["orbit"], f["periods"]) == (m["orbit"], m["periods"])
+            if same_kind and (m["periods"] is None or np.allclose(
+                    sorted(f["apex_heights"]), sorted(m["apex_heights"]), atol=1e-3)):
+                f["clearances"].append(c)
+                break
+        else:
+            found.append({**m, "clearances": [c]})
+    return found
