@@ -137,13 +137,15 @@ def test_continuation_locates_the_period_doubling():
         return vhop_model(VhopParams(a=a))
 
     out = continue_orbit(family, [180.0, 200.0])
-    assert [r["stable"] for r in out["rows"]] == [True, False]
+    # past it the continuation goes on along the doubled branch: stable, two apexes
+    assert [(r["periods"], r["stable"]) for r in out["rows"]] == [(1, True), (1 * 2, True)]
     (pd,) = out["bifurcations"]
     assert pd["kind"] == "period-doubling" and pd["periods"] == 1
     # located to 1e-3 of the parameter range (0.02 N); the multiplier there is -1
     assert abs(pd["multiplier"][0] + 1) < 1e-2 and pd["multiplier"][1] == 0
     # an independent look on either side, continued from the orbit at 180 N
-    side = continue_orbit(family, [180.0, pd["value"] - 0.05, pd["value"] + 0.05])["rows"]
+    side = continue_orbit(family, [180.0, pd["value"] - 0.05, pd["value"] + 0.05],
+                          switch_branches=False)["rows"]
     mu_below = min(m[0] for m in side[1]["floquet_multipliers"])
     mu_above = min(m[0] for m in side[2]["floquet_multipliers"])
     assert -1 < mu_below and mu_above < -1, (mu_below, mu_above)

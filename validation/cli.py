@@ -57,7 +57,8 @@ def describe_bifurcation(name: str, b: dict) -> str:
     """One bifurcation of a sweep in words."""
     mu = complex(*b["multiplier"])
     words = {"period-doubling": "period-doubling: a multiplier passes through -1; past it the "
-                                "hopper settles on an orbit of twice the period (--periods 2)",
+                                "hopper settles on an orbit of twice the period, which the "
+                                "sweep follows from there (P doubles)",
              "fold": "fold: a multiplier passes through +1; the orbit meets another and both vanish",
              "neimark-sacker": "Neimark-Sacker: a complex pair leaves the unit circle; the hop "
                                "gains a slow quasi-periodic modulation",
@@ -65,7 +66,7 @@ def describe_bifurcation(name: str, b: dict) -> str:
     where = f"{name} = {b['value']:.6g}"
     if b["kind"] == "loss-of-hopping":
         return f"{where}: {words[b['kind']]}"
-    return f"{where}: {words[b['kind']]} (multiplier {mu:.4f})"
+    return f"{where}: {words[b['kind']]} (multiplier {mu:.4f}, on the {b['periods']}-period orbit)"
 
 
 def parse_sweep(spec: str) -> tuple:
@@ -92,20 +93,17 @@ def cmd_limit_cycle(args) -> int:
     base = _params(args)
     if args.periods < 1:
         raise ValueError(f"--periods {args.periods} must be >= 1")
-    if args.sweep and args.periods != 1:
-        raise ValueError("--periods with --sweep is not supported yet: the sweep continues the "
-                         "period-1 orbit")
     if args.sweep:
         name, values = parse_sweep(args.sweep)
-        result = sweep(base, name, values)
+        result = sweep(base, name, values, periods=args.periods)
         rows, bifs = result["rows"], result["bifurcations"]
         if args.json:
             print(json.dumps({"parameter": name, "rows": rows, "bifurcations": bifs}))
         else:
-            print(f"{name:>10s}  {'orbit':<12s} {'radius':>8s}  stable  residual")
+            print(f"{name:>10s}  {'orbit':<12s} {'P':>2s} {'radius':>8s}  stable  residual")
             for r in rows:
                 rho = r.get("spectral_radius", float("nan"))
-                print(f"{r['value']:10.5g}  {r['orbit']:<12s} {rho:8.5f}  "
+                print(f"{r['value']:10.5g}  {r['orbit']:<12s} {r['periods']:2d} {rho:8.5f}  "
                       f"{str(r.get('stable', '-')):<6s}  {r['residual']:.1e}")
             for b in bifs:
                 print(describe_bifurcation(name, b))

@@ -1,6 +1,7 @@
 """Continuation of a periodic orbit over a one-parameter family of hybrid models.
 
-Each value's orbit is solved from a predictor along the branch (the secant
+Past a period-doubling the continuation switches to the doubled branch
+(``periods`` doubled). Each value's orbit is solved from a predictor along the branch (the secant
 through the last two solutions: states, and event times scaled to the
 period) and falls back to the last solution, then to a fresh start from a
 drop. Bifurcations are read off the Floquet multipliers between consecutive
@@ -74,7 +75,8 @@ def _solve(family, value, prev, periods):
 
 def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: LimitCycle | None = None,
                    periods: int = 1, scale: float | None = None,
-                   report: Callable[[LimitCycle], dict] | None = None) -> dict:
+                   report: Callable[[LimitCycle], dict] | None = None,
+                   switch_branches: bool = True) -> dict:
     """Follow the orbit of ``family(value)`` over ``values`` and locate its bifurcations.
 
     Parameters
@@ -91,6 +93,10 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
         Bisection stops at ``1e-3 scale`` (default: the range of ``values``).
     report : callable, optional
         ``LimitCycle -> dict`` of further keys for each hopping row.
+    switch_branches : bool
+        Past a period-doubling, go on along the doubled branch (``periods``
+        doubled), seeded from the orbit pushed along the critical eigenvector;
+        with False, stay on the (now unstable) branch.
 
     Returns
     -------
@@ -108,12 +114,13 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
     if guess is not None:
         prev = [(values[0], guess)]
     last = None  # (value, lc, test functions)
+    pending = False  # a period-doubling passed, the doubled branch not reached yet
     for v in values:
         lc = _solve(family, v, prev, periods)
-        row = {"value": v, "periods": periods}
         if lc is None or lc.orbit != "hopping":
-            row.update(hopping=False, orbit="not found" if lc is None else lc.orbit,
-                       residual=float("nan") if lc is None else lc.residual)
+            row = {"value": v, "periods": periods, "hopping": False,
+                   "orbit": "not found" if lc is None else lc.orbit,
+                   "residual": float("nan") if lc is None else lc.residual}
             if last is not None:
                 found.append({"kind": "loss-of-hopping", "value": v, "multiplier": [float("nan")] * 2,
                               "periods": periods})
@@ -121,11 +128,6 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
             prev, last = [], None
             continue
         mu = stability(lc).multipliers
-        row.update(hopping=True, orbit=lc.orbit, residual=lc.residual,
-                   floquet_multipliers=[[float(m.real), float(m.imag)] for m in mu],
-                   spectral_radius=float(np.max(np.abs(mu))), stable=bool(np.max(np.abs(mu)) < 1))
-        if report is not None:
-            row.update(report(lc))
         tf = _test_functions(mu)
         if last is not None:
             for kind, g in tf.items():
@@ -133,10 +135,45 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
                 # -inf (no multiplier of that kind) counts as inside
                 if (g0 < 0) != (g < 0):
                     found.append(_bisect(family, kind, last[0], last[1], v, lc, scale, periods))
+            if last[2]["period-doubling"] < 0 <= tf["period-doubling"]:
+                pending = switch_branches
+        # just past the bifurcation the doubled orbit hardly differs from the branch and a
+        # simulation creeps towards it (a multiplier near 1): try again at each next value
+        if pending and tf["period-doubling"] >= 0:
+            doubled = _doubled_orbit(lc)
+            if doubled is not None:
+                lc, periods, prev, pending = doubled, doubled.periods, [], False
+                mu = stability(lc).multipliers
+                tf = _test_functions(mu)
+        row = {"value": v, "periods": periods, "hopping": True, "orbit": lc.orbit,
+               "residual": lc.residual,
+               "floquet_multipliers": [[float(m.real), float(m.imag)] for m in mu],
+               "spectral_radius": float(np.max(np.abs(mu))), "stable": bool(np.max(np.abs(mu)) < 1)}
+        if report is not None:
+            row.update(report(lc))
         rows.append(row)
         prev = (prev + [(v, lc)])[-2:]
         last = (v, lc, tf)
     return {"rows": rows, "bifurcations": found}
+
+
+def _doubled_orbit(lc: LimitCycle) -> LimitCycle | None:
+    """The orbit of twice the period born at a period-doubling of ``lc``, or None.
+
+    The simulation that guesses it starts from the orbit pushed by 1 mm along
+    the eigenvector of the multiplier nearest -1; the solve must give two
+    different apexes (not ``lc`` traversed twice).
+    """
+    st = stability(lc)
+    w, V = np.linalg.eig(st.monodromy)
+    v = np.real(V[:, np.argmin(np.abs(w + 1))])
+    x0 = lc.state0 + 1e-3 * v / np.linalg.norm(v)
+    try:
+        lc2 = find_limit_cycle(lc.model, x0, lc.modes[0], periods=2 * lc.periods)
+    except (LimitCycleError, ValueError):
+        return None
+    h = lc2.apex_heights(fs=2e4)
+    return lc2 if lc2.orbit == "hopping" and max(h) - min(h) > 1e-6 else None
 
 
 def _bisect(family, kind, va, lca, vb, lcb, scale, periods) -> dict:

@@ -38,11 +38,12 @@ def design(params: VhopParams, periods: int = 1) -> tuple:
     return lc, orbit_report(lc)
 
 
-def sweep(base: VhopParams, name: str, values) -> dict:
+def sweep(base: VhopParams, name: str, values, periods: int = 1) -> dict:
     """Continue the VHOP's hopping orbit along parameter ``name`` over ``values``.
 
     :func:`~vhop_casadi.continuation.continue_orbit` on the family
-    ``value -> vhop_model(base with name = value)``. Returns ``{"rows",
+    ``value -> vhop_model(base with name = value)``, starting on the orbit of
+    ``periods`` clock periods; past a period-doubling it follows the doubled one. Returns ``{"rows",
     "bifurcations"}``: a row has ``value``, ``hopping``, ``periods``,
     ``orbit``, ``residual`` and, where an orbit is found, the
     :func:`orbit_report` keys; a bifurcation has ``kind``, ``value``,
@@ -51,7 +52,7 @@ def sweep(base: VhopParams, name: str, values) -> dict:
     def family(v):
         return vhop_model(dataclasses.replace(base, **{name: float(v)}))
 
-    return continue_orbit(family, values, report=orbit_report)
+    return continue_orbit(family, values, periods=periods, report=orbit_report)
 
 
 def settled_motion(model, x0, mode: str, *, n_periods: int = 80, samples_per_period: int = 200,
