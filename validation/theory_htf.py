@@ -24,7 +24,7 @@ import scipy.linalg
 
 from estimation.htf import HTF, check_n_harmonics
 from vhop_casadi.hybrid import affine_mode
-from vhop_casadi.linearize import OrbitLinearization, event_jump, orbit_linearization
+from vhop_casadi.linearize import OrbitLinearization, orbit_event_jumps, orbit_linearization
 
 Method = Literal["auto", "closed-form", "grid"]
 METHODS = get_args(Method)
@@ -171,8 +171,7 @@ class AffineTheoryHTF:
                 raise ValueError(f"mode {mode!r} is not affine: use the grid method (TheoryHTF)")
             ta, tb = lc.segment_bounds[j]
             self.segments.append((aff.A, aff.b_u, ta, tb - ta, scipy.linalg.expm(aff.A * (tb - ta))))
-        self.jumps = [event_jump(model, model.transition_between(lc.modes[j], lc.modes[j + 1]),
-                                 t_e, lc.pre_event_states[j]) for j, (_, t_e) in enumerate(lc.events)]
+        self.jumps = orbit_event_jumps(lc)
         mono = np.eye(model.n_x)
         for j, (_, _, _, _, E) in enumerate(self.segments):
             if j > 0:

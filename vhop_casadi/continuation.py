@@ -20,7 +20,7 @@ import numpy as np
 
 from .hybrid import HybridModel
 from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
-from .stability import stability
+from .stability import Stability, stability
 
 REAL_TOL = 1e-6  # |Im mu| below this counts as a real multiplier
 
@@ -75,7 +75,7 @@ def _solve(family, value, prev, periods):
 
 def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: LimitCycle | None = None,
                    periods: int = 1, scale: float | None = None,
-                   report: Callable[[LimitCycle], dict] | None = None,
+                   report: Callable[[LimitCycle, Stability], dict] | None = None,
                    switch_branches: bool = True) -> dict:
     """Follow the orbit of ``family(value)`` over ``values`` and locate its bifurcations.
 
@@ -92,7 +92,7 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
     scale : float, optional
         Bisection stops at ``1e-3 scale`` (default: the range of ``values``).
     report : callable, optional
-        ``LimitCycle -> dict`` of further keys for each hopping row.
+        ``(LimitCycle, Stability) -> dict`` of further keys for each hopping row.
     switch_branches : bool
         Past a period-doubling, go on along the doubled branch (``periods``
         doubled), seeded from the orbit pushed along the critical eigenvector;
@@ -127,44 +127,44 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
             rows.append(row)
             prev, last = [], None
             continue
-        mu = stability(lc).multipliers
-        tf = _test_functions(mu)
+        st = stability(lc)
+        tf = _test_functions(st.multipliers)
         if last is not None:
             for kind, g in tf.items():
                 g0 = last[2][kind]
                 # -inf (no multiplier of that kind) counts as inside
                 if (g0 < 0) != (g < 0):
-                    found.append(_bisect(family, kind, last[0], last[1], v, lc, scale, periods))
+                    found.append(_bisect(family, kind, last[0], last[1], g0, v, st.multipliers,
+                                         scale, periods))
             if last[2]["period-doubling"] < 0 <= tf["period-doubling"]:
                 pending = switch_branches
         # just past the bifurcation the doubled orbit hardly differs from the branch and a
         # simulation creeps towards it (a multiplier near 1): try again at each next value
         if pending and tf["period-doubling"] >= 0:
-            doubled = _doubled_orbit(lc)
+            doubled = _doubled_orbit(lc, st)
             if doubled is not None:
                 lc, periods, prev, pending = doubled, doubled.periods, [], False
-                mu = stability(lc).multipliers
-                tf = _test_functions(mu)
+                st = stability(lc)
+                tf = _test_functions(st.multipliers)
         row = {"value": v, "periods": periods, "hopping": True, "orbit": lc.orbit,
                "residual": lc.residual,
-               "floquet_multipliers": [[float(m.real), float(m.imag)] for m in mu],
-               "spectral_radius": float(np.max(np.abs(mu))), "stable": bool(np.max(np.abs(mu)) < 1)}
+               "floquet_multipliers": [[float(m.real), float(m.imag)] for m in st.multipliers],
+               "spectral_radius": st.spectral_radius, "stable": bool(st.stable)}
         if report is not None:
-            row.update(report(lc))
+            row.update(report(lc, st))
         rows.append(row)
         prev = (prev + [(v, lc)])[-2:]
         last = (v, lc, tf)
     return {"rows": rows, "bifurcations": found}
 
 
-def _doubled_orbit(lc: LimitCycle) -> LimitCycle | None:
+def _doubled_orbit(lc: LimitCycle, st: Stability) -> LimitCycle | None:
     """The orbit of twice the period born at a period-doubling of ``lc``, or None.
 
     The simulation that guesses it starts from the orbit pushed by 1 mm along
     the eigenvector of the multiplier nearest -1; the solve must give two
     different apexes (not ``lc`` traversed twice).
     """
-    st = stability(lc)
     w, V = np.linalg.eig(st.monodromy)
     v = np.real(V[:, np.argmin(np.abs(w + 1))])
     x0 = lc.state0 + 1e-3 * v / np.linalg.norm(v)
@@ -176,10 +176,9 @@ def _doubled_orbit(lc: LimitCycle) -> LimitCycle | None:
     return lc2 if lc2.orbit == "hopping" and max(h) - min(h) > 1e-6 else None
 
 
-def _bisect(family, kind, va, lca, vb, lcb, scale, periods) -> dict:
-    """Locate the sign change of test function ``kind`` between ``va`` and ``vb``."""
-    ga = _test_functions(stability(lca).multipliers)[kind]
-    mu_b = stability(lcb).multipliers
+def _bisect(family, kind, va, lca, ga, vb, mu_b, scale, periods) -> dict:
+    """Locate the sign change of test function ``kind`` between ``va`` (orbit ``lca``, test
+    value ``ga``) and ``vb`` (multipliers ``mu_b``)."""
     while abs(vb - va) > 1e-3 * scale:
         vm = 0.5 * (va + vb)
         lc = _solve(family, vm, [(va, lca)], periods)
@@ -190,7 +189,7 @@ def _bisect(family, kind, va, lca, vb, lcb, scale, periods) -> dict:
         if (gm < 0) == (ga < 0):
             va, lca, ga = vm, lc, gm
         else:
-            vb, lcb, mu_b = vm, lc, mu
+            vb, mu_b = vm, mu
     crit = {"period-doubling": -1.0, "fold": 1.0}.get(kind)
     if crit is None:
         m = mu_b[np.argmin(np.abs(np.abs(mu_b) - 1))]

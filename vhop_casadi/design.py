@@ -12,16 +12,17 @@ import numpy as np
 
 from .continuation import continue_orbit
 from .limit_cycle import LimitCycle, find_limit_cycle
-from .stability import stability
+from .stability import Stability, stability
 from .simulate import Simulator
 from .vhop import VhopParams, drop_state, vhop_model
 
 PARAM_NAMES = tuple(f.name for f in dataclasses.fields(VhopParams) if f.name != "liftoff_guard")
 
 
-def orbit_report(lc: LimitCycle) -> dict:
-    """Summary of an orbit with its Floquet multipliers, as plain JSON types."""
-    st = stability(lc)
+def orbit_report(lc: LimitCycle, st: Stability | None = None) -> dict:
+    """Summary of an orbit with its Floquet multipliers (``st``, computed if not given), as
+    plain JSON types."""
+    st = stability(lc) if st is None else st
     out = lc.summary()
     out["apex_heights"] = lc.apex_heights()
     out["apex_height"] = max(out["apex_heights"])

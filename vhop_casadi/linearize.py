@@ -143,11 +143,14 @@ def orbit_linearization(lc, max_step: float = 1e-4) -> OrbitLinearization:
             E = np.array([scipy.linalg.expm(A_all[2 * m + 1] * h) for m in range(M)])
             B = B_all[0::2]
         segments.append(SegmentLinearization(mode, t, E, B))
-    jumps = []
-    for j, (kind, t_e) in enumerate(lc.events):
-        tr = model.transition_between(lc.modes[j], lc.modes[j + 1])
-        jumps.append(event_jump(model, tr, t_e, lc.pre_event_states[j]))
-    return OrbitLinearization(lc.period, segments, jumps, model.output_row.copy())
+    return OrbitLinearization(lc.period, segments, orbit_event_jumps(lc), model.output_row.copy())
+
+
+def orbit_event_jumps(lc) -> list:
+    """The :class:`EventJump` of each event of the orbit ``lc``, in order."""
+    model = lc.model
+    return [event_jump(model, model.transition_between(lc.modes[j], lc.modes[j + 1]), t_e,
+                       lc.pre_event_states[j]) for j, (_, t_e) in enumerate(lc.events)]
 
 
 def _orbit_states(lc, j, times):

@@ -15,7 +15,7 @@ import numpy as np
 
 from .integrators import segment_integrator
 from .limit_cycle import LimitCycle
-from .linearize import event_jump
+from .linearize import orbit_event_jumps
 
 
 @dataclass(frozen=True)
@@ -83,9 +83,8 @@ def stability(lc: LimitCycle, tol: float = 1e-13, integrator_options: dict | Non
     for i in model.mode(lc.modes[0]).pinned:
         P[i, i] = 0.0
     M = phis[0] @ P
-    for j, (kind, t_e) in enumerate(lc.events):
-        tr = model.transition_between(lc.modes[j], lc.modes[j + 1])
-        S = event_jump(model, tr, t_e, lc.pre_event_states[j]).S
+    for j, jump in enumerate(orbit_event_jumps(lc)):
+        S = jump.S
         salts.append(S)
         M = phis[j + 1] @ S @ M
     M = P @ M
