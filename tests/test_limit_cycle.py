@@ -126,6 +126,37 @@ def test_period_two_orbit_past_the_period_doubling():
     assert st.stable and lc2.residual < 1e-10
     low, high = sorted(lc2.apex_heights())
     assert high - low > 0.05  # measured 0.265 and 0.356 m
+    # the 2T stroboscopic map by finite differences (as for period 1 above): its
+    # eigenvalues are the multipliers over 2T
+    assert lc2.modes[0] == "stance"
+    sim = Simulator(model, 1000.0)  # 660 samples per 2T exactly
+
+    def strob(x):
+        return sim.simulate(x, "stance", 661).x[-1]
+
+    def central(eps):
+        J = np.zeros((4, 4))
+        for i in (0, 2):
+            e = np.zeros(4)
+            e[i] = eps
+            J[:, i] = (strob(lc2.state0 + e) - strob(lc2.state0 - e)) / (2 * eps)
+        return J
+
+    # the map's derivatives are large here (monodromy entries up to 266): plain central
+    # differences err by 1.2e4 eps^2 (measured), so extrapolate (Richardson, error
+    # O(eps^4)); rounding stays ~1e-16 * 266 / 2e-6 ~ 1e-8
+    J = (4 * central(2e-6) - central(4e-6)) / 3
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(J)),
+                               np.sort_complex(st.multipliers), atol=1e-6)
+    # the apexes of a long simulation on the orbit (500 periods, 1e5 Hz as apex_heights)
+    fine = Simulator(model, 1e5)
+    x, mode = lc2.state0, lc2.modes[0]
+    for _ in range(249):  # 498 periods on the 1 kHz grid, then the last 2 T at 1e5 Hz
+        x = sim.simulate(x, mode, 661).x[-1]
+    traj = fine.simulate(x, mode, 66001)
+    y = traj.x[:, 0]
+    apex = [y[:33001].max(), y[33000:].max()]
+    np.testing.assert_allclose(apex, lc2.apex_heights(), atol=1e-6)
     with pytest.raises(ValueError, match="periods=0"):
         find_limit_cycle(model, periods=0)
 
@@ -165,3 +196,20 @@ def test_coexisting_attractors_of_the_default_hopper():
     m = settled_motion(vhop_model(VhopParams(a=200.0)), drop_state(VhopParams(a=200.0)), "flight")
     assert m["periods"] == 2
     assert sorted(m["apex_heights"]) == pytest.approx([0.26496, 0.35636], abs=2e-3)
+
+
+def test_continuation_down_the_pumping_ends_in_a_fold():
+    from vhop_casadi.continuation import continue_orbit
+
+    # below a = 34.2 N the hopping orbit meets an unstable one and both vanish: the
+    # multiplier pair turns real and one goes to +1 (0.959 at 34.2, 0.976 at 34.198; a
+    # scan in steps of 1e-3 N finds the orbit at 34.198 and not at 34.195); the hopper
+    # comes to rest in stance
+    # (steps of 5 N: the liftoff passes phase 0 near 57.4 N, where the secant predictor
+    # carries it round the cut)
+    out = continue_orbit(lambda a: vhop_model(VhopParams(a=a)), np.linspace(60.0, 30.0, 7))
+    assert [r["hopping"] for r in out["rows"]] == [True] * 6 + [False]
+    (fold,) = out["bifurcations"]
+    assert fold["kind"] == "fold" and fold["beyond"] == "stance-only"
+    assert 34.195 - 3e-4 < fold["value"] < 34.198 + 3e-4
+    assert fold["multiplier"][0] > 0.95 and fold["multiplier"][1] == 0

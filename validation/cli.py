@@ -59,14 +59,21 @@ def describe_bifurcation(name: str, b: dict) -> str:
     words = {"period-doubling": "period-doubling: a multiplier passes through -1; past it the "
                                 "hopper settles on an orbit of twice the period, which the "
                                 "sweep follows from there (P doubles)",
-             "fold": "fold: a multiplier passes through +1; the orbit meets another and both vanish",
+             "fold": "fold: a multiplier reaches +1; the orbit meets another and both vanish",
              "neimark-sacker": "Neimark-Sacker: a complex pair leaves the unit circle; the hop "
                                "gains a slow quasi-periodic modulation",
-             "loss-of-hopping": "loss of hopping: no orbit with flight is found from here on"}
-    where = f"{name} = {b['value']:.6g}"
-    if b["kind"] == "loss-of-hopping":
-        return f"{where}: {words[b['kind']]}"
-    return f"{where}: {words[b['kind']]} (multiplier {mu:.4f}, on the {b['periods']}-period orbit)"
+             "grazing": "grazing: an event stops being transversal",
+             "loss-of-hopping": "loss of hopping: no orbit with flight is found from here on",
+             "end-of-branch": "end of the branch: its orbit is not found past here, and its "
+                              "multipliers and events do not say why"}
+    text = f"{name} = {b['value']:.6g}: {words[b['kind']]}"
+    if b.get("detail"):
+        text += f" ({b['detail']})"
+    if b["kind"] != "loss-of-hopping" and np.isfinite(mu):
+        text += f", multiplier {mu:.4f}, on the {b['periods']}-period orbit"
+    if b.get("beyond"):
+        text += f"; beyond it: {b['beyond']}"
+    return text
 
 
 def parse_sweep(spec: str) -> tuple:

@@ -3,14 +3,16 @@ linearisation along the orbit."""
 from .hybrid import HybridModel, Mode, Transition, symbols
 from .integrators import segment_integrator
 from .vhop import VhopParams, vhop_model, drop_state, rest_state
+from .bouncing_ball import BallParams, ball_model, impact_phase
 from .simulate import Simulator, Trajectory, Event, ZenoError
 from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
 from .stability import Stability, stability
 from .linearize import orbit_linearization
 from .continuation import continue_orbit
+from .grazing import EventMargins, event_margins
 from .design import orbit_report, sweep
 
 __all__ = ["HybridModel", "Mode", "Transition", "symbols", "segment_integrator", "VhopParams",
-           "vhop_model", "drop_state", "rest_state", "Simulator", "Trajectory", "Event",
+           "vhop_model", "drop_state", "rest_state", "BallParams", "ball_model", "impact_phase", "Simulator", "Trajectory", "Event",
            "ZenoError", "LimitCycle", "LimitCycleError", "find_limit_cycle", "Stability",
-           "stability", "orbit_linearization", "continue_orbit", "orbit_report", "sweep"]
+           "stability", "orbit_linearization", "continue_orbit", "EventMargins", "event_margins", "orbit_report", "sweep"]

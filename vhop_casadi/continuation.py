@@ -10,7 +10,17 @@ points and located by bisection on the parameter:
 - ``"period-doubling"``: a real multiplier crosses -1;
 - ``"fold"``: a real multiplier crosses +1;
 - ``"neimark-sacker"``: a complex pair crosses ``|mu| = 1``;
-- ``"loss-of-hopping"``: the orbit's events disappear (no flight phase).
+- ``"grazing"``: an event stops being transversal, a segment shrinks to
+  nothing or a guard touches zero inside a segment
+  (:func:`~vhop_casadi.grazing.event_margins`, relative to the branch's first
+  orbit).
+
+Where the branch's orbit stops existing between two values, the end is located
+by bisection on whether the warm-started orbit of the same mode sequence is
+found, and named from the last orbit: ``"grazing"`` (its margin below
+``GRAZING_MARGIN``), ``"fold"`` (a real multiplier within ``FOLD_DISTANCE`` of
++1), ``"loss-of-hopping"`` (no orbit with events beyond) or
+``"end-of-branch"`` (none of these).
 """
 from __future__ import annotations
 
@@ -20,23 +30,42 @@ import numpy as np
 
 from .hybrid import HybridModel
 from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
+from .grazing import EventMargins, event_margins, same_cycle
+from .simulate import ZenoError
 from .stability import Stability, stability
 
 REAL_TOL = 1e-6  # |Im mu| below this counts as a real multiplier
+GRAZING_MARGIN = 0.2  # a branch ending with its margin below this ends in a grazing
+FOLD_DISTANCE = 0.2  # ... with a real multiplier this close to +1, in a fold
 
 
-def _test_functions(mu) -> dict:
-    """Signed distances of the multipliers from each bifurcation (negative: inside)."""
+def _test_functions(mu, margin: float) -> dict:
+    """Signed distances of the orbit from each bifurcation (negative: inside); ``margin`` is
+    :meth:`~vhop_casadi.grazing.EventMargins.margin` of the orbit."""
     mu = np.asarray(mu, complex)
     mu = mu[np.abs(mu) > 1e-9]
     real = mu[np.abs(mu.imag) < REAL_TOL].real
     pair = mu[mu.imag > REAL_TOL]
     return {"period-doubling": float(np.max(-1 - real)) if real.size else -np.inf,
             "fold": float(np.max(real - 1)) if real.size else -np.inf,
-            "neimark-sacker": float(np.max(np.abs(pair) - 1)) if pair.size else -np.inf}
+            "neimark-sacker": float(np.max(np.abs(pair) - 1)) if pair.size else -np.inf,
+            "grazing": -margin}
 
 
-def _predict(prev: list, model: HybridModel, value: float) -> LimitCycle | None:
+def _model(family, value) -> HybridModel:
+    model = family(value)
+    if not isinstance(model, HybridModel):
+        raise TypeError(f"family({value!r}) returned {type(model).__name__}; it must return a "
+                        "HybridModel")
+    return model
+
+
+def _hopping(lc) -> bool:
+    return lc is not None and lc.orbit == "hopping"
+
+
+def _predict(prev: list, model: HybridModel, value: float, through_cut: bool = False
+             ) -> LimitCycle | None:
     """A guess for ``value``: the secant through the last two orbits (same modes), or the last."""
     if not prev:
         return None
@@ -51,25 +80,52 @@ def _predict(prev: list, model: HybridModel, value: float) -> LimitCycle | None:
     else:
         states = lc1.segment_states
         phases = np.array([t for _, t in lc1.events]) / lc1.period
-    T = lc1.periods * model.period
-    return LimitCycle(model, states[0], lc1.modes, [(k, p * T) for (k, _), p in zip(lc1.events, phases)],
-                      states, lc1.residual, lc1.pre_event_states, lc1.periods)
+    modes, kinds, P = list(lc1.modes), [k for k, _ in lc1.events], lc1.periods
+    if through_cut and len(phases):
+        # an event within 5 % of the orbit's period of the cut is carried round it
+        if phases[0] < 0.05:
+            phases = np.concatenate([[0.0], phases[1:]])
+        elif phases[-1] > 0.95:
+            phases = np.concatenate([phases[:-1], [1.0]])
+        else:
+            return None
+    if len(phases) and phases[0] <= 0:  # the first event moves back through phase 0
+        modes = modes[1:] + [modes[1]]
+        kinds, phases = kinds[1:] + kinds[:1], np.concatenate([phases[1:], phases[:1] + 1])
+        states = np.vstack([states[1:], states[1:2]])
+    elif len(phases) and phases[-1] >= 1:  # the last event moves on through phase 1
+        modes = [modes[-2]] + modes[:-1]
+        kinds, phases = kinds[-1:] + kinds[:-1], np.concatenate([phases[-1:] - 1, phases[:-1]])
+        states = np.vstack([lc1.pre_event_states[-2:-1], states[-1:], states[1:-1]])
+    T = P * model.period
+    return LimitCycle(model, states[0], modes, [(k, p * T) for k, p in zip(kinds, phases)],
+                      states, lc1.residual, None, P)
 
 
-def _solve(family, value, prev, periods):
-    model = family(value)
-    guesses = [_predict(prev, model, value)] + ([_predict(prev[-1:], model, value)]
-                                                if len(prev) >= 2 else [])
+def _warm_solve(family, value, prev) -> LimitCycle | None:
+    """The orbit at ``value`` from the predictors along ``prev`` (its mode sequence), or None."""
+    model = _model(family, value)
+    guesses = ([_predict(prev, model, value)]
+               + ([_predict(prev[-1:], model, value)] if len(prev) >= 2 else [])
+               + [_predict(prev[-1:], model, value, through_cut=True)])
     for guess in guesses:
         if guess is None:
             continue
         try:
             return find_limit_cycle(model, guess=guess)
-        except (LimitCycleError, ValueError):
+        except (LimitCycleError, ValueError, ZenoError):
             pass
+    return None
+
+
+def _solve(family, value, prev, periods):
+    """The orbit at ``value``: warm-started along ``prev``, else from the model's drop."""
+    lc = _warm_solve(family, value, prev)
+    if lc is not None:
+        return lc
     try:
-        return find_limit_cycle(model, periods=periods)
-    except (LimitCycleError, ValueError):
+        return find_limit_cycle(_model(family, value), periods=periods)
+    except (LimitCycleError, ValueError, ZenoError):  # a drop that chatters finds no orbit
         return None
 
 
@@ -104,7 +160,15 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
         ``{"rows": [...], "bifurcations": [...]}``. A row: ``value``,
         ``hopping``, ``periods``, ``orbit``, ``residual``, ``floquet_multipliers``
         (``[re, im]``), ``spectral_radius``, ``stable``. A bifurcation:
-        ``kind``, ``value``, ``multiplier`` (``[re, im]``), ``periods``.
+        ``kind``, ``value``, ``multiplier`` (``[re, im]``), ``periods``; a grazing
+        also ``detail`` (which event or segment, in words) and a branch's end
+        ``beyond`` (the orbit found past it, ``"not found"`` or e.g.
+        ``"stance-only"``).
+
+    Raises
+    ------
+    TypeError
+        When ``family`` returns something other than a :class:`HybridModel`.
     """
     values = [float(v) for v in values]
     if not values:
@@ -113,39 +177,48 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
     rows, found, prev = [], [], []
     if guess is not None:
         prev = [(values[0], guess)]
-    last = None  # (value, lc, test functions)
+    last = None  # (value, lc, test functions) of the branch's last orbit
+    ref = None  # EventMargins of the branch's first orbit
     pending = False  # a period-doubling passed, the doubled branch not reached yet
     for v in values:
         lc = _solve(family, v, prev, periods)
-        if lc is None or lc.orbit != "hopping":
-            row = {"value": v, "periods": periods, "hopping": False,
-                   "orbit": "not found" if lc is None else lc.orbit,
-                   "residual": float("nan") if lc is None else lc.residual}
-            if last is not None:
-                found.append({"kind": "loss-of-hopping", "value": v, "multiplier": [float("nan")] * 2,
-                              "periods": periods})
-            rows.append(row)
-            prev, last = [], None
-            continue
-        st = stability(lc)
-        tf = _test_functions(st.multipliers)
-        if last is not None:
+        st = None
+        if last is not None and _hopping(lc) and same_cycle(lc, last[1]):
+            st = stability(lc)
+            tf = _test_functions(st.multipliers, event_margins(lc).margin(ref))
             for kind, g in tf.items():
                 g0 = last[2][kind]
                 # -inf (no multiplier of that kind) counts as inside
                 if (g0 < 0) != (g < 0):
                     found.append(_bisect(family, kind, last[0], last[1], g0, v, st.multipliers,
-                                         scale, periods))
+                                         scale, periods, ref))
             if last[2]["period-doubling"] < 0 <= tf["period-doubling"]:
                 pending = switch_branches
+            if tf["grazing"] >= 0:  # a virtual orbit past a grazing: start afresh
+                lc, st, last = _solve(family, v, [], periods), None, None
+        elif last is not None:
+            found.append(_branch_end(family, last[0], last[1], v, lc, scale, periods, ref))
+            last = None
+        if st is None and _hopping(lc):  # a branch starts here
+            st = stability(lc)
+            ref = event_margins(lc)
+            if ref.margin(ref) < 0:
+                lc = None
+            tf = _test_functions(st.multipliers, 1.0)
+        if not _hopping(lc):
+            rows.append({"value": v, "periods": periods, "hopping": False,
+                         "orbit": "not found" if lc is None else lc.orbit,
+                         "residual": float("nan") if lc is None else lc.residual})
+            prev, last = [], None
+            continue
         # just past the bifurcation the doubled orbit hardly differs from the branch and a
         # simulation creeps towards it (a multiplier near 1): try again at each next value
         if pending and tf["period-doubling"] >= 0:
             doubled = _doubled_orbit(lc, st)
             if doubled is not None:
                 lc, periods, prev, pending = doubled, doubled.periods, [], False
-                st = stability(lc)
-                tf = _test_functions(st.multipliers)
+                st, ref = stability(lc), event_margins(lc)
+                tf = _test_functions(st.multipliers, 1.0)
         row = {"value": v, "periods": periods, "hopping": True, "orbit": lc.orbit,
                "residual": lc.residual,
                "floquet_multipliers": [[float(m.real), float(m.imag)] for m in st.multipliers],
@@ -176,24 +249,66 @@ def _doubled_orbit(lc: LimitCycle, st: Stability) -> LimitCycle | None:
     return lc2 if lc2.orbit == "hopping" and max(h) - min(h) > 1e-6 else None
 
 
-def _bisect(family, kind, va, lca, ga, vb, mu_b, scale, periods) -> dict:
+def _bisect(family, kind, va, lca, ga, vb, mu_b, scale, periods, ref: EventMargins) -> dict:
     """Locate the sign change of test function ``kind`` between ``va`` (orbit ``lca``, test
     value ``ga``) and ``vb`` (multipliers ``mu_b``)."""
+    lcb = None
     while abs(vb - va) > 1e-3 * scale:
         vm = 0.5 * (va + vb)
-        lc = _solve(family, vm, [(va, lca)], periods)
-        if lc is None:
-            break
+        lc = _warm_solve(family, vm, [(va, lca)])
+        if not _hopping(lc) or not same_cycle(lc, lca):
+            vb = vm
+            continue
         mu = stability(lc).multipliers
-        gm = _test_functions(mu)[kind]
+        gm = _test_functions(mu, event_margins(lc).margin(ref))[kind]
         if (gm < 0) == (ga < 0):
             va, lca, ga = vm, lc, gm
         else:
-            vb, mu_b = vm, mu
+            vb, mu_b, lcb = vm, mu, lc
     crit = {"period-doubling": -1.0, "fold": 1.0}.get(kind)
-    if crit is None:
+    if kind == "grazing":
+        m = mu_b[np.argmax(np.abs(mu_b))]
+    elif crit is None:
         m = mu_b[np.argmin(np.abs(np.abs(mu_b) - 1))]
     else:
         m = mu_b[np.argmin(np.abs(mu_b - crit))]
-    return {"kind": kind, "value": 0.5 * (va + vb), "multiplier": [float(m.real), float(abs(m.imag))],
-            "periods": periods}
+    out = {"kind": kind, "value": 0.5 * (va + vb), "multiplier": [float(m.real), float(abs(m.imag))],
+           "periods": periods}
+    if kind == "grazing":
+        out["detail"] = event_margins(lca).nearest(ref, lca)
+    return out
+
+
+def _branch_end(family, va, lca, vb, beyond, scale, periods, ref: EventMargins) -> dict:
+    """Locate and name where the branch through ``(va, lca)`` stops before ``vb`` (where the
+    orbit found is ``beyond``, or None).
+
+    Bisects to ``1e-5 scale``: at a fold the multiplier approaches +1 only as the
+    square root of the distance, and the last orbit must show it."""
+    while abs(vb - va) > 1e-5 * scale:
+        vm = 0.5 * (va + vb)
+        lc = _warm_solve(family, vm, [(va, lca)])
+        if _hopping(lc) and same_cycle(lc, lca) and event_margins(lc).margin(ref) > 0:
+            va, lca = vm, lc
+        else:
+            vb = vm
+    mu = stability(lca).multipliers
+    margins = event_margins(lca)
+    real = mu[np.abs(mu.imag) < REAL_TOL].real
+    out = {"value": 0.5 * (va + vb), "periods": periods}
+    grazing = margins.margin(ref) < GRAZING_MARGIN
+    if real.size and np.min(np.abs(real - 1)) < FOLD_DISTANCE:
+        m = complex(real[np.argmin(np.abs(real - 1))])
+        out["kind"] = "fold"
+        if grazing:
+            out["detail"] = "with a grazing: " + margins.nearest(ref, lca)
+    elif grazing:
+        m = mu[np.argmax(np.abs(mu))]
+        out.update(kind="grazing", detail=margins.nearest(ref, lca))
+    else:
+        m = complex(np.nan, np.nan)
+        out["kind"] = "loss-of-hopping" if not _hopping(beyond) else "end-of-branch"
+    out["multiplier"] = [float(m.real), float(abs(m.imag))]
+    if out["kind"] != "loss-of-hopping":
+        out["beyond"] = "not found" if beyond is None else beyond.orbit
+    return out

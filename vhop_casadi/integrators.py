@@ -41,7 +41,9 @@ def segment_integrator(model: HybridModel, mode_name: str, *, tol: float = 1e-12
     c = ca.vertcat(ca.cos(wp * t_abs), ca.sin(wp * t_abs))
     uc = par[2] + par[3] * tau * par[1]
     ode = par[1] * model.mode(mode_name).flow(x, uc, c)
-    opts = {"abstol": tol, "reltol": tol, **(options or {})}
+    # a failed step still raises; only SUNDIALS' own printout is silenced (Newton iterates of
+    # the shooting can ask for absurd segments)
+    opts = {"abstol": tol, "reltol": tol, "disable_internal_warnings": True, **(options or {})}
     out = 1.0 if grid is None else [float(g) for g in grid]
     return ca.integrator("seg_" + mode_name, "cvodes", {"x": x, "t": tau, "p": par, "ode": ode},
                          0.0, out, opts)

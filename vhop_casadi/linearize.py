@@ -41,6 +41,22 @@ class EventJump:
     time_shift_gain: np.ndarray  # d(t_e) = -(time_shift_gain . [dx-, uc])
 
 
+def guard_rate(model: HybridModel, tr: Transition, time: float, x_minus) -> float:
+    """``dg/dt = g_x f- + g_t`` of transition ``tr``'s guard at ``(time, x_minus)``, ``uc = 0``.
+
+    Negative at a transversal event (the guard crosses zero downward); zero at a
+    grazing one, where the saltation matrix is undefined.
+    """
+    x, uc, c = symbols(model.n_x)
+    g = tr.guard(x, uc, c)
+    jac = ca.Function("guard_rate", [x, c], [ca.jacobian(g, x), ca.jacobian(g, c)])
+    cval = model.clock(time)
+    xm = np.asarray(x_minus, dtype=float)
+    gx, gc = (np.asarray(v, dtype=float).ravel() for v in jac(xm, cval))
+    f_minus = np.asarray(model.mode(tr.source).flow(xm, 0.0, cval), dtype=float).ravel()
+    return float(gx @ f_minus + gc @ model.clock_rate(time))
+
+
 def event_jump(model: HybridModel, tr: Transition, time: float, x_minus) -> EventJump:
     """Saltation matrix and input jump of transition ``tr`` at ``(time, x_minus)``."""
     x, uc, c = symbols(model.n_x)

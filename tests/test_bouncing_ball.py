@@ -1,0 +1,107 @@
+"""The bouncing ball on a vibrating table against its closed form and an independent impact map."""
+import numpy as np
+import pytest
+
+from vhop_casadi import (BallParams, HybridModel, ball_model, continue_orbit, find_limit_cycle,
+                         impact_phase, stability)
+
+
+def impact_map(params, t_i, w):
+    """Next impact ``(t, w)`` from one at time ``t_i`` (s) with relative velocity ``w`` (m/s)
+    after it: the ball's parabola against the table's sinusoid, numpy only."""
+    A, om, g, e = params.A, params.omega_p, params.g, params.e
+    v = w + A * om * np.cos(om * t_i)  # absolute velocity after the impact
+
+    def gap(tau):
+        return A * np.sin(om * t_i) + v * tau - g * tau ** 2 / 2 - A * np.sin(om * (t_i + tau))
+
+    tau = np.linspace(1e-9, 4 * params.period, 400001)
+    k = np.flatnonzero((gap(tau[:-1]) > 0) & (gap(tau[1:]) <= 0))[0]
+    lo, hi = tau[k], tau[k + 1]
+    for _ in range(200):  # bisection to the last bit
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        lo, hi = (mid, hi) if gap(mid) > 0 else (lo, mid)
+    t = t_i + 0.5 * (lo + hi)
+    return t, -e * (v - g * (t - t_i) - A * om * np.cos(om * t))
+
+
+def map_jacobian(params, t_i, w, n_iter=1, eps=1e-6):
+    def f(z):
+        t, ww = z
+        for _ in range(n_iter):
+            t, ww = impact_map(params, t, ww)
+        return np.array([t - n_iter * params.period, ww])
+
+    z0 = np.array([t_i, w])
+    J = np.zeros((2, 2))
+    for i in range(2):
+        dz = np.zeros(2)
+        dz[i] = eps
+        J[:, i] = (f(z0 + dz) - f(z0 - dz)) / (2 * eps)
+    return J
+
+
+def test_period_one_orbit_matches_the_closed_form():
+    p = BallParams()
+    lc = find_limit_cycle(ball_model(p))  # from the model's drop
+    (kind, t_i), = lc.events
+    assert kind == "impact" and lc.residual < 1e-10
+    assert p.omega_p * t_i == pytest.approx(impact_phase(p), abs=1e-9)
+    # against the independent impact map: a fixed point, and its Jacobian's eigenvalues
+    # are the Floquet multipliers (the impact and stroboscopic maps are conjugate).
+    # Central differences with eps 1e-6: truncation ~eps^2, rounding ~1e-16 / eps.
+    w = lc.segment_states[1, 1]
+    t_next, w_next = impact_map(p, t_i, w)
+    assert t_next - p.period == pytest.approx(t_i, abs=1e-9) and w_next == pytest.approx(w, abs=1e-9)
+    mu = np.linalg.eigvals(map_jacobian(p, t_i, w))
+    st = stability(lc)
+    np.testing.assert_allclose(np.sort_complex(mu), np.sort_complex(st.multipliers), atol=1e-6)
+    # |mu|^2 = det = e^2: the flight preserves area, each impact scales it by e^2
+    assert np.prod(np.abs(st.multipliers)) == pytest.approx(p.e ** 2, rel=1e-9)
+
+
+def test_continuation_in_the_table_amplitude():
+    def family(A):
+        return ball_model(BallParams(A=A))
+
+    lc = find_limit_cycle(family(0.08))
+    up = continue_orbit(family, np.linspace(0.08, 0.1, 5), guess=lc)
+    kinds = [b["kind"] for b in up["bifurcations"]]
+    assert kinds == ["period-doubling"]
+    pd = up["bifurcations"][0]
+    # the independent map's eigenvalue at the located value is -1 (location to 1e-3 of the
+    # range: 2e-5 m, and d mu / dA ~ 70 / m there)
+    p = BallParams(A=pd["value"])
+    lc_pd = find_limit_cycle(family(pd["value"]), guess=lc)
+    mu = np.linalg.eigvals(map_jacobian(p, lc_pd.events[0][1], lc_pd.segment_states[1, 1]))
+    assert np.min(mu.real) == pytest.approx(-1, abs=5e-3)
+    # past it the period-2 orbit: two impacts, residual, multipliers of the map's 2nd iterate
+    last = up["rows"][-1]
+    assert last["periods"] == 2 and last["stable"]
+    # (a drop chatters here: start beside the unstable period-1 orbit)
+    lc1 = find_limit_cycle(family(0.1), guess=lc_pd)
+    lc2 = find_limit_cycle(family(0.1), lc1.state0 + [1e-3, 0.0], "flight", periods=2)
+    assert [k for k, _ in lc2.events] == ["impact", "impact"] and lc2.residual < 1e-10
+    J2 = map_jacobian(BallParams(A=0.1), lc2.events[0][1], lc2.segment_states[1, 1], n_iter=2)
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(J2)),
+                               np.sort_complex(stability(lc2).multipliers), atol=1e-6)
+    # downwards the orbit ends where it meets the unstable one (phase -phi): a fold at
+    # cos(phi) = 1, A = (1 - e) g T / (2 (1 + e) wp)
+    down = continue_orbit(family, np.linspace(0.08, 0.06, 5), guess=lc)
+    (fold,) = down["bifurcations"]
+    p = BallParams()
+    a_min = (1 - p.e) * p.g * p.period / (2 * (1 + p.e) * p.omega_p)
+    assert fold["kind"] == "fold" and fold["value"] == pytest.approx(a_min, abs=1e-3 * 0.02)
+    assert fold["beyond"] == "not found"
+
+
+def test_bad_inputs_are_refused():
+    with pytest.raises(ValueError, match="e=1.5"):
+        BallParams(e=1.5)
+    with pytest.raises(ValueError, match="A=0.01 m is too small"):
+        impact_phase(BallParams(A=0.01))
+    with pytest.raises(TypeError, match="must return a HybridModel"):
+        continue_orbit(lambda A: BallParams(A=A), [0.08, 0.09])
+    assert isinstance(ball_model(), HybridModel)
