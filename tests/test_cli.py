@@ -49,6 +49,9 @@ def test_limit_cycle_plot_and_sweep(tmp_path, capsys):
     (["limit-cycle", "--k", "-5"], "k=-5.0 must be"),
     (["limit-cycle", "--sweep", "a=1:2"], "NAME=START:STOP:N"),
     (["limit-cycle", "--sweep", "q=1:2:3"], "must be one of"),
+    (["limit-cycle", "--periods", "0"], "--periods 0 must be >= 1"),
+    (["limit-cycle", "--map", "a=50:50:3", "period=0.3:0.4:2"], "range 50:50 is empty"),
+    (["limit-cycle", "--map", "a=50:60:3", "zz=0.3:0.4:2"], "--map parameter 'zz' must be one of"),
 ])
 def test_bad_options_are_refused(argv, message):
     proc = subprocess.run([sys.executable, "-m", "validation.cli", *argv],
@@ -147,3 +150,22 @@ def test_limit_cycle_periods_json(capsys):
     assert rep["periods"] == 2 and len(rep["apex_heights"]) == 2
     assert rep["apex_height"] == max(rep["apex_heights"]) and rep["stable"]
     assert rep["period"] == 0.33 and len(rep["events"]) == 4
+
+
+def test_limit_cycle_map(tmp_path, capsys):
+    # 2 x 2 map, one worker process: at a = 75 N, T = 0.33 s the drop settles on the stable
+    # period-1 hop (apex 0.292160 m, as vhop limit-cycle gives); at a = 200 N on the period-2
+    # orbit (apexes 0.26496 and 0.35636 m by long simulation, sampled here at 200 per period)
+    png = tmp_path / "map.png"
+    rc = main(["limit-cycle", "--map", "a=75:200:2", "period=0.33:0.36:2", "--json",
+               "--plot", str(png), "--workers", "1", "--quiet"])
+    assert rc == 0 and png.stat().st_size > 10_000
+    out = json.loads(capsys.readouterr().out)
+    assert out["parameters"] == ["a", "period"] and len(out["points"]) == 4
+    at = {(p["a"], p["period"]): p for p in out["points"]}
+    p1, p2 = at[(75.0, 0.33)], at[(200.0, 0.33)]
+    assert (p1["orbit"], p1["periods"], p1["stable"]) == ("hopping", 1, True)
+    assert p1["period1_apex_height"] == pytest.approx(0.292160, abs=1e-6)
+    assert p1["apex_height"] == pytest.approx(0.292160, abs=2e-3)
+    assert (p2["orbit"], p2["periods"], p2["stable"]) == ("hopping", 2, False)
+    assert p2["apex_height"] == pytest.approx(0.35636, abs=2e-3)

@@ -52,4 +52,21 @@ def _validation_numbers(stdout):
     assert one_hz["jump-free-gaps"] < one_hz["paper"], one_hz
 
 
-NUMBERS = {"02_identification": _identification_numbers, "03_validation": _validation_numbers}
+def _own_model_numbers(stdout):
+    # the bouncing ball: impact phase and fold against their closed forms (printed to 12 and
+    # 6 digits); the truncated HTF's error falls like 1/sqrt(n_h), as a jump of the output
+    # perturbation at the impact makes the harmonics decay like 1/k (measured 30.2 % at
+    # n_h 5, 14.4 % at 21: ratio 2.09, sqrt(21/5) = 2.05)
+    phase, closed = re.search(r"phase ([0-9.]+) rad, closed form ([0-9.]+) rad", stdout).groups()
+    assert abs(float(phase) - float(closed)) < 1e-9
+    fold = float(re.search(r"A = ([0-9.]+) m: fold", stdout).group(1))
+    assert abs(fold - float(re.search(r"closed-form fold: A = ([0-9.]+) m", stdout).group(1))) < 2e-5
+    assert "period-doubling on the 1-period orbit" in stdout
+    e = {int(n): float(v) for n, v in re.findall(r"n_h = +(\d+): 1 Hz sinusoid: E_rms = ([0-9.]+) %", stdout)}
+    assert 1.6 < e[5] / e[21] < 2.6, e
+    g0 = float(re.search(r"k = \+0: median relative error ([0-9.]+) %", stdout).group(1))
+    assert g0 < 5.0, g0
+
+
+NUMBERS = {"02_identification": _identification_numbers, "03_validation": _validation_numbers,
+           "04_your_own_model": _own_model_numbers}

@@ -76,21 +76,76 @@ def describe_bifurcation(name: str, b: dict) -> str:
     return text
 
 
-def parse_sweep(spec: str) -> tuple:
-    """``"NAME=START:STOP:N"`` -> ``(name, values)``; N >= 2 values, inclusive."""
+def parse_sweep(spec: str, option: str = "--sweep") -> tuple:
+    """``"NAME=START:STOP:N"`` -> ``(name, values)``; N >= 2 values, inclusive, START != STOP."""
     try:
         name, rng = spec.split("=", 1)
         start, stop, n = rng.split(":")
         start, stop, n = float(start), float(stop), int(n)
     except ValueError:
-        raise ValueError(f"--sweep {spec!r} must look like NAME=START:STOP:N, e.g. a=60:90:7") from None
+        raise ValueError(f"{option} {spec!r} must look like NAME=START:STOP:N, e.g. a=60:90:7") from None
     from vhop_casadi.design import PARAM_NAMES
 
     if name not in PARAM_NAMES:
-        raise ValueError(f"--sweep parameter {name!r} must be one of {', '.join(PARAM_NAMES)}")
+        raise ValueError(f"{option} parameter {name!r} must be one of {', '.join(PARAM_NAMES)}")
     if n < 2:
-        raise ValueError(f"--sweep N={n} must be >= 2")
+        raise ValueError(f"{option} N={n} must be >= 2")
+    if not (np.isfinite(start) and np.isfinite(stop)) or start == stop:
+        raise ValueError(f"{option} {spec!r}: the range {start:g}:{stop:g} is empty; START and STOP "
+                         "must be finite and differ")
     return name, np.linspace(start, stop, n)
+
+
+def _executor(args):
+    """``(executor, close)`` from ``--dask``/``--workers``: a Dask client's executor or a
+    local process pool."""
+    from validation.sweeps import default_executor
+
+    if args.dask:
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise ValueError("--dask needs the optional extra: pip install 'vhop-htf[dask]'") from None
+        from validation.sweeps import single_threaded_blas_for_workers
+        single_threaded_blas_for_workers()
+        client = Client(LocalCluster(n_workers=args.workers or 2, threads_per_worker=1)) \
+            if args.dask == "local" else Client(args.dask)
+        return client.get_executor(), client.close
+    executor = default_executor(args.workers)
+    return executor, executor.shutdown
+
+
+def _limit_cycle_map(args, base) -> int:
+    from vhop_casadi.design import design_map
+    from validation.orbit_plot import REGIONS, map_region
+
+    if len(args.map) != 2:
+        raise ValueError(f"--map takes two NAME=START:STOP:N, got {len(args.map)}")
+    (name, values), (name2, values2) = (parse_sweep(m, "--map") for m in args.map)
+    executor, close = _executor(args)
+
+    def progress(done, total):
+        if not args.quiet:
+            print(f"map: {done}/{total} lines of {name2}", file=sys.stderr, flush=True)
+
+    try:
+        result = design_map(base, name, values, name2, values2, executor=executor,
+                            progress=progress)
+    finally:
+        close()
+    if args.json:
+        print(json.dumps(result))
+    else:
+        counts = np.bincount([map_region(p) for p in result["points"]], minlength=len(REGIONS))
+        for label, n in zip(REGIONS, counts):
+            print(f"{label:<20s} {n:4d} points")
+    if args.plot:
+        import matplotlib
+        matplotlib.use("Agg")
+        from validation.orbit_plot import plot_map
+        ax = plot_map(result)
+        ax.figure.savefig(args.plot, dpi=120, bbox_inches="tight")
+    return 0
 
 
 def cmd_limit_cycle(args) -> int:
@@ -100,6 +155,10 @@ def cmd_limit_cycle(args) -> int:
     base = _params(args)
     if args.periods < 1:
         raise ValueError(f"--periods {args.periods} must be >= 1")
+    if args.sweep and args.map:
+        raise ValueError("give --sweep or --map, not both")
+    if args.map:
+        return _limit_cycle_map(args, base)
     if args.sweep:
         name, values = parse_sweep(args.sweep)
         result = sweep(base, name, values, periods=args.periods)
@@ -300,22 +359,9 @@ def cmd_htf_theory(args) -> int:
 
 def cmd_reproduce(args) -> int:
     from validation.reproduce import Settings, reproduce
-    from validation.sweeps import default_executor
 
     settings = Settings.quick() if args.quick else Settings()
-    client = None
-    if args.dask:
-        try:
-            from dask.distributed import Client, LocalCluster
-        except ImportError:
-            raise ValueError("--dask needs the optional extra: pip install 'vhop-htf[dask]'") from None
-        from validation.sweeps import single_threaded_blas_for_workers
-        single_threaded_blas_for_workers()
-        client = Client(LocalCluster(n_workers=args.workers or 2, threads_per_worker=1)) \
-            if args.dask == "local" else Client(args.dask)
-        executor = client.get_executor()
-    else:
-        executor = default_executor(args.workers)
+    executor, close = _executor(args)
     if not args.no_figures:
         import matplotlib
         matplotlib.use("Agg")  # files only: no window, whatever the session's display
@@ -323,10 +369,7 @@ def cmd_reproduce(args) -> int:
         reproduce(args.out, settings=settings, executor=executor, resume=args.resume,
                   progress=not args.quiet, figures=not args.no_figures)
     finally:
-        if client is not None:
-            client.close()
-        else:
-            executor.shutdown()
+        close()
     print((Path(args.out) / "summary.md").read_text())
     return 0
 
@@ -342,6 +385,11 @@ def build_parser():
                    help="continue the orbit along one parameter")
     p.add_argument("--periods", type=int, default=1, metavar="P",
                    help="find an orbit that closes after P clock periods (2 past a period-doubling)")
+    p.add_argument("--map", nargs=2, metavar="NAME=START:STOP:N",
+                   help="design map over two parameters: what a drop settles on at each point")
+    p.add_argument("--dask", metavar="ADDRESS", help="--map: run on a Dask cluster ('local' for one here)")
+    p.add_argument("--workers", type=int, help="--map: local worker processes (default: all cores)")
+    p.add_argument("--quiet", action="store_true", help="--map: no progress")
     p.set_defaults(func=cmd_limit_cycle)
 
     p = sub.add_parser("identify", help="estimate the HTF from chirp data (simulated VHOP or a record)")

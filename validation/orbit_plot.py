@@ -57,3 +57,47 @@ def plot_sweep(rows, name: str, ax=None, bifurcations=()):
     ax.set_ylabel("spectral radius of the monodromy")
     ax.legend()
     return ax
+
+
+REGIONS = ("no hopping", "stable period 1", "period 2", "longer or chaotic")
+UNITS = {"M": "kg", "m": "kg", "k": "N/m", "d": "N s/m", "a": "N", "period": "s", "g": "m/s^2",
+         "l0": "m"}
+
+
+def map_region(point: dict) -> int:
+    """Index into ``REGIONS`` of a design-map point (what a drop settles on)."""
+    if point["orbit"] != "hopping":
+        return 0
+    return {1: 1, 2: 2}.get(point["periods"], 3)
+
+
+def plot_map(result: dict, ax=None):
+    """Regions of a design map (:func:`vhop_casadi.design.design_map`) with apex-height
+    contours (m): which pumping and period give a stable hop of which height."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7, 5))
+    n1, n2 = result["parameters"]
+    v1 = sorted({p[n1] for p in result["points"]})
+    v2 = sorted({p[n2] for p in result["points"]})
+    region = np.zeros((len(v2), len(v1)))
+    apex = np.full((len(v2), len(v1)), np.nan)
+    for p in result["points"]:
+        i, j = v2.index(p[n2]), v1.index(p[n1])
+        region[i, j] = map_region(p)
+        if region[i, j] > 0:
+            apex[i, j] = p["apex_height"]
+    colours = ["0.85", "tab:green", "tab:orange", "tab:red"]
+    ax.pcolormesh(v1, v2, region, cmap=ListedColormap(colours),
+                  norm=BoundaryNorm(np.arange(-0.5, 4), 4), shading="nearest")
+    if np.isfinite(apex).sum() >= 4:
+        cs = ax.contour(v1, v2, np.where(region == 1, apex, np.nan), colors="k", linewidths=0.8)
+        ax.clabel(cs, fmt="%.2f m", fontsize=7)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in colours]
+    ax.legend(handles, REGIONS, fontsize=8, loc="upper left", framealpha=0.8)
+    ax.set_xlabel(f"{n1} ({UNITS.get(n1, '-')})")
+    ax.set_ylabel(f"{n2} ({UNITS.get(n2, '-')})")
+    ax.set_title("what a drop settles on; contours: apex height of the stable period-1 hop")
+    return ax

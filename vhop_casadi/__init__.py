@@ -5,7 +5,7 @@ from .integrators import segment_integrator
 from .vhop import VhopParams, vhop_model, drop_state, rest_state
 from .bouncing_ball import BallParams, ball_model, impact_phase
 from .simulate import Simulator, Trajectory, Event, ZenoError
-from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
+from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle, output_deviation
 from .stability import Stability, stability
 from .linearize import orbit_linearization
 from .continuation import continue_orbit
@@ -14,5 +14,5 @@ from .design import orbit_report, sweep
 
 __all__ = ["HybridModel", "Mode", "Transition", "symbols", "segment_integrator", "VhopParams",
            "vhop_model", "drop_state", "rest_state", "BallParams", "ball_model", "impact_phase", "Simulator", "Trajectory", "Event",
-           "ZenoError", "LimitCycle", "LimitCycleError", "find_limit_cycle", "Stability",
+           "ZenoError", "LimitCycle", "LimitCycleError", "find_limit_cycle", "output_deviation", "Stability",
            "stability", "orbit_linearization", "continue_orbit", "EventMargins", "event_margins", "orbit_report", "sweep"]

@@ -132,7 +132,7 @@ def _solve(family, value, prev, periods):
 def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: LimitCycle | None = None,
                    periods: int = 1, scale: float | None = None,
                    report: Callable[[LimitCycle, Stability], dict] | None = None,
-                   switch_branches: bool = True) -> dict:
+                   switch_branches: bool = True, locate: bool = True) -> dict:
     """Follow the orbit of ``family(value)`` over ``values`` and locate its bifurcations.
 
     Parameters
@@ -153,6 +153,9 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
         Past a period-doubling, go on along the doubled branch (``periods``
         doubled), seeded from the orbit pushed along the critical eigenvector;
         with False, stay on the (now unstable) branch.
+    locate : bool
+        Locate and name the bifurcations; with False only the rows are computed
+        (``bifurcations`` is empty), as a design map needs.
 
     Returns
     -------
@@ -189,7 +192,7 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
             for kind, g in tf.items():
                 g0 = last[2][kind]
                 # -inf (no multiplier of that kind) counts as inside
-                if (g0 < 0) != (g < 0):
+                if locate and (g0 < 0) != (g < 0):
                     found.append(_bisect(family, kind, last[0], last[1], g0, v, st.multipliers,
                                          scale, periods, ref))
             if last[2]["period-doubling"] < 0 <= tf["period-doubling"]:
@@ -197,7 +200,8 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
             if tf["grazing"] >= 0:  # a virtual orbit past a grazing: start afresh
                 lc, st, last = _solve(family, v, [], periods), None, None
         elif last is not None:
-            found.append(_branch_end(family, last[0], last[1], v, lc, scale, periods, ref))
+            if locate:
+                found.append(_branch_end(family, last[0], last[1], v, lc, scale, periods, ref))
             last = None
         if st is None and _hopping(lc):  # a branch starts here
             st = stability(lc)

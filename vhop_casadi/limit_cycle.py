@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .hybrid import HybridModel
+from .hybrid import HybridModel, symbols
 from .integrators import segment_integrator
 from .simulate import Simulator
 
@@ -97,16 +97,28 @@ class LimitCycle:
         prop = Simulator(self.model, 1.0 / (tau - start)).props[self.modes[j]]
         return prop.partial(self.segment_states[j], start, 0.0, 0.0, tau - start), self.modes[j]
 
-    def apex_height(self, fs: float = 1e5) -> float:
+    def apex_height(self, fs: float = 2e3) -> float:
         """Largest body output ``y = C x`` over the orbit (m for the VHOP)."""
         return max(self.apex_heights(fs))
 
-    def apex_heights(self, fs: float = 1e5) -> list:
-        """Largest output ``y = C x`` within each clock period of the orbit, in order (m)."""
+    def apex_heights(self, fs: float = 2e3) -> list:
+        """Largest output ``y = C x`` within each clock period of the orbit, in order (m).
+
+        The largest sample of a grid of rate ``fs`` (Hz) is refined by the
+        quadratic through its ``y``, ``dy/dt`` and ``d2y/dt2`` (from the flow)
+        when the vertex lies within one step: the error is about
+        ``|d3y/dt3| / (6 fs^3)`` (1e-8 m for the VHOP at 2 kHz).
+        """
         traj = self.trajectory(fs)
         y = traj.x @ self.model.output_row
         which = np.minimum((traj.t // self.model.period).astype(int), self.periods - 1)
-        return [float(np.max(y[which == i])) for i in range(self.periods)]
+        out = []
+        for i in range(self.periods):
+            k = np.flatnonzero(which == i)[np.argmax(y[which == i])]
+            yd, ydd = _output_rates(self.model, traj.mode_names[traj.mode[k]], traj.x[k], traj.t[k])
+            tau = -yd / ydd if ydd < 0 else np.inf
+            out.append(float(y[k] + yd * tau + ydd * tau ** 2 / 2 if abs(tau) <= 1 / fs else y[k]))
+        return out
 
     def output_reference(self, t: np.ndarray) -> np.ndarray:
         """Output of the orbit, ``y_lc(t) = C x_lc(t)``, at uniform times ``t`` (s)."""
@@ -135,6 +147,18 @@ class LimitCycle:
             "orbit": self.orbit,
             "residual": self.residual,
         }
+
+
+def _output_rates(model: HybridModel, mode: str, x, t: float) -> tuple:
+    """``(dy/dt, d2y/dt2)`` of the output at state ``x``, time ``t`` (s), ``uc = 0``."""
+    xs, uc, c = symbols(model.n_x)
+    f = model.mode(mode).flow(xs, uc, c)
+    rates = ca.Function("rates", [xs, uc, c], [ca.jacobian(f, xs) @ f, ca.jacobian(f, c)])
+    cval = model.clock(t)
+    Jf, Jc = (np.asarray(v, dtype=float) for v in rates(x, 0.0, cval))
+    C = model.output_row
+    f_val = np.asarray(model.mode(mode).flow(x, 0.0, cval), dtype=float).ravel()
+    return float(C @ f_val), float(C @ (Jf.ravel() + Jc @ model.clock_rate(t)))
 
 
 class Shooting:
