@@ -71,12 +71,12 @@ def test_continuation_in_the_table_amplitude():
     kinds = [b["kind"] for b in up["bifurcations"]]
     assert kinds == ["period-doubling"]
     pd = up["bifurcations"][0]
-    # the independent map's eigenvalue at the located value is -1 (location to 1e-3 of the
-    # range: 2e-5 m, and d mu / dA ~ 70 / m there)
+    # the independent map's eigenvalue at the located value is -1 (location to 1e-4 of the
+    # range: 2e-6 m, and d mu / dA ~ 70 / m there)
     p = BallParams(A=pd["value"])
     lc_pd = find_limit_cycle(family(pd["value"]), guess=lc)
     mu = np.linalg.eigvals(map_jacobian(p, lc_pd.events[0][1], lc_pd.segment_states[1, 1]))
-    assert np.min(mu.real) == pytest.approx(-1, abs=5e-3)
+    assert np.min(mu.real) == pytest.approx(-1, abs=1e-3)
     # past it the period-2 orbit: two impacts, residual, multipliers of the map's 2nd iterate
     last = up["rows"][-1]
     assert last["periods"] == 2 and last["stable"]

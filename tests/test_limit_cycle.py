@@ -172,7 +172,7 @@ def test_continuation_locates_the_period_doubling():
     assert [(r["periods"], r["stable"]) for r in out["rows"]] == [(1, True), (1 * 2, True)]
     (pd,) = out["bifurcations"]
     assert pd["kind"] == "period-doubling" and pd["periods"] == 1
-    # located to 1e-3 of the parameter range (0.02 N); the multiplier there is -1
+    # located to 1e-4 of the parameter range (0.002 N); the multiplier there is -1
     assert abs(pd["multiplier"][0] + 1) < 1e-2 and pd["multiplier"][1] == 0
     # an independent look on either side, continued from the orbit at 180 N
     side = continue_orbit(family, [180.0, pd["value"] - 0.05, pd["value"] + 0.05],

@@ -146,7 +146,7 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
     periods : int
         Clock periods of the orbit followed.
     scale : float, optional
-        Bisection stops at ``1e-3 scale`` (default: the range of ``values``).
+        Bisection stops at ``1e-4 scale`` (default: the range of ``values``).
     report : callable, optional
         ``(LimitCycle, Stability) -> dict`` of further keys for each hopping row.
     switch_branches : bool
@@ -257,7 +257,7 @@ def _bisect(family, kind, va, lca, ga, vb, mu_b, scale, periods, ref: EventMargi
     """Locate the sign change of test function ``kind`` between ``va`` (orbit ``lca``, test
     value ``ga``) and ``vb`` (multipliers ``mu_b``)."""
     lcb = None
-    while abs(vb - va) > 1e-3 * scale:
+    while abs(vb - va) > 1e-4 * scale:
         vm = 0.5 * (va + vb)
         lc = _warm_solve(family, vm, [(va, lca)])
         if not _hopping(lc) or not same_cycle(lc, lca):
