@@ -29,15 +29,24 @@ plot_orbit(lc.trajectory(2e4), title=orbit_title(lc))
 plt.show()
 
 # %% [markdown]
-# Continuing the orbit along `a`: below some pumping magnitude the drop no
-# longer reaches a hopping orbit and only the stance-only orbit is left.
+# Continuing the orbit down in `a` (`sweep` is `continue_orbit` on the VHOP
+# family): the hopping orbit goes on down to 34.2 N, where its slow multiplier
+# pair turns real and one multiplier reaches +1. It meets an unstable orbit
+# and both vanish: a fold, past which the hopper comes to rest in stance. A
+# drop finds the rest state already from 50 N down, so between 34.2 and 50 N
+# rest and hopping coexist (`vhop limit-cycle` warns about such attractors).
+# Upwards the orbit period-doubles at 189.95 N (`vhop limit-cycle --sweep
+# a=30:300:28`), and `vhop limit-cycle --map` draws the regions over two
+# parameters.
 
 # %%
-values = np.linspace(60, 90, 3 if QUICK else 7)
+values = np.linspace(90, 60, 3) if QUICK else np.linspace(70, 30, 9)
 result = sweep(VhopParams(), "a", values)
 rows = result["rows"]
 for r in rows:
     print(f"a = {r['value']:5.1f} N: {r['orbit']:<12s} spectral radius {r.get('spectral_radius', float('nan')):.4f}")
-print("bifurcations:", result["bifurcations"])
+for b in result["bifurcations"]:
+    print(f"{b['kind']} at a = {b['value']:.3f} N, multiplier {complex(*b['multiplier']):.4f}; "
+          f"beyond it: {b.get('beyond', '-')}")
 plot_sweep(rows, "a (N)", bifurcations=result["bifurcations"])
 plt.show()

@@ -78,11 +78,14 @@ def test_poles_are_floquet_exponents(vhop_lc, vhop_theory):
     g0, g1 = (1 / vhop_theory.harmonics(np.array([s]), 1)[0, 0] for s in (s0, s1))
     for _ in range(30):
         s2 = s1 - g1 * (s1 - s0) / (g1 - g0)
-        s0, g0 = s1, g1
-        s1, g1 = s2, 1 / vhop_theory.harmonics(np.array([s2]), 1)[0, 0]
-        if abs(s1 - s0) < 1e-12:
+        if abs(s2 - s1) < 1e-12:
             break
-    assert s1 == pytest.approx(lam, abs=1e-8)
+        s0, g0 = s1, g1
+        try:
+            s1, g1 = s2, 1 / vhop_theory.harmonics(np.array([s2]), 1)[0, 0]
+        except np.linalg.LinAlgError:  # landed on the pole itself
+            break
+    assert s2 == pytest.approx(lam, abs=1e-8)
 
 
 def test_theory_htf_grid_and_validation(vhop_lc):

@@ -129,6 +129,13 @@ class _AffinePropagator:
                 raise ValueError(f"guard of {tr.kind!r} is not affine although its mode is")
             L = np.concatenate([ag.g_x, ag.g_c, [ag.g0, ag.g_u, 0.0]])
             self.guards[tr.kind] = L
+        # rows L Abar^j / j!, j < 32: a guard's Taylor coefficients at zeta are one product
+        self._guard_series = {}
+        for kind, L in self.guards.items():
+            rows = [L]
+            for j in range(1, 32):
+                rows.append(rows[-1] @ Ab / j)
+            self._guard_series[kind] = np.array(rows)
         self.guard_kinds = tuple(self.guards)
         self.model = model
 
@@ -162,12 +169,7 @@ class _AffinePropagator:
         L = self.guards[kind]
         zeta = self._zeta(x, t, u_a, sigma)
         # Taylor coefficients of g(tau) = L expm(Abar tau) zeta.
-        coef = []
-        v = zeta.copy()
-        for j in range(32):
-            coef.append(L @ v)
-            v = self.Abar @ v / (j + 1)
-        coef = np.array(coef)
+        coef = self._guard_series[kind] @ zeta
         poly = np.polynomial.Polynomial(coef)
         if poly(dt) > 0:  # Taylor series not accurate enough here: use the exact map
             return scipy.optimize.brentq(
