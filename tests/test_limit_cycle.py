@@ -201,14 +201,13 @@ def test_coexisting_attractors_of_the_default_hopper():
 def test_continuation_down_the_pumping_ends_in_a_fold():
     from vhop_casadi.continuation import continue_orbit
 
-    # below a = 34.2 N the hopping orbit meets an unstable one and both vanish: the
-    # multiplier pair turns real and one goes to +1 (0.959 at 34.2, 0.976 at 34.198; a
-    # scan in steps of 1e-3 N finds the orbit at 34.198 and not at 34.195); the hopper
-    # comes to rest in stance
-    # (steps of 5 N: the liftoff passes phase 0 near 57.4 N, where the secant predictor
-    # carries it round the cut)
-    out = continue_orbit(lambda a: vhop_model(VhopParams(a=a)), np.linspace(60.0, 30.0, 7))
-    assert [r["hopping"] for r in out["rows"]] == [True] * 6 + [False]
+    # upwards from 30 N a drop comes to rest until 60 N; from there the branch is continued
+    # backwards as well: the hopping orbit exists down to 34.2 N (coexisting with rest),
+    # where the multiplier pair turns real and one goes to +1 (0.959 at 34.2, 0.976 at
+    # 34.198; a scan in steps of 1e-3 N finds the orbit at 34.198 and not at 34.195): a fold
+    out = continue_orbit(lambda a: vhop_model(VhopParams(a=a)), [30.0, 40.0, 50.0, 60.0])
+    assert [r["hopping"] for r in out["rows"]] == [False, True, True, True]
+    assert [r.get("continued") for r in out["rows"]] == [None, "backwards", "backwards", None]
     (fold,) = out["bifurcations"]
     assert fold["kind"] == "fold" and fold["beyond"] == "stance-only"
     assert 34.195 - 3e-4 < fold["value"] < 34.198 + 3e-4

@@ -138,7 +138,7 @@ def _limit_cycle_map(args, base) -> int:
     else:
         counts = np.bincount([map_region(p) for p in result["points"]], minlength=len(REGIONS))
         for label, n in zip(REGIONS, counts):
-            print(f"{label:<20s} {n:4d} points")
+            print(f"{label:<30s} {n:4d} points")
     if args.plot:
         import matplotlib
         matplotlib.use("Agg")

@@ -59,16 +59,18 @@ def plot_sweep(rows, name: str, ax=None, bifurcations=()):
     return ax
 
 
-REGIONS = ("no hopping", "stable period 1", "period 2", "longer or chaotic")
+REGIONS = ("no hopping", "stable period 1", "stable period 1, a drop rests", "period 2",
+           "longer or chaotic")
 UNITS = {"M": "kg", "m": "kg", "k": "N/m", "d": "N s/m", "a": "N", "period": "s", "g": "m/s^2",
          "l0": "m"}
 
 
 def map_region(point: dict) -> int:
-    """Index into ``REGIONS`` of a design-map point (what a drop settles on)."""
+    """Index into ``REGIONS`` of a design-map point: what a drop settles on, and where it
+    comes to rest, whether a stable period-1 hop exists beside the rest state."""
     if point["orbit"] != "hopping":
-        return 0
-    return {1: 1, 2: 2}.get(point["periods"], 3)
+        return 2 if point.get("stable") and point.get("period1_orbit") == "hopping" else 0
+    return {1: 1, 2: 3}.get(point["periods"], 4)
 
 
 def plot_map(result: dict, ax=None):
@@ -87,16 +89,16 @@ def plot_map(result: dict, ax=None):
     for p in result["points"]:
         i, j = v2.index(p[n2]), v1.index(p[n1])
         region[i, j] = map_region(p)
-        if region[i, j] > 0:
-            apex[i, j] = p["apex_height"]
-    colours = ["0.85", "tab:green", "tab:orange", "tab:red"]
+        if region[i, j] in (1, 2) and p.get("period1_apex_height") is not None:
+            apex[i, j] = p["period1_apex_height"]
+    colours = ["0.85", "tab:green", "yellowgreen", "tab:orange", "tab:red"]
     ax.pcolormesh(v1, v2, region, cmap=ListedColormap(colours),
-                  norm=BoundaryNorm(np.arange(-0.5, 4), 4), shading="nearest")
+                  norm=BoundaryNorm(np.arange(-0.5, len(REGIONS)), len(REGIONS)), shading="nearest")
     if np.isfinite(apex).sum() >= 4:
-        cs = ax.contour(v1, v2, np.where(region == 1, apex, np.nan), colors="k", linewidths=0.8)
+        cs = ax.contour(v1, v2, apex, colors="k", linewidths=0.8)
         ax.clabel(cs, fmt="%.2f m", fontsize=7)
     handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in colours]
-    ax.legend(handles, REGIONS, fontsize=8, loc="upper left", framealpha=0.8)
+    ax.legend(handles, REGIONS, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1))
     ax.set_xlabel(f"{n1} ({UNITS.get(n1, '-')})")
     ax.set_ylabel(f"{n2} ({UNITS.get(n2, '-')})")
     ax.set_title("what a drop settles on; contours: apex height of the stable period-1 hop")

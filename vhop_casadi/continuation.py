@@ -132,7 +132,8 @@ def _solve(family, value, prev, periods):
 def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: LimitCycle | None = None,
                    periods: int = 1, scale: float | None = None,
                    report: Callable[[LimitCycle, Stability], dict] | None = None,
-                   switch_branches: bool = True, locate: bool = True) -> dict:
+                   switch_branches: bool = True, locate: bool = True,
+                   both_ways: bool = True) -> dict:
     """Follow the orbit of ``family(value)`` over ``values`` and locate its bifurcations.
 
     Parameters
@@ -156,6 +157,11 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
     locate : bool
         Locate and name the bifurcations; with False only the rows are computed
         (``bifurcations`` is empty), as a design map needs.
+    both_ways : bool
+        When a branch is first found after values where none was, continue it
+        backwards over those values too: a drop may miss an orbit that exists
+        (the VHOP's hopping coexists with rest below 50 N). Rows found so carry
+        ``"continued": "backwards"``.
 
     Returns
     -------
@@ -183,9 +189,9 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
     last = None  # (value, lc, test functions) of the branch's last orbit
     ref = None  # EventMargins of the branch's first orbit
     pending = False  # a period-doubling passed, the doubled branch not reached yet
-    for v in values:
+    for i, v in enumerate(values):
         lc = _solve(family, v, prev, periods)
-        st = None
+        st, started = None, False
         if last is not None and _hopping(lc) and same_cycle(lc, last[1]):
             st = stability(lc)
             tf = _test_functions(st.multipliers, event_margins(lc).margin(ref))
@@ -204,6 +210,7 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
                 found.append(_branch_end(family, last[0], last[1], v, lc, scale, periods, ref))
             last = None
         if st is None and _hopping(lc):  # a branch starts here
+            started = True
             st = stability(lc)
             ref = event_margins(lc)
             if ref.margin(ref) < 0:
@@ -230,6 +237,17 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
         if report is not None:
             row.update(report(lc, st))
         rows.append(row)
+        if both_ways and started and i > 0 and not rows[-2]["hopping"]:
+            j0 = i - 1
+            while j0 > 0 and not rows[j0 - 1]["hopping"]:
+                j0 -= 1
+            back = continue_orbit(family, values[j0:i + 1][::-1], guess=lc, periods=periods,
+                                  scale=scale, report=report, switch_branches=False,
+                                  locate=locate, both_ways=False)
+            for k, r in enumerate(back["rows"][1:], 1):
+                if r["hopping"]:
+                    rows[i - k] = {**r, "continued": "backwards"}
+            found.extend(back["bifurcations"])
         prev = (prev + [(v, lc)])[-2:]
         last = (v, lc, tf)
     return {"rows": rows, "bifurcations": found}
