@@ -21,7 +21,12 @@ def test_notebook_is_in_sync_with_its_script(script):
         f"run python notebooks/sync.py after editing {script.name}"
 
 
-@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
+# 03 reads the suite's quick reproduction: run it in the worker that makes it (pytest-xdist)
+RUNS = [pytest.param(s, marks=pytest.mark.xdist_group("quick_reproduction"))
+        if s.stem == "03_validation" else s for s in SCRIPTS]
+
+
+@pytest.mark.parametrize("script", RUNS, ids=lambda p: p.stem)
 def test_notebook_runs_at_quick_settings(script, tmp_path, request):
     out = tmp_path / "out"
     if script.stem == "03_validation":

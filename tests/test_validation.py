@@ -78,6 +78,7 @@ def test_sweep_same_on_local_dask_cluster(small_htf):
     assert dasked == pooled
 
 
+@pytest.mark.xdist_group("quick_reproduction")
 def test_reproduce_quick_writes_summary_and_resumes(quick_reproduction):
     from validation.reproduce import Settings, reproduce
 
