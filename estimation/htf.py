@@ -163,15 +163,19 @@ class HTF:
         n = len(u)
         pad = max(30 * self.period, n / fs) if pad_s is None else float(pad_s)
         n_fft = int(2 ** np.ceil(np.log2(n + int(pad * fs))))
-        t = t0 + np.arange(n) / fs
         w = 2 * np.pi * np.fft.fftfreq(n_fft, 1 / fs)
+        # G_k is zero off its grid and the grid's mirror: only those bins are summed
+        sel = np.flatnonzero(np.abs(w) <= np.max(np.abs(self.omega)))
+        spectra = _input_spectra(u, fs, t0, self.omega_p, n_fft)
         Y = np.zeros(n_fft, dtype=complex)
         V = np.zeros(n_fft)
         for k in self.harmonics:
-            Uk = np.fft.fft(u * np.exp(1j * k * self.omega_p * t), n_fft)
-            Y += self.evaluate(int(k), w) * Uk
+            Uk = spectra(int(k))
+            Y[sel] += self.evaluate(int(k), w[sel]) * Uk[sel]
             if return_std:
-                V += np.abs(np.fft.ifft(self.evaluate_std(int(k), w) * Uk)) ** 2
+                E = np.zeros(n_fft, dtype=complex)
+                E[sel] = self.evaluate_std(int(k), w[sel]) * Uk[sel]
+                V += np.abs(np.fft.ifft(E)) ** 2
         yhat = np.fft.ifft(Y)[:n].real
         if not return_std:
             return yhat
@@ -229,3 +233,23 @@ class HTF:
         ax[0, 0].set_ylabel("|G_k|")
         ax[1, 0].set_ylabel("phase (deg)")
         return ax
+
+
+_SPECTRA: dict = {}
+
+
+def _input_spectra(u, fs: float, t0: float, omega_p: float, n_fft: int):
+    """``k -> FFT(u exp(j k wp t), n_fft)``, cached for the last input: the HTFs of a sweep
+    all predict the same test input."""
+    key = (u.tobytes(), float(fs), float(t0), float(omega_p), int(n_fft))
+    if _SPECTRA.get("key") != key:
+        _SPECTRA.clear()
+        _SPECTRA.update(key=key, t=t0 + np.arange(len(u)) / fs, u=u.copy())
+
+    def spectrum(k: int) -> np.ndarray:
+        if k not in _SPECTRA:
+            _SPECTRA[k] = np.fft.fft(_SPECTRA["u"] * np.exp(1j * k * omega_p * _SPECTRA["t"]), n_fft)
+            _SPECTRA[k].setflags(write=False)
+        return _SPECTRA[k]
+
+    return spectrum
