@@ -138,6 +138,23 @@ def whole_periods(n_samples: int, period: float, fs: float) -> int:
     return int(round(m * per))
 
 
+def modulated_spectra(u, t, harmonics, wp: float, m: int) -> np.ndarray:
+    """Rows ``FFT(u exp(j k wp t))[:m]`` for each harmonic ``k``, shape (n_h, m).
+
+    When the window is a whole number of periods (``P = L wp dt / 2 pi`` bins per
+    harmonic, an integer) the modulation is a shift of one FFT by ``k P`` bins
+    times ``exp(j k wp t[0])`` (the DFT's shift theorem); otherwise one FFT per
+    harmonic.
+    """
+    L = len(u)
+    harmonics = np.asarray(harmonics)
+    P = L * wp * (t[1] - t[0]) / (2 * np.pi) if L > 1 else 0.0
+    if L > 1 and abs(P - round(P)) < 1e-9 * max(1.0, P):
+        shift = (np.arange(m)[None, :] - harmonics[:, None] * int(round(P))) % L
+        return np.exp(1j * harmonics * wp * t[0])[:, None] * np.fft.fft(u)[shift]
+    return np.array([np.fft.fft(u * np.exp(1j * k * wp * t))[:m] for k in harmonics])
+
+
 def _windows(record: Record, windows):
     """``[(start, stop)]`` sample ranges and whether they are steady-state windows."""
     n = len(record.t)
@@ -259,10 +276,7 @@ class HTFProblem:
             L = b - a
             df = self.fs / L
             m = int(np.floor(f_top / df)) + 1
-            t = rec.t[a:b]
-            U = np.empty((n_h, m), complex)
-            for i, k in enumerate(self.harmonics):
-                U[i] = np.fft.fft(rec.u[a:b] * np.exp(1j * k * wp * t))[:m]
+            U = modulated_spectra(rec.u[a:b], rec.t[a:b], self.harmonics, wp, m)
             x = np.arange(m) * (df / self.df_hz)
             j = np.floor(x + 1e-9).astype(np.int64)
             frac = x - j

@@ -44,13 +44,27 @@ def vhop_response(u, *, fs: float, params: VhopParams | None = None):
     return traj.x @ model.output_row - h_lc, traj
 
 
-@lru_cache(maxsize=4)
+_REFERENCES: dict = {}
+
+
 def _reference(params, fs, n):
-    model, lc = hopping_orbit(params)
-    x0, mode = lc.state_at(0.0)
-    h = Simulator(model, fs).simulate(x0, mode, n).x @ model.output_row
-    h.setflags(write=False)
-    return h
+    """``h_lc``, the first ``n`` samples of the simulation with ``uc = 0`` (read-only).
+
+    One simulation per ``(params, fs)``, grown by doubling: a shorter one is
+    a prefix of a longer (the simulator is deterministic; checked bit for bit),
+    so the tests of a sweep, each of its own length, share it.
+    """
+    h = _REFERENCES.get((params, fs))
+    if h is None or len(h) < n:
+        model, lc = hopping_orbit(params)
+        x0, mode = lc.state_at(0.0)
+        m = n if h is None else max(n, 2 * len(h))
+        h = Simulator(model, fs).simulate(x0, mode, m).x @ model.output_row
+        h.setflags(write=False)
+        if len(_REFERENCES) >= 4:
+            _REFERENCES.pop(next(iter(_REFERENCES)))
+        _REFERENCES[(params, fs)] = h
+    return h[:n]
 
 
 def vhop_record(u, *, fs: float, params: VhopParams | None = None, metadata=None) -> Record:
