@@ -282,37 +282,20 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
     paper, layouts = paper_configs(s), layout_configs(s)
     fig_key = figure_key(paper)
 
-    log("1/4 identifications (paper layout: every chirp and n_h; layouts and estimators) "
-        "and the model-based HTF")
+    log("1/3 the model-based HTF")
+    store.run_cases({"theory_htf": (theory_case, (s.theory_n_harmonics, s.theory_band_hz,
+                                                  s.theory_df_hz, str(store.htf_path("theory"))))},
+                    None)
+    theory = store.htf_path("theory")
+
+    log("2/3 identifications (paper layout: every chirp and n_h; layouts and estimators), noise "
+        "on the identification data (jump-free chirps, noise-robust estimator) and multisine "
+        "against chirps (equal duration, equal rms force)")
     tasks = {f"ident_{k}": (ident_case, (cfg.to_dict(), str(store.htf_path(k)),
                                          str(store.data_path("fig7_fit")) if k == fig_key else None))
              for k, cfg in paper.items()}
     tasks.update({f"ident_layout_{k}": (ident_case, (cfg.to_dict(), str(store.htf_path(f"layout_{k}"))))
                   for k, cfg in layouts.items()})
-    # the longest first (the multiplier searches, then the layouts' whole records), so that
-    # no long case starts last and runs alone
-    tasks = dict(sorted(tasks.items(), key=lambda kv: ("data-multiplier" not in kv[0],
-                                                        "layout" not in kv[0])))
-    tasks["theory_htf"] = (theory_case, (s.theory_n_harmonics, s.theory_band_hz, s.theory_df_hz,
-                                         str(store.htf_path("theory"))))
-    store.run_cases(tasks, executor, bar("cases"))
-
-    htf_paths = {k: store.htf_path(k) for k in paper}
-    htf_paths.update({f"layout_{k}": store.htf_path(f"layout_{k}") for k in layouts})
-    htf_paths["theory"] = store.htf_path("theory")
-    log("2/4 sinusoid sweeps")
-    sweep_rows = store.case("sinusoid_sweep", lambda: sinusoid_sweep(
-        htf_paths, s.sweep_hz, executor=executor, progress=bar("frequencies")))
-
-    log("3/4 1 Hz sinusoid and step")
-    fig9 = (str(store.data_path("fig9_sinusoid")), str(store.data_path("fig9_step")))
-    tests = store.run_cases(
-        {f"tests_{name}": (prediction_case, (str(path), *(fig9 if name == fig_key else ())))
-         for name, path in htf_paths.items()}, executor, bar("predictions"))
-    tests = {name: tests[f"tests_{name}"] for name in htf_paths}
-
-    log("4/4 noise on the identification data (jump-free chirps, noise-robust estimator), "
-        "and multisine against chirps (equal duration, equal rms force)")
     snr = s.noise_snr
     cases = {"input": (snr, None), "output": (None, snr), "both": (snr, snr), "none": (None, None)}
     cases = {k: cases[k] for k in (*s.noise_cases, "none")}
@@ -325,19 +308,34 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
         f"chirp, SNR {snr:g}": [dataclasses.replace(robust, output_snr=snr, seed=x) for x in seeds],
         f"multisine, SNR {snr:g}": [IdentConfig(output_snr=snr, seed=x, **ms).robust() for x in seeds],
     }
-    theory = store.htf_path("theory")
     groups = {
         "noise": ident_tasks(noise_configs(robust, cases, s.noise_seeds), s.noise_hz,
                              theory_path=theory, htf_dir=store.out / "htf"),
         "multisine": ident_tasks(multisine_configs, s.multisine_hz, theory_path=theory),
     }
-    # one case per identification, all on the executor at once
     keyed = {f"{group}_{sweep_key(t['case'], t['config']['seed'])}": t
              for group, ts in groups.items() for t in ts}
-    done = store.run_cases({k: (ident_rows, (t,)) for k, t in keyed.items()}, executor,
-                           bar("noise and multisine runs"))
+    tasks.update({k: (ident_rows, (t,)) for k, t in keyed.items()})
+    # every identification at once, the longest first (the multiplier searches, the noise
+    # runs' GCV, the layouts' whole records), so that no long case starts last and runs alone
+    tasks = dict(sorted(tasks.items(), key=lambda kv: ("data-multiplier" not in kv[0],
+                                                        not kv[0].startswith(("noise", "multisine")),
+                                                        "layout" not in kv[0])))
+    done = store.run_cases(tasks, executor, bar("cases"))
     noise_rows, multisine_rows = ([row for k in keyed if k.startswith(group + "_") for row in done[k]]
                                   for group in ("noise", "multisine"))
+
+    htf_paths = {k: store.htf_path(k) for k in paper}
+    htf_paths.update({f"layout_{k}": store.htf_path(f"layout_{k}") for k in layouts})
+    htf_paths["theory"] = store.htf_path("theory")
+    log("3/3 sinusoid sweeps, 1 Hz sinusoid and step")
+    sweep_rows = store.case("sinusoid_sweep", lambda: sinusoid_sweep(
+        htf_paths, s.sweep_hz, executor=executor, progress=bar("frequencies")))
+    fig9 = (str(store.data_path("fig9_sinusoid")), str(store.data_path("fig9_step")))
+    tests = store.run_cases(
+        {f"tests_{name}": (prediction_case, (str(path), *(fig9 if name == fig_key else ())))
+         for name, path in htf_paths.items()}, executor, bar("predictions"))
+    tests = {name: tests[f"tests_{name}"] for name in htf_paths}
 
     summary.update(_summarise(s, store, paper, layouts, sweep_rows, tests, noise_rows))
     summary.update(_summarise_multisine(multisine_rows, noise_rows))

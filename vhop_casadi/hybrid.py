@@ -16,6 +16,7 @@ Conventions
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -180,6 +181,9 @@ class HybridModel:
 
     def clock(self, t):
         """Clock vector ``[cos(wp t), sin(wp t)]`` at time(s) ``t`` (s)."""
+        if isinstance(t, (float, int, np.floating)):  # the simulator's many scalar calls
+            wt = self.omega_p * float(t)
+            return np.array([math.cos(wt), math.sin(wt)])
         wt = self.omega_p * np.asarray(t, dtype=float)
         return np.stack([np.cos(wt), np.sin(wt)])
 
