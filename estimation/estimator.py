@@ -560,10 +560,10 @@ def banded_cholesky(K):
     u = int(np.max(coo.col - coo.row)) if coo.nnz else 0
     if u > 400:
         return spla.splu(K).solve
-    ab = np.zeros((u + 1, K.shape[0]))
+    ab = np.zeros((u + 1, K.shape[0]), order="F")  # Fortran order: factored in place
     ab[u + coo.row - coo.col, coo.col] = coo.data
     try:
-        cb = scipy.linalg.cholesky_banded(ab, lower=False, check_finite=False)
+        cb = scipy.linalg.cholesky_banded(ab, lower=False, overwrite_ab=True, check_finite=False)
     except np.linalg.LinAlgError:
         return spla.splu(K).solve
     return lambda rhs: scipy.linalg.cho_solve_banded((cb, False), rhs, check_finite=False)
