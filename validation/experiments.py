@@ -123,6 +123,29 @@ def _noisy(x, snr, rng):
 def identification_record(cfg: IdentConfig, params: VhopParams | None = None) -> Record:
     """The VHOP's response to the chirp train of ``cfg`` (noise added if asked)."""
     params = VhopParams() if params is None else params
+    # the noise-free record depends only on the input design: the noise runs share it
+    design = dataclasses.replace(cfg, input_snr=None, output_snr=None, seed=0,
+                                 **{f.name: f.default for f in dataclasses.fields(IdentConfig)
+                                    if f.name in ESTIMATOR_FIELDS})
+    rec = _clean_record(design, params)
+    if cfg.input_snr is None and cfg.output_snr is None:
+        return rec
+    # Noise on the measurements only: the hopper was driven by the clean input.
+    rng = np.random.default_rng(cfg.seed)
+    u = _noisy(rec.u, cfg.input_snr, rng)
+    y = _noisy(rec.y, cfg.output_snr, rng)
+    meta = dict(rec.metadata, input_snr=cfg.input_snr, output_snr=cfg.output_snr, seed=cfg.seed)
+    return Record(rec.t, u, y, rec.period, meta)
+
+
+# IdentConfig fields that do not change the record
+ESTIMATOR_FIELDS = ("n_harmonics", "alpha", "smoothness", "peak_prior", "band_hz", "transient",
+                    "multipliers_from", "windows", "input_noise")
+
+
+@lru_cache(maxsize=4)
+def _clean_record(cfg: IdentConfig, params: VhopParams) -> Record:
+    """The noise-free record of ``cfg``'s input design (cached; its arrays are read-only)."""
     if cfg.excitation == "multisine":
         ms = multisine(period=params.period, duration_s=cfg.duration_s_total, f_max_hz=cfg.f1_hz,
                        rms=cfg.multisine_rms, fs=cfg.fs, seed=cfg.design_seed)
@@ -136,14 +159,9 @@ def identification_record(cfg: IdentConfig, params: VhopParams | None = None) ->
         rec = vhop_record(train.u, fs=cfg.fs, params=params,
                           metadata={"chirp": train.settings, "copy_starts_s": train.starts_s.tolist(),
                                     "copy_phases": train.phases.tolist()})
-    if cfg.input_snr is None and cfg.output_snr is None:
-        return rec
-    # Noise on the measurements only: the hopper was driven by the clean input.
-    rng = np.random.default_rng(cfg.seed)
-    u = _noisy(rec.u, cfg.input_snr, rng)
-    y = _noisy(rec.y, cfg.output_snr, rng)
-    meta = dict(rec.metadata, input_snr=cfg.input_snr, output_snr=cfg.output_snr, seed=cfg.seed)
-    return Record(rec.t, u, y, rec.period, meta)
+    for a in (rec.t, rec.u, rec.y):
+        a.setflags(write=False)
+    return rec
 
 
 def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record | None = None):
