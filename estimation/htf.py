@@ -236,20 +236,26 @@ class HTF:
 
 
 _SPECTRA: dict = {}
+SPECTRA_CACHE_BYTES = 2 ** 28  # at most 256 MB of one input's spectra are kept
 
 
 def _input_spectra(u, fs: float, t0: float, omega_p: float, n_fft: int):
     """``k -> FFT(u exp(j k wp t), n_fft)``, cached for the last input: the HTFs of a sweep
-    all predict the same test input."""
+    all predict the same test input. A long input's spectra (a training record at 2^20
+    bins) are not kept beyond ``SPECTRA_CACHE_BYTES``."""
     key = (u.tobytes(), float(fs), float(t0), float(omega_p), int(n_fft))
     if _SPECTRA.get("key") != key:
         _SPECTRA.clear()
-        _SPECTRA.update(key=key, t=t0 + np.arange(len(u)) / fs, u=u.copy())
+        _SPECTRA["key"] = key
+    t = t0 + np.arange(len(u)) / fs
 
     def spectrum(k: int) -> np.ndarray:
-        if k not in _SPECTRA:
-            _SPECTRA[k] = np.fft.fft(_SPECTRA["u"] * np.exp(1j * k * omega_p * _SPECTRA["t"]), n_fft)
-            _SPECTRA[k].setflags(write=False)
-        return _SPECTRA[k]
+        if k in _SPECTRA:
+            return _SPECTRA[k]
+        Uk = np.fft.fft(u * np.exp(1j * k * omega_p * t), n_fft)
+        if len(_SPECTRA) * Uk.nbytes <= SPECTRA_CACHE_BYTES:  # the key and the spectra so far
+            Uk.setflags(write=False)
+            _SPECTRA[k] = Uk
+        return Uk
 
     return spectrum

@@ -116,7 +116,7 @@ def _executor(args):
 
 
 def _limit_cycle_map(args, base) -> int:
-    from vhop_casadi.design import design_map
+    from validation.sweeps import design_map
     from validation.orbit_plot import REGIONS, map_region
 
     if len(args.map) != 2:

@@ -120,6 +120,11 @@ def _noisy(x, snr, rng):
     return x + rng.normal(0.0, sigma, size=x.shape)
 
 
+# IdentConfig fields that do not change the record
+ESTIMATOR_FIELDS = ("n_harmonics", "alpha", "smoothness", "peak_prior", "band_hz", "transient",
+                    "multipliers_from", "windows", "input_noise")
+
+
 def identification_record(cfg: IdentConfig, params: VhopParams | None = None) -> Record:
     """The VHOP's response to the chirp train of ``cfg`` (noise added if asked)."""
     params = VhopParams() if params is None else params
@@ -136,11 +141,6 @@ def identification_record(cfg: IdentConfig, params: VhopParams | None = None) ->
     y = _noisy(rec.y, cfg.output_snr, rng)
     meta = dict(rec.metadata, input_snr=cfg.input_snr, output_snr=cfg.output_snr, seed=cfg.seed)
     return Record(rec.t, u, y, rec.period, meta)
-
-
-# IdentConfig fields that do not change the record
-ESTIMATOR_FIELDS = ("n_harmonics", "alpha", "smoothness", "peak_prior", "band_hz", "transient",
-                    "multipliers_from", "windows", "input_noise")
 
 
 @lru_cache(maxsize=4)

@@ -74,7 +74,7 @@ def map_region(point: dict) -> int:
 
 
 def plot_map(result: dict, ax=None):
-    """Regions of a design map (:func:`vhop_casadi.design.design_map`) with apex-height
+    """Regions of a design map (:func:`validation.sweeps.design_map`) with apex-height
     contours (m): which pumping and period give a stable hop of which height."""
     import matplotlib.pyplot as plt
     from matplotlib.colors import BoundaryNorm, ListedColormap

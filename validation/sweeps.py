@@ -15,6 +15,7 @@ from pathlib import Path
 
 from estimation import HTF
 from vhop_casadi import VhopParams
+from vhop_casadi.design import PARAM_NAMES, map_line
 
 from .experiments import IdentConfig, identify, sinusoid_test
 
@@ -134,6 +135,33 @@ def noise_sweep(base: IdentConfig, cases: dict, seeds, freqs_hz, *,
     """E_rms over ``freqs_hz`` for identifications with noisy data (see :func:`noise_configs`)."""
     return ident_sweep(noise_configs(base, cases, seeds), freqs_hz, executor=executor, progress=progress,
                        theory_path=theory_path, htf_dir=htf_dir)
+
+
+def design_map(base: VhopParams, name: str, values, name2: str, values2, *,
+               executor: Executor | None = None, progress=None) -> dict:
+    """A design map of the VHOP over two parameters.
+
+    For every grid point: what a drop from 0.1 m settles on (``orbit``,
+    ``periods``: 1, 2, .., 4 or None for longer or chaotic, ``apex_height``:
+    the largest apex of that motion, m) and the period-1 orbit continued
+    along ``name`` (``stable``, ``spectral_radius``, ``period1_orbit``,
+    ``period1_apex_height``; None where it is not found). Each value of
+    ``name2`` is one task (:func:`vhop_casadi.design.map_line`) on ``executor``.
+
+    Returns ``{"parameters": [name, name2], "points": [...]}``, ``name`` varying fastest.
+    """
+    for n in (name, name2):
+        if n not in PARAM_NAMES:
+            raise ValueError(f"map parameter {n!r} must be one of {', '.join(PARAM_NAMES)}")
+    if name == name2:
+        raise ValueError(f"the two map parameters must differ, got {name!r} twice")
+    values, values2 = [float(v) for v in values], [float(v) for v in values2]
+    if len(values) < 2 or len(values2) < 2:
+        raise ValueError(f"a map needs >= 2 values of each parameter, got {len(values)} and "
+                         f"{len(values2)}")
+    tasks = [{"base": base.to_dict(), "name": name, "values": values, "name2": name2, "value2": w}
+             for w in values2]
+    return {"parameters": [name, name2], "points": _run(map_line, tasks, executor, progress)}
 
 
 def _run(fn, tasks, executor, progress):

@@ -102,9 +102,9 @@ def _predict(prev: list, model: HybridModel, value: float, through_cut: bool = F
                       states, lc1.residual, None, P)
 
 
-def _warm_solve(family, value, prev) -> LimitCycle | None:
-    """The orbit at ``value`` from the predictors along ``prev`` (its mode sequence), or None."""
-    model = _model(family, value)
+def _warm_solve(model: HybridModel, value, prev) -> LimitCycle | None:
+    """The orbit of ``model`` (the family at ``value``) from the predictors along ``prev`` (its
+    mode sequence), or None."""
     guesses = ([_predict(prev, model, value)]
                + ([_predict(prev[-1:], model, value)] if len(prev) >= 2 else [])
                + [_predict(prev[-1:], model, value, through_cut=True)])
@@ -120,11 +120,12 @@ def _warm_solve(family, value, prev) -> LimitCycle | None:
 
 def _solve(family, value, prev, periods):
     """The orbit at ``value``: warm-started along ``prev``, else from the model's drop."""
-    lc = _warm_solve(family, value, prev)
+    model = _model(family, value)
+    lc = _warm_solve(model, value, prev)
     if lc is not None:
         return lc
     try:
-        return find_limit_cycle(_model(family, value), periods=periods)
+        return find_limit_cycle(model, periods=periods)
     except (LimitCycleError, ValueError, ZenoError):  # a drop that chatters finds no orbit
         return None
 
@@ -277,7 +278,7 @@ def _bisect(family, kind, va, lca, ga, vb, mu_b, scale, periods, ref: EventMargi
     lcb = None
     while abs(vb - va) > 1e-4 * scale:
         vm = 0.5 * (va + vb)
-        lc = _warm_solve(family, vm, [(va, lca)])
+        lc = _warm_solve(_model(family, vm), vm, [(va, lca)])
         if not _hopping(lc) or not same_cycle(lc, lca):
             vb = vm
             continue
@@ -309,7 +310,7 @@ def _branch_end(family, va, lca, vb, beyond, scale, periods, ref: EventMargins) 
     square root of the distance, and the last orbit must show it."""
     while abs(vb - va) > 1e-5 * scale:
         vm = 0.5 * (va + vb)
-        lc = _warm_solve(family, vm, [(va, lca)])
+        lc = _warm_solve(_model(family, vm), vm, [(va, lca)])
         if _hopping(lc) and same_cycle(lc, lca) and event_margins(lc).margin(ref) > 0:
             va, lca = vm, lc
         else:

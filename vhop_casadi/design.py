@@ -50,10 +50,14 @@ def sweep(base: VhopParams, name: str, values, periods: int = 1) -> dict:
     :func:`orbit_report` keys; a bifurcation has ``kind``, ``value``,
     ``multiplier`` and ``periods``.
     """
+    return continue_orbit(vhop_family(base, name), values, periods=periods, report=orbit_report)
+
+
+def vhop_family(base: VhopParams, name: str):
+    """``value -> vhop_model(base with name = value)``: the VHOP's one-parameter family."""
     def family(v):
         return vhop_model(dataclasses.replace(base, **{name: float(v)}))
-
-    return continue_orbit(family, values, periods=periods, report=orbit_report)
+    return family
 
 
 def settled_motion(model, x0, mode: str, *, n_periods: int = 80, samples_per_period: int = 200,
@@ -103,66 +107,29 @@ def coexisting_attractors(params: VhopParams, clearances=(0.02, 0.1, 0.3)) -> li
     return found
 
 
+
 def map_line(task: dict) -> list:
-    """Worker of :func:`design_map`: one line of the grid, ``name`` varying at fixed
-    ``name2 = value2``, continued in order (module level, so a process pool can run it)."""
+    """One line of a design map (:func:`validation.sweeps.design_map`): ``name`` over
+    ``values`` at fixed ``name2 = value2`` (``task`` holds these and ``base``, a
+    :class:`VhopParams` as a dict). For each value, what a drop from 0.1 m settles on and the
+    period-1 orbit continued along the line; module level, so a process pool can run it."""
     base = dataclasses.replace(VhopParams(**task["base"]), **{task["name2"]: task["value2"]})
     name, values = task["name"], task["values"]
-    if task["continue"]:
-        def family(v):
-            return vhop_model(dataclasses.replace(base, **{name: float(v)}))
-        line = continue_orbit(family, values, report=orbit_report, switch_branches=False,
-                              locate=False)["rows"]
-    else:
-        line = [{} for _ in values]
+    models = {}
+
+    def family(v):  # each value's model built once, for the continuation and the drop
+        if v not in models:
+            models[v] = vhop_family(base, name)(v)
+        return models[v]
+
+    line = continue_orbit(family, values, report=orbit_report, switch_branches=False,
+                          locate=False)["rows"]
     points = []
     for v, row in zip(values, line):
-        params = dataclasses.replace(base, **{name: v})
-        settled = settled_motion(vhop_model(params), drop_state(params), "flight")
+        settled = settled_motion(family(v), drop_state(dataclasses.replace(base, **{name: v})),
+                                 "flight")
         points.append({name: v, task["name2"]: task["value2"], "orbit": settled["orbit"],
                        "periods": settled["periods"], "apex_height": max(settled["apex_heights"]),
                        "stable": row.get("stable"), "spectral_radius": row.get("spectral_radius"),
                        "period1_orbit": row.get("orbit"), "period1_apex_height": row.get("apex_height")})
     return points
-
-
-def design_map(base: VhopParams, name: str, values, name2: str, values2, *, executor=None,
-               progress=None, continued: bool = True) -> dict:
-    """A design map of the VHOP over two parameters.
-
-    For every grid point: what a drop from 0.1 m settles on (``orbit``,
-    ``periods``: 1, 2, .., 4 or None for longer or chaotic, ``apex_height``:
-    the largest apex of that motion, m) and the period-1 orbit continued
-    along ``name`` (``stable``, ``spectral_radius``, ``period1_orbit``,
-    ``period1_apex_height``; None where it is not found). Each value of
-    ``name2`` is one task on ``executor`` (anything with ``submit``, e.g. a
-    process pool or a Dask client's executor; None runs here);
-    ``progress(done, total)`` is called as lines finish.
-
-    Returns ``{"parameters": [name, name2], "points": [...]}``, ``name`` varying fastest.
-    """
-    for n in (name, name2):
-        if n not in PARAM_NAMES:
-            raise ValueError(f"map parameter {n!r} must be one of {', '.join(PARAM_NAMES)}")
-    if name == name2:
-        raise ValueError(f"the two map parameters must differ, got {name!r} twice")
-    values, values2 = [float(v) for v in values], [float(v) for v in values2]
-    if len(values) < 2 or len(values2) < 2:
-        raise ValueError(f"a map needs >= 2 values of each parameter, got {len(values)} and "
-                         f"{len(values2)}")
-    tasks = [{"base": base.to_dict(), "name": name, "values": values, "name2": name2, "value2": w,
-              "continue": continued} for w in values2]
-    lines = [None] * len(tasks)
-    if executor is None:
-        for i, t in enumerate(tasks):
-            lines[i] = map_line(t)
-            if progress:
-                progress(i + 1, len(tasks))
-    else:
-        from concurrent.futures import as_completed
-        futures = {executor.submit(map_line, t): i for i, t in enumerate(tasks)}
-        for done, f in enumerate(as_completed(futures), 1):
-            lines[futures[f]] = f.result()
-            if progress:
-                progress(done, len(tasks))
-    return {"parameters": [name, name2], "points": [p for line in lines for p in line]}
