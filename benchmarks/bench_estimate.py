@@ -15,7 +15,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from estimation import estimate_htf  # noqa: E402
-from estimation.estimator import HTFProblem, floquet_poles  # noqa: E402
+from estimation.floquet import floquet_poles  # noqa: E402
+from estimation.problem import HTFProblem  # noqa: E402
 from validation.experiments import IdentConfig, identification_record  # noqa: E402
 
 MU = [0.16034901 + 0.83261486j]  # the VHOP's slow multiplier (vhop limit-cycle --json)

@@ -4,7 +4,8 @@ the model package."""
 from .signals import ChirpTrain, Multisine, chirp, chirp_train, multisine, sinusoid, step
 from .record import Record, RecordError
 from .htf import HTF
-from .estimator import estimate_htf, EstimateInfo, HTFProblem
+from .estimator import estimate_htf, EstimateInfo
+from .problem import HTFProblem
 from .metrics import e_rms
 
 __all__ = ["ChirpTrain", "Multisine", "chirp", "chirp_train", "multisine", "sinusoid", "step", "Record", "RecordError",

@@ -12,6 +12,7 @@ cycle phase 0. Real systems satisfy ``G_{-k}(-w) = conj(G_k(w))``, which
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass, field
@@ -243,7 +244,9 @@ def _input_spectra(u, fs: float, t0: float, omega_p: float, n_fft: int):
     """``k -> FFT(u exp(j k wp t), n_fft)``, cached for the last input: the HTFs of a sweep
     all predict the same test input. A long input's spectra (a training record at 2^20
     bins) are not kept beyond ``SPECTRA_CACHE_BYTES``."""
-    key = (u.tobytes(), float(fs), float(t0), float(omega_p), int(n_fft))
+    # a digest of the samples, read in place: the cache keeps no copy of the input
+    digest = hashlib.blake2b(np.ascontiguousarray(u).view(np.uint8), digest_size=16).digest()
+    key = (digest, float(fs), float(t0), float(omega_p), int(n_fft))
     if _SPECTRA.get("key") != key:
         _SPECTRA.clear()
         _SPECTRA["key"] = key

@@ -148,7 +148,10 @@ class Record:
             missing = {"t", "u", "y", "period"} - set(f.files)
             if missing - ({"period"} if period is not None else set()):
                 raise RecordError(f"{path} lacks keys {sorted(missing)}")
-            T = float(f["period"]) if period is None else float(period)
+            T = float(f["period"]) if "period" in f.files else float(period)
+            if period is not None and abs(float(period) - T) > 1e-9 * T:
+                raise RecordError(f"{path} was recorded with period {T:g} s, not the {float(period):g} s "
+                                  "asked for")
             t, u, y = f["t"], f["u"], f["y"]
         side = path.with_suffix(".json")
         meta = json.loads(side.read_text()) if side.exists() else {}

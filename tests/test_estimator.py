@@ -121,7 +121,7 @@ def test_windows_given_as_a_list(ltp_record):
 
 
 def test_detect_band_hz_ignores_white_input_noise(ltp_record):
-    from estimation.estimator import detect_band_hz
+    from estimation.preprocess import detect_band_hz
 
     # a 0-5 Hz chirp train: the band ends past 5 Hz, within the leakage of the copies' starts
     clean = detect_band_hz(ltp_record)

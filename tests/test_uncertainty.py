@@ -170,7 +170,7 @@ def test_identified_htf_matches_the_model_based_one(clean_record, model_htf):
 
 
 def test_complex_floquet_multiplier_from_data(clean_record, vhop_lc):
-    from estimation.estimator import estimate_floquet_multiplier
+    from estimation.multiplier import estimate_floquet_multiplier
     from vhop_casadi.stability import stability
 
     true = stability(vhop_lc).multipliers[0]  # 0.1603 + 0.8326j, a complex pair

@@ -7,7 +7,7 @@ import pytest
 
 from estimation.signals import step
 from estimation import e_rms
-from validation.metrics import steady_window_periods
+from validation.experiments import steady_window_periods
 from validation.sweeps import sinusoid_sweep
 from validation.theory_htf import TheoryHTF
 from validation.vhop_data import vhop_response

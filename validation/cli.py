@@ -274,7 +274,7 @@ def cmd_identify(args) -> int:
                 "for the peak prior)")
         htf, info = estimate_htf(recs, args.n_harmonics, alpha=alpha, band_hz=args.band_hz,
                                  floquet_multipliers=None if mus == "none" else mus,
-                                 seed=args.seed)
+                                 transient=not args.no_transient, seed=args.seed)
         rec = recs[0]
         if info.floquet_multipliers:
             print("free-response multipliers: " + ", ".join(
@@ -321,9 +321,12 @@ def cmd_predict(args) -> int:
     from estimation import e_rms
 
     htf = HTF.load(args.htf)
-    rec = Record.load(args.data, period=args.period if args.period else htf.period)
+    csv = Path(args.data).suffix == ".csv"
+    period = args.period if args.period else (htf.period if csv else None)
+    rec = Record.load(args.data, period=period)
     if abs(rec.period - htf.period) > 1e-9 * htf.period:
-        raise ValueError(f"the record's period {rec.period} s differs from the HTF's {htf.period} s")
+        raise ValueError(f"the record {args.data} has period {rec.period:g} s, the HTF {args.htf} "
+                         f"{htf.period:g} s: an HTF predicts only the orbit it was identified on")
     yhat, yhat_std = htf.predict(rec.u, fs=rec.fs, t0=rec.t[0], return_std=True)
     sel = np.ones(len(rec.t), bool)
     if args.window:
@@ -444,9 +447,9 @@ def build_parser():
 
     p = sub.add_parser("reproduce", help="the paper's validation on the built-in VHOP (main job)")
     p.add_argument("--out", default="vhop-reproduce", help="output directory")
-    p.add_argument("--quick", action="store_true", help="small settings (about a minute)")
+    p.add_argument("--quick", action="store_true", help="small settings (about 15 s on 2 cores)")
     p.add_argument("--resume", action="store_true", help="skip cases already in --out")
-    p.add_argument("--dask", metavar="ADDRESS", help="run sweeps on a Dask cluster ('local' for one here)")
+    p.add_argument("--dask", metavar="ADDRESS", help="run every case on a Dask cluster ('local' for one here)")
     p.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--quiet", action="store_true")

@@ -19,11 +19,11 @@ from typing import Literal, get_args
 import numpy as np
 
 from estimation import HTF, Record, chirp_train, e_rms, estimate_htf
-from estimation.estimator import INPUT_NOISE, SMOOTHNESS, InputNoise, Smoothness
+from estimation.estimator import INPUT_NOISE, InputNoise
+from estimation.regularisation import SMOOTHNESS, Smoothness
 from estimation.signals import LAYOUTS, Layout, multisine, sinusoid, step
 from vhop_casadi import VhopParams
 
-from .metrics import steady_window_periods
 from .vhop_data import hopping_orbit, vhop_record, vhop_response
 
 Excitation = Literal["chirp", "multisine"]
@@ -251,6 +251,13 @@ def _test_response(signal, a, b, params, fs, tail_s):
     for x in (t, u, y):
         x.setflags(write=False)
     return t, u, y, (a, b)
+
+
+def steady_window_periods(f_hz: float, period: float, *, lo: int = 90, hi: int = 130) -> int:
+    """A number of hopping periods in ``[lo, hi]`` closest to a whole number of input periods."""
+    n = np.arange(lo, hi + 1)
+    cycles = n * period * f_hz
+    return int(n[np.argmin(np.abs(cycles - np.round(cycles)) / np.maximum(np.round(cycles), 1))])
 
 
 @lru_cache(maxsize=64)

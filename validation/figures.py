@@ -16,9 +16,9 @@ def make_figures(out, summary, store, *, settings):
     """Every figure of the reproduction, as PNG files in ``out``, from what the run saved."""
     _orbit_figure(out)
     _training_fit_figure(out, summary, store)
-    _sinusoid_sweep_figure(out, summary)
+    _sinusoid_sweep_figure(out, summary, period=VhopParams().period)
     _sinusoid_and_step_figure(out, store)
-    _noise_figure(out, summary)
+    _noise_figure(out, summary, settings.noise_snr)
     _uncertainty_figure(out, summary["noise"], store, settings.noise_snr)
     _layouts_figure(out, summary)
     _theory_figure(out, store)
@@ -67,7 +67,7 @@ def _training_fit_figure(out, summary, store):
     plt.close(fig)
 
 
-def _sinusoid_sweep_figure(out, summary):
+def _sinusoid_sweep_figure(out, summary, *, period: float):
     """Fig. 8: E_rms of sinusoid predictions over frequency, per chirp band and n_h."""
     import matplotlib.pyplot as plt
 
@@ -82,8 +82,8 @@ def _sinusoid_sweep_figure(out, summary):
             axs[0, c].loglog(*zip(*pts), "o-", ms=3, label=f"n_h = {nh}")
         axs[0, c].loglog(*zip(*sorted((r["f_hz"], r["e_rms_percent"]) for r in theory)), "k:",
                          label="model-based HTF")
-        axs[0, c].axvline(1 / 0.33, color="0.7", lw=0.8)
-        axs[0, c].set_title(f"Fig. 8{'AB'[c]}: 0-{f1:g} Hz chirp, paper layout")
+        axs[0, c].axvline(1 / period, color="0.7", lw=0.8)
+        axs[0, c].set_title(f"Fig. 8{chr(ord('A') + c)}: 0-{f1:g} Hz chirp, paper layout")
         axs[0, c].set_xlabel("sinusoid frequency (Hz)")
         axs[0, c].set_ylabel("E_rms (%)")
         axs[0, c].legend(fontsize=8)
@@ -113,7 +113,7 @@ def _sinusoid_and_step_figure(out, store):
     plt.close(fig)
 
 
-def _noise_figure(out, summary):
+def _noise_figure(out, summary, snr: float):
     """Fig. 11: E_rms with noisy identification data, median and range over seeds."""
     import matplotlib.pyplot as plt
 
@@ -128,7 +128,7 @@ def _noise_figure(out, summary):
         ax.fill_between(fr, lo, hi, alpha=0.2)
     ax.set_xlabel("sinusoid frequency (Hz)")
     ax.set_ylabel("E_rms (%)")
-    ax.set_title("Fig. 11: noise on the identification data, SNR 12.5")
+    ax.set_title(f"Fig. 11: noise on the identification data, SNR {snr:g}")
     ax.legend()
     fig.savefig(out / "fig11_noise.png", dpi=110, bbox_inches="tight")
     plt.close(fig)

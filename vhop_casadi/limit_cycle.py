@@ -18,6 +18,12 @@ from .hybrid import HybridModel, symbols
 from .integrators import segment_integrator
 from .simulate import Simulator
 
+# the tolerances Shooting.solve sets for each CasADi rootfinder plugin that takes them
+# (nlpsol takes its own solver's options: pass them in rootfinder_options)
+ROOTFINDER_OPTIONS = {"newton": ("abstol", "abstolStep", "max_iter"),
+                      "fast_newton": ("abstol", "abstolStep", "max_iter"),
+                      "kinsol": ("abstol", "max_iter")}
+
 
 class LimitCycleError(RuntimeError):
     """The shooting solve failed; ``residual`` is the last residual norm."""
@@ -217,13 +223,15 @@ class Shooting:
               rootfinder: str = "newton", rootfinder_options: dict | None = None) -> LimitCycle:
         """Newton on the shooting equations from ``(states, times)``; ``tol`` is the largest
         residual accepted. ``rootfinder`` is a CasADi rootfinder plugin, ``rootfinder_options``
-        its options (merged over ``abstol`` 1e-13, ``abstolStep`` 1e-15, ``max_iter``)."""
+        its options (merged over ``abstol`` 1e-13, ``abstolStep`` 1e-15 and ``max_iter``
+        where the plugin takes them, see ``ROOTFINDER_OPTIONS``)."""
         w0 = self.pack(states, times)
         z = ca.MX.sym("z", self.n_unknowns)
         G = ca.Function("G", [z], [self.residual(z)])
-        opts = {"abstol": 1e-13, "abstolStep": 1e-15, "max_iter": max_iter, "error_on_fail": False}
-        if rootfinder != "newton":
-            opts = {"error_on_fail": False}
+        accepted = ROOTFINDER_OPTIONS.get(rootfinder, ())
+        opts = {"error_on_fail": False,
+                **{k: v for k, v in (("abstol", 1e-13), ("abstolStep", 1e-15), ("max_iter", max_iter))
+                   if k in accepted}}
         rf = ca.rootfinder("lc", rootfinder, G, {**opts, **(rootfinder_options or {})})
         try:
             w = np.asarray(rf(w0), dtype=float).ravel()

@@ -1,0 +1,48 @@
+"""Checks and levels read off the records before an estimate: band, input noise, same system."""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from .record import Record, RecordError
+
+
+def detect_band_hz(record: Record, energy_fraction: float = 1 - 1e-4) -> float:
+    """Input frequency (Hz) below which ``energy_fraction`` of the input's signal energy lies.
+
+    The input's noise floor (the median power of its upper half band, where
+    an identification input has no energy) is taken off first, so white
+    measurement noise on ``u`` does not push the band to Nyquist.
+    """
+    P = np.abs(np.fft.rfft(record.u)) ** 2
+    f = np.fft.rfftfreq(len(record.u), record.dt)
+    if not P.any():
+        raise RecordError("the input u is identically zero: nothing to identify")
+    floor = input_noise_floor(record)
+    n_s = max(1, int(round(1.0 / (f[1] - f[0]))))  # 1 Hz of smoothing
+    excess = np.convolve(P, np.ones(n_s) / n_s, mode="same") - 10 * floor
+    c = np.cumsum(np.where(excess > 0, P, 0.0))
+    return float(f[np.searchsorted(c, energy_fraction * c[-1])])
+
+
+def input_noise_floor(record: Record) -> float:
+    """Mean ``|DFT(u)|^2`` of white noise on ``u``, from the upper half band.
+
+    The median of an exponential variable is ``ln 2`` times its mean; an
+    input that is exactly zero there (a simulated, noise-free one) gives 0.
+    """
+    P = np.abs(np.fft.rfft(record.u)) ** 2
+    upper = P[len(P) // 2:]
+    return float(np.median(upper) / np.log(2)) if len(upper) else 0.0
+
+def check_same_system(records: Sequence[Record]):
+    """Refuse records that disagree in period or sample rate (names both values)."""
+    a = records[0]
+    for i, r in enumerate(records[1:], start=1):
+        if abs(r.period - a.period) > 1e-9 * a.period:
+            raise RecordError(f"record {i} has period {r.period:g} s, record 0 has {a.period:g} s: "
+                              "records of one estimate must come from the same orbit")
+        if abs(r.fs - a.fs) > 1e-6 * a.fs:
+            raise RecordError(f"record {i} is sampled at {r.fs:g} Hz, record 0 at {a.fs:g} Hz: "
+                              "resample them to one rate first")

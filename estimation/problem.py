@@ -1,0 +1,331 @@
+"""The estimate's least-squares problem: spectra, unknowns, penalty and normal equations."""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+
+from .floquet import peak_prior
+from .record import RecordError
+from .solvers import Solver, linear_solver
+from .spectra import Window, modulated_spectra, record_windows
+
+NOISE_SMOOTH_HZ = 0.5  # smoothing of the residual power for the noise level
+
+
+class HTFProblem:
+    """The spectra, the unknown set and the normal equations of one estimate.
+
+    Parameters
+    ----------
+    records : list of Record
+        Same period and sample rate (see :func:`check_same_system`).
+    n_harmonics : int
+        ``n_h`` (odd).
+    band_hz : float
+        Input band (Hz) of the unknowns.
+    windows : None, int or list of (start_s, stop_s)
+        Applied to every record (see :func:`estimate_htf`).
+    peak_exponents : array_like of complex, optional
+        Floquet exponents (rad/s) for the peak prior; None: ``d = 1``.
+    input_noise_variance : float
+        Mean ``|DFT(u)|^2`` of white noise on the input; its expected
+        contribution to the normal matrix is taken off (errors in variables).
+    linsol : str
+        CasADi ``Linsol`` plugin used with ``solver="casadi"`` (e.g. "csparse", "ma27").
+    """
+
+    def __init__(self, records, n_harmonics: int, band_hz: float, windows=None, *,
+                 peak_exponents=None, input_noise_variance: float = 0.0, linsol: str = "csparse"):
+        self.linsol = linsol
+        records = list(records)
+        rec0 = records[0]
+        self.period = rec0.period
+        self.fs = rec0.fs
+        N = (n_harmonics - 1) // 2
+        self.harmonics = np.arange(-N, N + 1)
+        wp = 2 * np.pi / self.period
+        spans = []
+        for rec in records:
+            wins, steady = record_windows(rec, windows)
+            spans += [(rec, a, b, steady) for a, b in wins]
+        L_max = max(b - a for _, a, b, _ in spans)
+        self.df_hz = self.fs / L_max
+        f_top = N / self.period + band_hz
+        n_bins = int(np.floor(f_top / self.df_hz)) + 2
+        self.omega = 2 * np.pi * self.df_hz * np.arange(n_bins)
+        self.active = np.abs(self.omega[None, :] - self.harmonics[:, None] * wp) <= 2 * np.pi * band_hz
+        self.index = -np.ones(self.active.shape, dtype=np.int64)
+        order = np.argwhere(self.active.T)  # bin-major ordering keeps the normal matrix banded
+        self.index[order[:, 1], order[:, 0]] = np.arange(len(order))
+        self.n_unknowns = len(order)
+        self.windows = []
+        for rec, a, b, steady in spans:
+            L = b - a
+            df = self.fs / L
+            m = int(np.floor(f_top / df)) + 1
+            U = modulated_spectra(rec.u[a:b], rec.t[a:b], self.harmonics, wp, m)
+            x = np.arange(m) * (df / self.df_hz)
+            j = np.floor(x + 1e-9).astype(np.int64)
+            frac = x - j
+            frac[frac < 1e-9] = 0.0
+            excited, noise_rows = np.ones(m, bool), np.zeros(m, bool)
+            if steady:
+                # periodic input in steady state: only lines that carry input through some
+                # harmonic are fitted; the others measure noise and distortion
+                P = np.abs(U) ** 2
+                excited = np.any(P > 1e-10 * P.max() + 100 * np.median(P), axis=0)
+                U[:, ~excited] = 0
+                odd = np.arange(m) % 2 == 1
+                odd_design = not np.any(excited & ~odd)
+                noise_rows = ~excited & (odd if odd_design else True)
+                noise_rows[0] = False
+            self.windows.append(Window(U, np.fft.fft(rec.y[a:b])[:m], j, frac, L, steady,
+                                        excited, noise_rows))
+        self.n_windows = len(self.windows)
+        self.window_s = L_max / self.fs
+        self.n_rows = sum(len(w.Y) for w in self.windows)
+        self.fit_rows = np.concatenate([w.excited for w in self.windows])
+        self.noise_rows = np.concatenate([w.noise_rows for w in self.windows])
+        self.steady_rows = np.concatenate([np.full(len(w.Y), w.steady) for w in self.windows])
+        self.prior = (np.ones(n_bins, complex) if peak_exponents is None
+                      else peak_prior(self.omega, peak_exponents))
+        self.A, A_noise = self._design(noise_design=bool(input_noise_variance))
+        if self.A.nnz == 0:
+            raise RecordError("the input has no energy in the band asked for")
+        self.P = self._symmetry_map()
+        self.set_penalty_weight(None)
+        Kc = (self.A.conj().T @ self.A).tocsr()
+        if input_noise_variance:
+            Kc = Kc - input_noise_variance * self.norm * (A_noise.conj().T @ A_noise)
+        self.data_normal = (self.P.T @ real_form(Kc) @ self.P).tocsc()
+        self.Ys = np.concatenate([w.Y for w in self.windows]) * np.sqrt(self.norm)
+        self.set_poles(None)
+
+    def _design(self, noise_design: bool = False):
+        """Complex sparse ``A`` (window bins x unknowns), scaled by ``sqrt(1/(R s))``.
+
+        With ``noise_design`` also ``A_noise`` (else None): the same with every
+        input value replaced by 1, so that ``s_u^2 A_noise^H A_noise`` is the
+        expected part of ``A^H A`` that white input noise of bin variance
+        ``s_u^2`` adds.
+        """
+        rows, cols, vals, ones, raw = [], [], [], [], []
+        offset = 0
+        n_g = len(self.omega)
+        for w in self.windows:
+            m = np.arange(len(w.Y))
+            for a, coef in ((0, 1 - w.frac), (1, w.frac)):
+                jj = w.j + a
+                ok = (coef > 0) & (jj < n_g)
+                if not ok.any():
+                    continue
+                for i in range(len(self.harmonics)):
+                    idx = np.where(ok, self.index[i, np.minimum(jj, n_g - 1)], -1)
+                    sel = idx >= 0
+                    c = coef[sel] / self.prior[jj[sel]]
+                    rows.append(offset + m[sel])
+                    cols.append(idx[sel])
+                    vals.append(w.U[i, sel] * c)
+                    ones.append(c)
+                    raw.append(w.U[i, sel] * coef[sel])
+            offset += len(w.Y)
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        vals, ones = np.concatenate(vals), np.concatenate(ones)
+        shape = (self.n_rows, self.n_unknowns)
+        scale = float(np.mean(np.abs(np.concatenate(raw)) ** 2))
+        if scale == 0:
+            raise RecordError("the input has no energy in the band asked for")
+        self.norm = 1.0 / (self.n_windows * scale)
+        r = np.sqrt(self.norm)
+        A = sp.csr_matrix((vals * r, (rows, cols)), shape=shape)
+        A_noise = sp.csr_matrix((ones, (rows, cols)), shape=shape) if noise_design else None
+        return A, A_noise
+
+    def set_poles(self, transient_poles):
+        """Use the free-response exponents ``transient_poles`` (rad/s), or none."""
+        # Free response of each window, sum_p c_{r,p} exp(p t): its DFT on the
+        # window grid in closed form (a geometric sum; exp(-j w_m L dt) = 1).
+        poles = np.zeros(0, complex) if transient_poles is None else np.asarray(transient_poles, complex)
+        # Poles far outside the grid give nearly collinear, smooth columns:
+        # keep those within 1 Hz of [0, f_top] (the conjugate relaxation covers
+        # the mirror images, since only w >= 0 is fitted).
+        margin = 2 * np.pi * 1.0
+        poles = poles[(poles.imag >= -margin) & (poles.imag <= self.omega[-1] + margin)]
+        self.poles = poles
+        dt = 1.0 / self.fs
+        n_p = len(poles)
+        col, offset = 0, 0
+        rows, cols, vals = [], [], []
+        for w in self.windows:
+            m = len(w.Y)
+            if n_p and not w.steady:
+                om = 2 * np.pi * self.fs / w.L * np.arange(m)
+                Phi = (1 - np.exp(poles * w.L * dt))[:, None] / (
+                    1 - np.exp((poles[:, None] - 1j * om[None, :]) * dt))
+                rr, cc = np.meshgrid(offset + np.arange(m), col + np.arange(n_p), indexing="ij")
+                rows.append(rr.ravel())
+                cols.append(cc.ravel())
+                vals.append(Phi.T.ravel())
+                col += n_p
+            offset += m
+        self.n_c = col
+        if col:
+            self.Ac = sp.csr_matrix((np.concatenate(vals) * np.sqrt(self.norm),
+                                     (np.concatenate(rows), np.concatenate(cols))),
+                                    shape=(self.n_rows, col))
+            Kgc = (self.A.conj().T @ self.Ac).toarray()
+            self.Kgc = np.asarray(self.P.T @ real_form_dense(Kgc))
+            Kcc = (self.Ac.conj().T @ self.Ac).toarray()
+            self.Kcc = real_form_dense(Kcc)
+        else:
+            self.Ac = sp.csr_matrix((self.n_rows, 0), dtype=complex)
+        self._schur = {}
+
+    # Real form: complex unknown j is (Re, Im) at rows 2j, 2j+1.
+    def _symmetry_map(self):
+        """``z = P theta``: at w = 0, ``G_-k = conj(G_k)`` and ``G_0`` is real."""
+        n_h = len(self.harmonics)
+        c = n_h // 2
+        idx0 = self.index[:, 0]
+        free = np.ones(2 * self.n_unknowns, dtype=bool)
+        mirror = {}
+        for i in range(n_h):
+            if idx0[i] < 0:
+                continue
+            if i < c:  # k < 0: the mirror of k > 0
+                free[2 * idx0[i]] = free[2 * idx0[i] + 1] = False
+                mirror[2 * idx0[i]] = (2 * idx0[n_h - 1 - i], 1.0)
+                mirror[2 * idx0[i] + 1] = (2 * idx0[n_h - 1 - i] + 1, -1.0)
+            elif i == c:
+                free[2 * idx0[i] + 1] = False
+        theta_of = -np.ones(2 * self.n_unknowns, dtype=np.int64)
+        theta_of[free] = np.arange(int(free.sum()))
+        z = np.flatnonzero(free)
+        rows = [z] + [[zr] for zr in mirror]
+        cols = [theta_of[z]] + [[theta_of[src]] for src, _ in mirror.values()]
+        vals = [np.ones(len(z))] + [[sign] for _, sign in mirror.values()]
+        return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(2 * self.n_unknowns, int(free.sum())))
+
+    def set_penalty_weight(self, weight=None):
+        """Weight the curvature penalty per harmonic and bin (``weight`` (n_h, n_bins) > 0)."""
+        self.penalty = self.P.T @ self._curvature(weight) @ self.P
+        self._factors, self._schur = {}, {}
+
+    def _curvature(self, weight=None):
+        """``D2^T W D2 / df^4`` in real form, stencils crossing w = 0 through the mirror."""
+        n_h = len(self.harmonics)
+        n_bins = len(self.omega)
+        rows, cols, vals = [], [], []
+        r = 0
+        for i in range(n_h):
+            # value of harmonic i at bin m < 0 is conj of harmonic n_h-1-i at -m
+            ext = np.concatenate([self.index[n_h - 1 - i, 2:0:-1], self.index[i]])
+            sgn = np.concatenate([-np.ones(2), np.ones(n_bins)])
+            ok = (ext[:-2] >= 0) & (ext[1:-1] >= 0) & (ext[2:] >= 0)
+            n = np.flatnonzero(ok)
+            m = len(n)
+            # the stencil centred on bin n - 1 (bin 0 for the one centred on the mirror)
+            sq = np.ones(m) if weight is None else np.sqrt(weight[i, np.maximum(n - 1, 0)])
+            for part in (0, 1):
+                rr = r + np.arange(m)
+                for off, coef in ((0, 1.0), (1, -2.0), (2, 1.0)):
+                    rows.append(rr)
+                    cols.append(2 * ext[n + off] + part)
+                    vals.append(sq * coef * (sgn[n + off] if part else np.ones(m)))
+                r += m
+        D2 = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                           shape=(r, 2 * self.n_unknowns))
+        return (D2.T @ D2).tocsr() / self.df_hz ** 4
+
+    def rhs(self, Ys):
+        """``(A^H Y, Ac^H Y)`` in the reduced real form, for scaled bin data ``Ys`` (n_rows[, n])."""
+        b = self.A.conj().T @ Ys
+        br = np.empty((2 * b.shape[0],) + b.shape[1:])
+        br[0::2], br[1::2] = b.real, b.imag
+        bc = self.Ac.conj().T @ Ys
+        bcr = np.empty((2 * bc.shape[0],) + bc.shape[1:])
+        bcr[0::2], bcr[1::2] = bc.real, bc.imag
+        return self.P.T @ br, bcr
+
+    def factor(self, alpha: float, solver: Solver = "scipy"):
+        """A solve function for ``K = A^H A + alpha D^T D`` (cached for the last alpha)."""
+        key = (float(alpha), solver)
+        if key not in self._factors:
+            K = (self.data_normal + alpha * self.penalty).tocsc()
+            self._factors = {key: linear_solver(K, solver, self.linsol)}
+            self._schur = {}
+        return self._factors[key]
+
+    def solve(self, alpha: float, rhs=None, solver: Solver = "scipy"):
+        """``(theta, c)`` for ``rhs = (b, bc)`` (default: the record's own); columns allowed."""
+        b, bc = self.rhs(self.Ys) if rhs is None else rhs
+        solve = self.factor(alpha, solver)
+        if not self.n_c:
+            return solve(b), np.zeros((0,) + b.shape[1:])
+        key = (float(alpha), solver)
+        if key not in self._schur:
+            Z = solve(self.Kgc)
+            S = self.Kcc - self.Kgc.T @ Z
+            # a relative ridge of 1e-12 keeps nearly collinear free-response
+            # columns from making S singular; it moves c by ~1e-12
+            S = S + 1e-12 * np.trace(S) / len(S) * np.eye(len(S))
+            self._schur[key] = (Z, scipy.linalg.cho_factor(S))
+        Z, Sf = self._schur[key]
+        zb = solve(b)
+        cr = scipy.linalg.cho_solve(Sf, bc - self.Kgc.T @ zb)
+        return zb - Z @ cr, cr
+
+    def unknowns(self, theta):
+        """Complex ``Gt`` values (n_unknowns[, n]) from the reduced real ``theta``."""
+        z = self.P @ theta
+        return z[0::2] + 1j * z[1::2]
+
+    def to_grid(self, g):
+        """``G`` on the common grid, shape (n_h, n_bins), from unknowns ``Gt``."""
+        G = np.zeros(self.active.shape, dtype=complex)
+        G[self.active] = g[self.index[self.active]]
+        return G / self.prior[None, :]
+
+    def fitted(self, theta, cr):
+        """Model of the scaled bin data, ``A Gt + Ac c`` (n_rows[, n])."""
+        c = cr[0::2] + 1j * cr[1::2]
+        return self.A @ self.unknowns(theta) + (self.Ac @ c if self.n_c else 0)
+
+    def residual_power(self, alpha, solver: Solver = "scipy"):
+        """``sum |Y - A Gt - Ac c|^2 / sum |Y|^2`` of the estimate with ``alpha``."""
+        theta, cr = self.solve(alpha, None, solver)
+        e = self.Ys - self.fitted(theta, cr)
+        return float(np.vdot(e, e).real / np.vdot(self.Ys, self.Ys).real)
+
+    def smooth_rows(self, x):
+        """Moving average of a per-row quantity over ``NOISE_SMOOTH_HZ``, window by window."""
+        out = np.empty_like(x, dtype=float)
+        offset = 0
+        for w in self.windows:
+            m = len(w.Y)
+            n_s = max(1, int(round(NOISE_SMOOTH_HZ * w.L / self.fs)))
+            k = np.ones(n_s)
+            seg = x[offset:offset + m]
+            out[offset:offset + m] = (np.convolve(seg, k, mode="same")
+                                      / np.convolve(np.ones(m), k, mode="same"))
+            offset += m
+        return out
+
+
+def real_form(Kc):
+    """Complex sparse ``M`` as the real interleaved ``[[Re, -Im], [Im, Re]]`` per entry."""
+    c = Kc.tocoo()
+    r, k = c.row, c.col
+    rows = np.concatenate([2 * r, 2 * r, 2 * r + 1, 2 * r + 1])
+    cols = np.concatenate([2 * k, 2 * k + 1, 2 * k, 2 * k + 1])
+    vals = np.concatenate([c.data.real, -c.data.imag, c.data.imag, c.data.real])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(2 * Kc.shape[0], 2 * Kc.shape[1]))
+
+
+def real_form_dense(M):
+    out = np.empty((2 * M.shape[0], 2 * M.shape[1]))
+    out[0::2, 0::2], out[0::2, 1::2] = M.real, -M.imag
+    out[1::2, 0::2], out[1::2, 1::2] = M.imag, M.real
+    return out

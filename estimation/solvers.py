@@ -1,0 +1,60 @@
+"""Linear solvers for the estimator's normal equations, by name."""
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+Solver = Literal["scipy", "casadi"]
+SOLVERS = get_args(Solver)
+
+
+def banded_cholesky(K):
+    """A solve function for the symmetric positive definite, banded ``K``.
+
+    In bin-major order the bandwidth is about two bins of unknowns, so a
+    banded Cholesky (LAPACK pbtrf) beats a general sparse LU by several
+    times; SuperLU is the fallback when ``K`` is only semi-definite.
+    """
+    coo = sp.triu(K).tocoo()
+    u = int(np.max(coo.col - coo.row)) if coo.nnz else 0
+    if u > 400:
+        return spla.splu(K).solve
+    ab = np.zeros((u + 1, K.shape[0]), order="F")  # Fortran order: factored in place
+    ab[u + coo.row - coo.col, coo.col] = coo.data
+    try:
+        cb = scipy.linalg.cholesky_banded(ab, lower=False, overwrite_ab=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        return spla.splu(K).solve
+    return lambda rhs: scipy.linalg.cho_solve_banded((cb, False), rhs, check_finite=False)
+
+
+def casadi_solver(K, plugin: str = "csparse"):
+    """A solve function for the real sparse ``K`` by CasADi's ``Linsol`` (``plugin``)."""
+    import casadi as ca
+
+    K = K.tocsc()
+    K.sort_indices()
+    n = K.shape[0]
+    sparsity = ca.Sparsity(n, n, K.indptr.tolist(), K.indices.tolist())
+    lin = ca.Linsol("htf", plugin, sparsity)
+    Kdm = ca.DM(sparsity, K.data)
+
+    def solve(b):
+        x = np.asarray(lin.solve(Kdm, ca.DM(b)))
+        return x.ravel() if np.ndim(b) == 1 else x
+    return solve
+
+
+SOLVER_FACTORIES = {"scipy": lambda K, linsol: banded_cholesky(K),
+                    "casadi": lambda K, linsol: casadi_solver(K, linsol)}
+
+
+def linear_solver(K, solver: Solver = "scipy", linsol: str = "csparse"):
+    """A solve function for the symmetric positive definite ``K`` by the solver named ``solver``."""
+    if solver not in SOLVER_FACTORIES:
+        raise ValueError(f"solver={solver!r} must be one of {SOLVERS}")
+    return SOLVER_FACTORIES[solver](K, linsol)
