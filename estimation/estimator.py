@@ -57,6 +57,7 @@ import numpy as np
 
 from .floquet import floquet_poles
 from .htf import HTF, check_n_harmonics
+from .lines import line_report
 from .multiplier import AUTO_MU_ALPHA, MU_HARMONICS, estimate_floquet_multiplier
 from .preprocess import check_same_system, detect_band_hz, input_noise_floor
 from .problem import HTFProblem
@@ -89,6 +90,8 @@ class EstimateInfo:
     effective_parameters: float = float("nan")
     bias_over_std: float = float("nan")
     input_noise_variance: float = 0.0
+    separation: str = ""
+    limit: str = ""
 
     def to_dict(self) -> dict:
         return {k: (v if not isinstance(v, np.ndarray) else v.tolist()) for k, v in self.__dict__.items()}
@@ -215,13 +218,21 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     alpha, theta, cr, cv_alphas, cv_scores = regularised_solve(prob, alpha, alphas, smoothness,
                                                                 seed, solver)
     G = prob.to_grid(prob.unknowns(theta))
-    G_std, s2, tr, bias_over_std = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes),
-                                               seed=seed, solver=solver)
+    unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed, solver=solver)
+    s2 = unc.total_variance[prob.fit_rows] / prob.norm
+    lines = (line_report(prob, unc.noise_variance, band_hz=band_hz)
+             if prob.steady_rows.any() else None)
     mus = [] if floquet_multipliers is None else [complex(m) for m in np.atleast_1d(floquet_multipliers)]
-    info = EstimateInfo(alpha, band_hz, prob.n_windows, prob.window_s, prob.df_hz,
-                        prob.n_unknowns, solver, cv_alphas, [float(s) for s in cv_scores],
-                        [[m.real, m.imag] for m in mus], len(records), prior_exp is not None,
-                        float(np.sqrt(np.median(s2))), tr, bias_over_std, s_u)
+    info = EstimateInfo(alpha=alpha, band_hz=band_hz, n_windows=prob.n_windows,
+                        window_s=prob.window_s, df_hz=prob.df_hz, n_unknowns=prob.n_unknowns,
+                        solver=solver, cv_alphas=cv_alphas, cv_scores=[float(s) for s in cv_scores],
+                        floquet_multipliers=[[m.real, m.imag] for m in mus],
+                        n_records=len(records), peak_prior=prior_exp is not None,
+                        noise_rms_per_bin=float(np.sqrt(np.median(s2))),
+                        effective_parameters=unc.trace_hat, bias_over_std=unc.bias_over_std,
+                        input_noise_variance=s_u, separation=unc.separation,
+                        limit="" if lines is None else lines.limit)
     htf = HTF(prob.harmonics, prob.omega, G, period, prob.active,
-              {"estimate": info.to_dict()}, G_std=G_std)
+              {"estimate": info.to_dict()}, G_std=unc.G_std, G_std_noise=unc.G_std_noise,
+              G_std_nonlinear=unc.G_std_nonlinear, lines=lines)
     return htf, info

@@ -52,6 +52,14 @@ class HTF:
         E G_hat|^2)`` (same unit as ``G``), from the noise of the data; 0 where
         not identified and for a model-based HTF. It does not cover the
         bias of regularisation or of the truncation to ``n_h`` harmonics.
+    G_std_noise, G_std_nonlinear : ndarray of float, shape (n_h, n_freq), optional
+        The parts of ``G_std`` from measurement noise and from stochastic
+        nonlinear distortion (``G_std^2`` is their sum of squares), where the
+        experiment separates them (steady blocks, ``P >= 2`` per
+        realisation); None otherwise.
+    lines : LineReport, optional
+        Levels of the output lines of a periodic experiment
+        (:class:`estimation.lines.LineReport`).
     """
 
     harmonics: np.ndarray
@@ -61,6 +69,9 @@ class HTF:
     identified: np.ndarray = None
     metadata: dict = field(default_factory=dict)
     G_std: np.ndarray = None
+    G_std_noise: np.ndarray = None
+    G_std_nonlinear: np.ndarray = None
+    lines: object = None
 
     def __post_init__(self):
         self.harmonics = np.asarray(self.harmonics, dtype=int)
@@ -84,6 +95,14 @@ class HTF:
         if self.G_std.shape != self.G.shape or np.any(self.G_std < 0) or not np.all(np.isfinite(self.G_std)):
             raise ValueError(f"G_std must be finite, >= 0 and of G's shape {self.G.shape}, "
                              f"got shape {self.G_std.shape}")
+        for name in ("G_std_noise", "G_std_nonlinear"):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            v = np.where(self.identified, np.asarray(v, dtype=float), 0.0)
+            if v.shape != self.G.shape or np.any(v < 0) or not np.all(np.isfinite(v)):
+                raise ValueError(f"{name} must be finite, >= 0 and of G's shape {self.G.shape}")
+            setattr(self, name, v)
 
     @property
     def n_harmonics(self) -> int:
@@ -182,6 +201,31 @@ class HTF:
             return yhat
         return yhat, np.sqrt(V[:n])
 
+    def steady_sinusoid(self, f_hz: float, t, *, amplitude: float = 1.0, t_start: float = 0.0):
+        """Exact steady-state response to ``amplitude sin(2 pi f_hz (t - t_start))``.
+
+        A sinusoid of angular frequency ``w`` modulated by ``exp(j k wp t)``
+        has lines at ``+-w + k wp`` only, so the LTP response is, with no
+        window and no leakage (SPEC 11),
+
+            yhat(t) = sum_k A/(2j) [G_k(w + k wp) e^{j(w + k wp) t} e^{-j w t_s}
+                                   - G_k(-w + k wp) e^{j(-w + k wp) t} e^{j w t_s}],
+
+        real by the symmetry ``G_-k(-w) = conj(G_k(w))``. ``t`` in s (cycle
+        phase 0 at ``t = 0``); valid once the start-up transient has decayed.
+        """
+        if not (np.isfinite(f_hz) and f_hz > 0):
+            raise ValueError(f"f_hz={f_hz} must be > 0 (Hz)")
+        t = np.asarray(t, dtype=float)
+        w = 2 * np.pi * f_hz
+        y = np.zeros(t.shape, dtype=complex)
+        for k in self.harmonics:
+            wk = k * self.omega_p
+            gp = complex(self.evaluate(int(k), np.array([w + wk]))[0])
+            gm = complex(self.evaluate(int(k), np.array([-w + wk]))[0])
+            y += gp * np.exp(1j * ((w + wk) * t - w * t_start)) - gm * np.exp(1j * ((wk - w) * t + w * t_start))
+        return (amplitude / 2j * y).real
+
     def save(self, path) -> Path:
         """``.npz`` with keys ``omega``, ``harmonics``, ``G``, ``G_std``, ``period``, ``identified``.
 
@@ -190,9 +234,13 @@ class HTF:
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
         with open(tmp, "wb") as fh:
+            extra = {k: getattr(self, k) for k in ("G_std_noise", "G_std_nonlinear")
+                     if getattr(self, k) is not None}
+            if self.lines is not None:
+                extra.update(self.lines.to_arrays())
             np.savez(fh, omega=self.omega, harmonics=self.harmonics, G=self.G, period=self.period,
                      identified=self.identified, G_std=self.G_std,
-                     metadata=json.dumps(self.metadata, default=float))
+                     metadata=json.dumps(self.metadata, default=float), **extra)
         os.replace(tmp, path)
         return path
 
@@ -205,12 +253,19 @@ class HTF:
             ident = f["identified"] if "identified" in f.files else None
             meta = json.loads(str(f["metadata"])) if "metadata" in f.files else {}
             std = f["G_std"] if "G_std" in f.files else None
-            return cls(f["harmonics"], f["omega"], f["G"], float(f["period"]), ident, meta, std)
+            parts = {k: f[k] for k in ("G_std_noise", "G_std_nonlinear") if k in f.files}
+            if "lines_f_hz" in f.files:
+                from .lines import LineReport
+                parts["lines"] = LineReport.from_arrays(f)
+            return cls(f["harmonics"], f["omega"], f["G"], float(f["period"]), ident, meta, std,
+                       **parts)
 
     def plot(self, harmonics=None, ax=None, label=None, band_sigmas: float = 2.0, **kw):
         """``|G_k|`` and phase over frequency (Hz), one column per harmonic.
 
-        Where ``G_std`` is non-zero, ``|G_k| +- band_sigmas G_std`` is shaded.
+        Where ``G_std`` is non-zero, ``|G_k| +- band_sigmas G_std`` is shaded;
+        where the noise and nonlinear parts are known, they are drawn as thin
+        lines (``G_std_noise``, dotted; ``G_std_nonlinear``, dashed).
         ``ax``: an array of axes (2 rows, one column per harmonic) to draw on.
         Returns the axes array (2 rows: magnitude, phase in degrees).
         """
@@ -228,6 +283,10 @@ class HTF:
                 s = band_sigmas * np.where(self.identified[i], self.G_std[i], np.nan)
                 ax[0, col].fill_between(self.f_hz, np.maximum(np.abs(g) - s, 0), np.abs(g) + s,
                                         color=line.get_color(), alpha=0.25, lw=0)
+            for part, ls in ((self.G_std_noise, ":"), (self.G_std_nonlinear, "--")):
+                if part is not None and np.any(part[i] > 0):
+                    ax[0, col].plot(self.f_hz, np.where(self.identified[i], part[i], np.nan), ls=ls,
+                                    lw=0.8, color=line.get_color())
             ax[1, col].plot(self.f_hz, np.degrees(np.angle(g)), **kw)
             ax[0, col].set_title(f"k = {k}")
             ax[1, col].set_xlabel("output frequency (Hz)")

@@ -8,7 +8,9 @@ import scipy.sparse as sp
 from .floquet import peak_prior
 from .record import RecordError
 from .solvers import Solver, linear_solver
-from .spectra import Window, modulated_spectra, record_windows
+from .spectra import (DC, DETECTION, EVEN, FIT, TRUNCATED, UNREACHED, Window, line_reach,
+                      modulated_spectra,
+                      record_windows)
 
 NOISE_SMOOTH_HZ = 0.5  # smoothing of the residual power for the noise level
 
@@ -46,10 +48,13 @@ class HTFProblem:
         self.harmonics = np.arange(-N, N + 1)
         wp = 2 * np.pi / self.period
         spans = []
-        for rec in records:
+        for i_rec, rec in enumerate(records):
             wins, steady = record_windows(rec, windows)
-            spans += [(rec, a, b, steady) for a, b in wins]
-        L_max = max(b - a for _, a, b, _ in spans)
+            owners = rec.metadata.get("steady_realisations") if steady else None
+            if owners is None or len(owners) != len(wins):
+                owners = range(len(wins))
+            spans += [(rec, a, b, steady, (i_rec, int(o))) for (a, b), o in zip(wins, owners)]
+        L_max = max(b - a for _, a, b, _, _ in spans)
         self.df_hz = self.fs / L_max
         f_top = N / self.period + band_hz
         n_bins = int(np.floor(f_top / self.df_hz)) + 2
@@ -60,7 +65,8 @@ class HTFProblem:
         self.index[order[:, 1], order[:, 0]] = np.arange(len(order))
         self.n_unknowns = len(order)
         self.windows = []
-        for rec, a, b, steady in spans:
+        self.detection_lines = True
+        for rec, a, b, steady, group in spans:
             L = b - a
             df = self.fs / L
             m = int(np.floor(f_top / df)) + 1
@@ -70,6 +76,8 @@ class HTFProblem:
             frac = x - j
             frac[frac < 1e-9] = 0.0
             excited, noise_rows = np.ones(m, bool), np.zeros(m, bool)
+            kind = reach = None
+            Yw = np.fft.fft(rec.y[a:b])
             if steady:
                 # periodic input in steady state: only lines that carry input through some
                 # harmonic are fitted; the others measure noise and distortion
@@ -78,10 +86,20 @@ class HTFProblem:
                 U[:, ~excited] = 0
                 odd = np.arange(m) % 2 == 1
                 odd_design = not np.any(excited & ~odd)
-                noise_rows = ~excited & (odd if odd_design else True)
-                noise_rows[0] = False
-            self.windows.append(Window(U, np.fft.fft(rec.y[a:b])[:m], j, frac, L, steady,
-                                        excited, noise_rows))
+                reach = line_reach(rec.u[a:b], int(round(L / (self.period * self.fs))), m)
+                reached = reach != UNREACHED
+                kind = np.where(excited, FIT, np.where(reached, TRUNCATED,
+                                np.where(odd | (not odd_design), DETECTION, EVEN)))
+                kind[0] = DC
+                noise_rows = kind == DETECTION
+                if not noise_rows.any():
+                    # no detection lines in the design: the unexcited odd lines (those
+                    # only harmonics beyond the model reach) stand in for them
+                    self.detection_lines = False
+                    noise_rows = ~excited & (odd if odd_design else True)
+                    noise_rows[0] = False
+            self.windows.append(Window(U, Yw[:m], j, frac, L, steady, excited, noise_rows,
+                                       kind, reach, group))
         self.n_windows = len(self.windows)
         self.window_s = L_max / self.fs
         self.n_rows = sum(len(w.Y) for w in self.windows)

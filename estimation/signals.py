@@ -177,21 +177,30 @@ def step(t, t_step: float, amplitude: float = 0.01):
 class Multisine:
     """A periodic multisine for LTP identification in steady state, sampled.
 
+    ``M`` realisations (independent random phases on the same lines), each a
+    lead-in and ``P`` steady-state blocks of ``K`` hopping periods.
+
     Attributes
     ----------
     t, u : ndarray
         Sample times (s, from 0 at rate ``fs``) and input samples.
     lines : ndarray of int
         Excited lines ``q`` of one block: frequencies ``q / block_s`` (Hz).
+    detection_lines : ndarray of int
+        Odd lines of the design left unexcited (their residue pairs modulo
+        ``K`` carry no input): every output line ``+-q + k K`` they reach
+        holds only noise and odd-order distortion.
     periods_per_block : int
         ``K``: one block is ``K`` hopping periods.
     block_s, lead_in_s : float
-        Block length and lead-in (s); the lead-in is the block's last part,
-        so the steady state starts with the first block.
+        Block length and each realisation's lead-in (s); the lead-in is the
+        block's last part, so the steady state starts with the first block.
     steady_windows_s : list of (start_s, stop_s)
-        The steady-state blocks, for :func:`estimation.estimate_htf`.
+        The ``M P`` steady-state blocks, for :func:`estimation.estimate_htf`.
+    steady_realisations : list of int
+        The realisation of each steady window.
     crest_factor : float
-        ``max |u| / rms(u)``.
+        Largest ``max |u| / rms(u)`` of the realisations.
     settings : dict
     """
 
@@ -204,11 +213,22 @@ class Multisine:
     steady_windows_s: list
     crest_factor: float
     settings: dict
+    detection_lines: np.ndarray = None
+    steady_realisations: list = None
 
     @property
     def f_hz(self) -> np.ndarray:
         """Excited frequencies (Hz)."""
         return self.lines / self.block_s
+
+    @property
+    def realisations(self) -> int:
+        return int(self.settings["realisations"])
+
+    @property
+    def periods(self) -> int:
+        """``P``, steady-state blocks per realisation."""
+        return int(self.settings["periods"])
 
 
 def multisine_lines(K: int, q_max: int, *, odd: bool = True) -> np.ndarray:
@@ -247,73 +267,106 @@ def multisine_lines(K: int, q_max: int, *, odd: bool = True) -> np.ndarray:
 
 def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5,
               rms: float = 0.1 / np.sqrt(2), fs: float = 1000.0, lead_in_s: float = 20.0,
-              odd: bool = True, seed: int = 0, crest_iterations: int = 200) -> Multisine:
-    """An odd random-phase multisine of one steady-state block for LTP identification.
+              odd: bool = True, seed: int = 0, crest_iterations: int = 200,
+              realisations: int = 1, periods: int = 1, detection_every: int = 8) -> Multisine:
+    """An odd random-phase multisine in steady-state blocks for LTP identification.
 
-    The record is a lead-in of whole periods (at least ``lead_in_s``, long
-    enough for the slow Floquet mode to decay: 20 s leave 5e-5 of a
-    start-up transient on the VHOP) and one block of ``K`` periods, ``K``
-    the largest multiple of 4 that fits ``duration_s``. Lines from
-    :func:`multisine_lines` below ``f_max_hz``, all of one amplitude giving
-    ``rms``; phases random (``seed``), then the crest factor is lowered by
-    ``crest_iterations`` of clipping and restoring the amplitude spectrum
-    (the best iterate is kept).
+    The record is ``realisations`` (``M``) parts, each a lead-in of whole
+    periods (at least ``lead_in_s``, long enough for the slow Floquet mode to
+    decay: 20 s leave 5e-5 of a start-up transient on the VHOP) and
+    ``periods`` (``P``) blocks of ``K`` periods, ``K`` the largest multiple
+    of 4 that lets everything fit ``duration_s``. Lines from
+    :func:`multisine_lines` below ``f_max_hz``; every ``detection_every``-th
+    of them is left unexcited (a detection line, 0: none), the others have
+    one amplitude giving ``rms``. Each realisation draws its own phases
+    (from ``seed``), then lowers its crest factor by ``crest_iterations`` of
+    clipping and restoring the amplitude spectrum (the best iterate is kept).
+
+    With ``P >= 2`` the block-to-block differences of one realisation measure
+    the noise; with ``M >= 2`` the spread over realisations measures the
+    stochastic nonlinear distortion; the detection lines measure noise plus
+    odd-order distortion on every output frequency.
 
     Parameters
     ----------
     period : float
         Hopping period ``T`` (s); ``T fs`` must be a whole number of samples.
     duration_s : float
-        The whole record (s), lead-in included.
+        The whole record (s), lead-ins included.
     f_max_hz : float
         Highest excited frequency (Hz).
     rms : float
         Rms of the input (N for the VHOP).
     fs : float
         Sample rate (Hz).
+    realisations, periods : int
+        ``M >= 1`` and ``P >= 1``.
+    detection_every : int
+        One line in ``detection_every`` is a detection line (>= 2, or 0 for none).
     """
     for name, value in (("period", period), ("duration_s", duration_s), ("f_max_hz", f_max_hz),
                         ("rms", rms), ("fs", fs), ("lead_in_s", lead_in_s)):
         _require(np.isfinite(value) and value > 0, f"{name}={value} must be a finite number > 0")
     _require(f_max_hz < fs / 2, f"f_max_hz={f_max_hz} must be below the Nyquist frequency {fs / 2}")
+    for name, value in (("realisations", realisations), ("periods", periods)):
+        _require(int(value) == value and value >= 1, f"{name}={value!r} must be an integer >= 1")
+    _require(int(detection_every) == detection_every and (detection_every == 0 or detection_every >= 2),
+             f"detection_every={detection_every!r} must be 0 (no detection lines) or an integer >= 2")
+    M, P = int(realisations), int(periods)
     n_per = period * fs
     _require(abs(n_per - round(n_per)) < 1e-6 * n_per,
              f"period * fs = {n_per:.6g} samples must be whole (choose fs so that T fs is an integer)")
     n_per = int(round(n_per))
     n_lead = int(np.ceil(lead_in_s / period - 1e-9))
-    K = int(np.floor(duration_s / period + 1e-9)) - n_lead
+    n_total = int(np.floor(duration_s / period + 1e-9))
+    K = (n_total // M - n_lead) // P
     K -= K % 4
-    _require(K >= 4, f"duration_s={duration_s} leaves {K} periods after the {n_lead}-period "
-             "lead-in: at least 4 are needed")
+    _require(K >= 4, f"duration_s={duration_s} leaves {K} periods per block after {M} lead-in(s) of "
+             f"{n_lead} periods and {M} x {P} blocks: at least 4 are needed")
     block_s = K * period
-    lines = multisine_lines(K, int(np.floor(f_max_hz * block_s + 1e-9)), odd=odd)
+    every = multisine_lines(K, int(np.floor(f_max_hz * block_s + 1e-9)), odd=odd)
+    if detection_every:
+        detect = np.zeros(len(every), bool)
+        detect[detection_every - 1::detection_every] = True
+        _require(not detect.all(), "no excited line is left")
+        lines, detection = every[~detect], every[detect]
+    else:
+        lines, detection = every, every[:0]
     n_b = K * n_per
     amp = rms * np.sqrt(2.0 / len(lines))
     rng = np.random.default_rng(seed)
-    phase = rng.uniform(0, 2 * np.pi, len(lines))
+    lead = n_lead * n_per
 
     def synth(ph):
         X = np.zeros(n_b // 2 + 1, complex)
         X[lines] = 0.5 * amp * n_b * np.exp(1j * ph)
         return np.fft.irfft(X, n_b)
 
-    x = synth(phase)
-    best, best_cf = phase, np.max(np.abs(x)) / rms
-    for _ in range(int(crest_iterations)):
-        c = 0.9 * np.max(np.abs(x))
-        phase = np.angle(np.fft.rfft(np.clip(x, -c, c))[lines])
+    parts, windows, owners, crest = [], [], [], []
+    for m in range(M):
+        phase = rng.uniform(0, 2 * np.pi, len(lines))
         x = synth(phase)
-        cf = np.max(np.abs(x)) / rms
-        if cf < best_cf:
-            best, best_cf = phase, cf
-    x = synth(best)
-    lead = n_lead * n_per
-    u = np.concatenate([x[n_b - lead:], x])
+        best, best_cf = phase, np.max(np.abs(x)) / rms
+        for _ in range(int(crest_iterations)):
+            c = 0.9 * np.max(np.abs(x))
+            phase = np.angle(np.fft.rfft(np.clip(x, -c, c))[lines])
+            x = synth(phase)
+            cf = np.max(np.abs(x)) / rms
+            if cf < best_cf:
+                best, best_cf = phase, cf
+        x = synth(best)
+        start = sum(len(p) for p in parts) + lead
+        parts.append(np.concatenate([x[n_b - lead:]] + [x] * P))
+        windows += [((start + p * n_b) / fs, (start + (p + 1) * n_b) / fs) for p in range(P)]
+        owners += [m] * P
+        crest.append(float(best_cf))
+    u = np.concatenate(parts)
     t = np.arange(len(u)) / fs
     lead_s = n_lead * period
     settings = dict(period=float(period), duration_s=float(duration_s), f_max_hz=float(f_max_hz),
                     rms=float(rms), fs=float(fs), lead_in_s=lead_s, odd=bool(odd), seed=int(seed),
-                    periods_per_block=K, n_lines=int(len(lines)), crest_factor=float(best_cf),
-                    peak=float(np.max(np.abs(x))))
-    return Multisine(t, u, lines, K, block_s, lead_s, [(lead_s, lead_s + block_s)],
-                     float(best_cf), settings)
+                    periods_per_block=K, n_lines=int(len(lines)), crest_factor=max(crest),
+                    peak=float(np.max(np.abs(u))), realisations=M, periods=P,
+                    detection_every=int(detection_every), n_detection_lines=int(len(detection)))
+    return Multisine(t, u, lines, K, block_s, lead_s, windows, max(crest), settings,
+                     detection, owners)

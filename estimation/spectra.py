@@ -60,6 +60,30 @@ def record_windows(record: Record, windows):
     return out, steady
 
 
+# kinds of the output lines of a steady-state window (Window.kind)
+FIT, TRUNCATED, DETECTION, EVEN, DC = 0, 1, 2, 3, 4
+UNREACHED = np.iinfo(np.int64).min  # Window.reach of a line no input line reaches
+
+
+def line_reach(u, periods_in_window: int, m: int) -> np.ndarray:
+    """For each output line ``l < m`` of a steady window, the harmonic ``k`` that carries an
+    excited input line to it (``l = +-q + k K``), or ``UNREACHED``.
+
+    The excited lines ``q`` are read off the input's own DFT (power above
+    1e-10 of the largest and 100 times the median), so no design file is needed.
+    """
+    P = np.abs(np.fft.rfft(u)) ** 2
+    q = np.flatnonzero(P > 1e-10 * P.max() + 100 * np.median(P))
+    K = int(periods_in_window)
+    reach = np.full(m, UNREACHED, dtype=np.int64)
+    ks = np.arange(-(m // K) - 2, m // K + 3)
+    for sign in (1, -1):
+        lines = sign * q[:, None] + ks[None, :] * K
+        ok = (lines >= 0) & (lines < m)
+        reach[lines[ok]] = np.broadcast_to(ks, lines.shape)[ok]
+    return reach
+
+
 @dataclass
 class Window:
     """Spectra of one window on its own grid, and how they read the common grid."""
@@ -72,3 +96,6 @@ class Window:
     steady: bool
     excited: np.ndarray  # (m,) bool: rows that are fitted
     noise_rows: np.ndarray  # (m,) bool: unexcited lines that measure the noise (steady only)
+    kind: np.ndarray = None  # (m,) int: FIT, TRUNCATED, DETECTION, EVEN or DC (steady only)
+    reach: np.ndarray = None  # (m,) int: the harmonic that reaches each line (steady only)
+    group: tuple = (0, 0)  # (record, realisation): windows of one group repeat one input

@@ -1,5 +1,22 @@
-"""The noise level of the data and the standard deviation it gives the estimate."""
+"""The noise level of the data and the standard deviation it gives the estimate.
+
+Steady-state windows (periodic experiments) separate what a transient record
+cannot, as the best-linear-approximation school does (SPEC 11):
+
+- the *total* variance of each line, noise plus odd-order nonlinear
+  distortion, from the detection lines (odd lines no input line reaches);
+- the *noise* variance from the block-to-block differences of one
+  realisation (``P >= 2`` steady blocks of the same input);
+- the *nonlinear* variance as their difference. Distortion repeats with the
+  input, so its probes are shared by the blocks of one realisation, while
+  noise probes are independent per block.
+
+A transient record (chirps) has one residual: its ``G_std`` lumps noise and
+distortion, and ``G_std_noise`` / ``G_std_nonlinear`` are None.
+"""
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -9,8 +26,41 @@ from .regularisation import noise_probes
 from .solvers import Solver
 
 
+@dataclass
+class Uncertainty:
+    """Standard deviations of an estimate on the HTF grid, and the noise levels behind them.
+
+    Attributes
+    ----------
+    G_std : ndarray (n_h, n_bins)
+        Total: noise and nonlinear distortion.
+    G_std_noise, G_std_nonlinear : ndarray (n_h, n_bins) or None
+        The parts from measurement noise and from stochastic nonlinear
+        distortion, where the experiment separates them (steady blocks with
+        ``P >= 2``); None otherwise.
+    total_variance, noise_variance : ndarray (n_rows,)
+        Per-row variance (scaled bin units) of noise plus distortion and of
+        noise alone (None when not separated).
+    trace_hat : float
+        ``tr H``, the effective number of parameters.
+    bias_over_std : float
+        Median of the penalty's plug-in bias over ``G_std``.
+    separation : str
+        What the data let apart, in words.
+    """
+
+    G_std: np.ndarray
+    G_std_noise: np.ndarray | None
+    G_std_nonlinear: np.ndarray | None
+    total_variance: np.ndarray
+    noise_variance: np.ndarray | None
+    trace_hat: float
+    bias_over_std: float
+    separation: str
+
+
 def line_noise(prob: HTFProblem) -> np.ndarray:
-    """Noise variance per row of steady-state windows, from their unexcited lines.
+    """Noise-and-distortion variance per row of steady-state windows, from their detection lines.
 
     The mean ``|Y|^2`` of the noise rows (unexcited odd lines of an odd
     design: noise and odd-order distortion) within ``NOISE_SMOOTH_HZ``.
@@ -25,12 +75,72 @@ def line_noise(prob: HTFProblem) -> np.ndarray:
     return np.maximum(s2, 1e-30 * max(overall, 1e-300))
 
 
-def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32, seed: int = 0,
-                solver: Solver = "scipy"):
-    """``(G_std, noise variance per row, tr H, bias_over_std)`` of the estimate ``theta``.
+def window_groups(prob: HTFProblem) -> dict:
+    """``{group: [row offset of each window]}`` of the steady windows: the windows of one
+    group are blocks of one realisation (the same periodic input)."""
+    groups, offset = {}, 0
+    for w in prob.windows:
+        if w.steady:
+            groups.setdefault(w.group, []).append(offset)
+        offset += len(w.Y)
+    return groups
 
-    See the module docstring: the noise level comes from the residual, the
-    spread from random bin noise of that level pushed through the solver.
+
+def period_noise(prob: HTFProblem) -> np.ndarray | None:
+    """Noise variance per row (scaled bin units) from block-to-block differences, or None.
+
+    For each realisation with ``P >= 2`` blocks, the sample variance of
+    ``Y`` over its blocks at each line (``P - 1`` degrees of freedom), pooled
+    over realisations and smoothed over ``NOISE_SMOOTH_HZ``; every steady
+    row gets the value of its line.
+    """
+    groups = {g: offs for g, offs in window_groups(prob).items() if len(offs) >= 2}
+    if not groups:
+        return None
+    m = len(prob.windows[0].Y)
+    if any(len(w.Y) != m for w in prob.windows if w.steady):
+        return None
+    num, dof = np.zeros(m), 0
+    for offs in groups.values():
+        Yg = np.array([prob.Ys[o:o + m] for o in offs])
+        num += np.sum(np.abs(Yg - Yg.mean(axis=0)) ** 2, axis=0)
+        dof += len(offs) - 1
+    per_line = num / dof
+    s2 = np.zeros(prob.n_rows)
+    offset = 0
+    for w in prob.windows:
+        if w.steady:
+            s2[offset:offset + m] = per_line
+        offset += len(w.Y)
+    return np.where(prob.steady_rows, prob.smooth_rows(s2), 0.0)
+
+
+def _shared_probes(prob: HTFProblem, n: int, seed: int):
+    """Unit complex probes equal on the blocks of one realisation, independent across them."""
+    rng = np.random.default_rng(seed)
+    z = np.zeros((prob.n_rows, n), complex)
+    for offs in window_groups(prob).values():
+        m = len(prob.windows[0].Y)
+        draw = (rng.standard_normal((m, n)) + 1j * rng.standard_normal((m, n))) / np.sqrt(2)
+        for o in offs:
+            z[o:o + m] = draw
+    return z
+
+
+def _propagate(prob, alpha, z, solver):
+    """Variance of ``G`` on the grid from bin perturbations ``z`` (n_rows, n) pushed through."""
+    th, _ = prob.solve(alpha, prob.rhs(z), solver)
+    var = np.mean(np.abs(prob.unknowns(th)) ** 2, axis=1)
+    return grid_variance(prob, var), var
+
+
+def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32, seed: int = 0,
+                solver: Solver = "scipy") -> Uncertainty:
+    """The standard deviations of the estimate ``theta`` (see the module docstring).
+
+    The noise level of transient windows comes from the residual, divided
+    by the fraction of a pure-noise record the fit leaves; the spread from
+    random bin noise of that level pushed through the solver.
     """
     fit = prob.fit_rows
     probes = noise_probes(prob, max(8, n_probes // 4), seed + 1) * fit[:, None]
@@ -40,19 +150,34 @@ def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32
     leave = np.mean(np.abs(probes - Hz) ** 2, axis=1)  # diag (I - H)(I - H)^H
     r = (prob.Ys - prob.fitted(theta, cr)) * fit
     s2 = prob.smooth_rows(np.abs(r) ** 2) / np.maximum(prob.smooth_rows(leave), 1e-12)
-    if prob.steady_rows.any():
+    s2_noise = None
+    steady = prob.steady_rows.any()
+    if steady:
         s2 = np.where(prob.steady_rows, line_noise(prob), s2)
+        s2_noise = period_noise(prob) if not (~prob.steady_rows & fit).any() else None
     s2 = np.where(fit & np.isfinite(s2), s2, 0.0)
-    z = noise_probes(prob, n_probes, seed + 2) * np.sqrt(s2)[:, None]
-    th, _ = prob.solve(alpha, prob.rhs(z), solver)
-    g = prob.unknowns(th)
-    var = np.mean(np.abs(g) ** 2, axis=1)
-    G_std = np.sqrt(grid_variance(prob, var))
+    z = noise_probes(prob, n_probes, seed + 2)
+    if s2_noise is None:
+        V, var = _propagate(prob, alpha, z * np.sqrt(s2)[:, None], solver)
+        G_std, G_noise, G_nl = np.sqrt(V), None, None
+        separation = ("steady blocks, one per realisation: noise and odd distortion measured "
+                      "together on the detection lines, not apart (P >= 2 blocks separate them)"
+                      if steady else "transient record: noise and distortion lumped in one residual")
+    else:
+        s2_noise = np.where(fit, s2_noise, 0.0)
+        V_n, var_n = _propagate(prob, alpha, z * np.sqrt(s2_noise)[:, None], solver)
+        s2_nl = np.maximum(s2 - s2_noise, 0.0)
+        zs = _shared_probes(prob, n_probes, seed + 3)
+        V_nl, var_nl = _propagate(prob, alpha, zs * np.sqrt(s2_nl)[:, None], solver)
+        G_noise, G_nl = np.sqrt(V_n), np.sqrt(V_nl)
+        G_std, var = np.sqrt(V_n + V_nl), var_n + var_nl
+        separation = ("steady blocks with P >= 2 per realisation: noise from block-to-block "
+                      "differences, odd distortion from the detection lines less the noise")
     # plug-in size of the penalty's bias: alpha K^-1 D^T D theta
     bias = prob.unknowns(alpha * prob.factor(alpha, solver)(prob.penalty @ theta))
     ok = var > 0
     bias_over_std = float(np.median(np.abs(bias[ok]) / np.sqrt(var[ok]))) if ok.any() else float("nan")
-    return G_std, s2[fit] / prob.norm, tr, bias_over_std
+    return Uncertainty(G_std, G_noise, G_nl, s2, s2_noise, tr, bias_over_std, separation)
 
 
 def grid_variance(prob, var):

@@ -34,6 +34,27 @@ def test_predict_matches_simulation(balance_htf):
     assert err < 3e-5
 
 
+def test_steady_sinusoid_is_exact_against_a_long_simulation(balance_htf):
+    # SPEC 11: the closed-form steady state of a sinusoid switched on at t = 0 (no fade,
+    # no window) against the independent simulation 30 s later, 60 time constants past
+    # the start-up transient (e^-60 of it left)
+    fs, f = 1000.0, 1.3
+    t = np.arange(int(40 * fs)) / fs
+    u = 0.1 * np.sin(2 * np.pi * f * t)
+    y = L.simulate(t, u)
+    win = t > 30
+    yhat = balance_htf.steady_sinusoid(f, t[win], amplitude=0.1)
+    err = np.sqrt(np.mean((y[win] - yhat) ** 2) / np.mean(y[win] ** 2))
+    # the same bounds as the faded prediction above: interpolation ~1e-5, first-order hold 6e-6
+    assert err < 3e-5
+    # through an FFT window the abrupt start rings through the grid's +-14 Hz edge
+    yfft = balance_htf.predict(u, fs=fs)[win]
+    err_fft = np.sqrt(np.mean((y[win] - yfft) ** 2) / np.mean(y[win] ** 2))
+    assert err < err_fft
+    with pytest.raises(ValueError, match="f_hz=-1"):
+        balance_htf.steady_sinusoid(-1.0, t)
+
+
 def test_real_symmetry_and_evaluate(balance_htf):
     w = 2 * np.pi * np.array([0.7, 3.1])
     for k in (-2, 1, 3):

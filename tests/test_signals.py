@@ -87,8 +87,11 @@ def test_multisine_puts_each_output_line_on_one_input_line():
     k = np.arange(-40, 41)
     out = np.concatenate([(q[:, None] + k[None, :] * K).ravel(), (-q[:, None] + k[None, :] * K).ravel()])
     assert len(np.unique(out)) == len(out)
-    # K / 4 odd lines fit a block (one per residue pair), all below 4.5 Hz
-    assert len(q) == K // 4 and ms.f_hz.max() <= 4.5
+    # K / 4 odd lines fit a block (one per residue pair), all below 4.5 Hz; one in 8 is a
+    # detection line, unexcited
+    assert len(q) + len(ms.detection_lines) == K // 4 and ms.f_hz.max() <= 4.5
+    assert len(ms.detection_lines) == K // 4 // 8 and not np.any(np.isin(ms.detection_lines, q))
+    assert np.all(U[ms.detection_lines] < 1e-9 * U.max())
     # the lead-in repeats the block's end: the record is periodic from t = 0 on
     n_lead = int(round(a * fs))
     np.testing.assert_array_equal(ms.u[:n_lead], block[-n_lead:])

@@ -151,7 +151,8 @@ def _clean_record(cfg: IdentConfig, params: VhopParams) -> Record:
                        rms=cfg.multisine_rms, fs=cfg.fs, seed=cfg.design_seed)
         rec = vhop_record(ms.u, fs=cfg.fs, params=params,
                           metadata={"multisine": ms.settings,
-                                    "steady_windows_s": ms.steady_windows_s})
+                                    "steady_windows_s": ms.steady_windows_s,
+                                    "steady_realisations": ms.steady_realisations})
     else:
         train = chirp_train(period=params.period, f1_hz=cfg.f1_hz, fs=cfg.fs, layout=cfg.layout,
                             duration_s=cfg.duration_s, n_copies=cfg.n_copies,
@@ -269,11 +270,17 @@ def _sinusoid_test(f_hz, amplitude, params, fs, settle_s, tail_s):
 def sinusoid_test(htf: HTF, f_hz: float, *, amplitude: float = 0.1,
                   params: VhopParams | None = None, fs: float = 1000.0, settle_s: float = 20.0,
                   tail_s: float = 10.0) -> PredictionResult:
-    """Steady-state response to ``amplitude sin(2 pi f t)`` against the HTF's prediction."""
+    """Steady-state response to ``amplitude sin(2 pi f t)`` against the HTF's prediction.
+
+    The prediction is the HTF's exact steady-state response
+    (:meth:`estimation.HTF.steady_sinusoid`): no FFT window, so E_rms has no
+    leakage floor of its own. ``yhat`` outside the window is that steady
+    state too (it does not show the start-up transient).
+    """
     params = VhopParams() if params is None else params
     t, u, y, (a, b) = _sinusoid_test(float(f_hz), float(amplitude), params, float(fs),
                                      float(settle_s), float(tail_s))
-    yhat = htf.predict(u, fs=fs)
+    yhat = htf.steady_sinusoid(float(f_hz), t, amplitude=float(amplitude))
     sel = (t >= a) & (t < b)
     return PredictionResult(f"sinusoid {f_hz:g} Hz", t, u, y, yhat, (a, b), e_rms(y[sel], yhat[sel]),
                             {"f_hz": float(f_hz)})
