@@ -56,6 +56,7 @@ from typing import Literal, Sequence, get_args
 import numpy as np
 
 from .floquet import floquet_poles
+from .harmonics import N_HARMONICS_MAX, estimate_significance, line_significance, max_harmonics
 from .htf import HTF, check_n_harmonics
 from .lines import line_report
 from .multiplier import AUTO_MU_ALPHA, MU_HARMONICS, estimate_floquet_multiplier
@@ -66,6 +67,7 @@ from .regularisation import SMOOTHNESS, Smoothness, regularised_solve
 from .solvers import SOLVERS, Solver
 from .uncertainty import uncertainty
 
+N_HARMONICS_MAX_ESTIMATE = 41  # the largest model auto fits to test a transient record's harmonics
 InputNoise = Literal["ignore", "correct"]
 INPUT_NOISE = get_args(InputNoise)
 
@@ -92,15 +94,22 @@ class EstimateInfo:
     input_noise_variance: float = 0.0
     separation: str = ""
     limit: str = ""
+    n_harmonics_auto: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {k: (v if not isinstance(v, np.ndarray) else v.tolist()) for k, v in self.__dict__.items()}
+
+
 
 def check_arguments(records, n_harmonics, alpha, band_hz, solver, smoothness, input_noise,
                      n_probes) -> float:
     """Refuse bad arguments of :func:`estimate_htf`; returns the band (Hz) to use."""
     if not records or not all(isinstance(r, Record) for r in records):
         raise ValueError("records must be a Record or a non-empty list of Records")
+    if isinstance(n_harmonics, str):
+        if n_harmonics != "auto":
+            raise ValueError(f"n_harmonics={n_harmonics!r} must be an odd integer >= 1 or 'auto'")
+        n_harmonics = 1
     check_n_harmonics(n_harmonics)
     if solver not in SOLVERS:
         raise ValueError(f"solver={solver!r} must be one of {SOLVERS}")
@@ -131,7 +140,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                  transient: bool = True, peak_prior: bool = True,
                  transient_harmonics: int = 5, input_noise: InputNoise = "ignore",
                  smoothness: Smoothness = "relative",
-                 n_probes: int = 32, seed: int = 0):
+                 n_probes: int = 32, seed: int = 0, n_harmonics_max: int = N_HARMONICS_MAX):
     """Estimate the HTF from one record or several (see the module docstring).
 
     Parameters
@@ -139,8 +148,11 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     records : Record or list of Record
         One experiment, or several of the same system (same period and
         sample rate, any lengths): they make one estimate.
-    n_harmonics : int
-        ``n_h = 2 N + 1`` (odd).
+    n_harmonics : int or "auto"
+        ``n_h = 2 N + 1`` (odd). ``"auto"``: the smallest model above which
+        no harmonic stands above its own uncertainty (see
+        :mod:`estimation.harmonics`), at most ``n_harmonics_max``; the
+        choice and each harmonic's significance ratio are in ``info``.
     alpha : float >= 0 or "auto"
         Curvature weight (Hz^4). ``"auto"`` picks it from ``alphas``
         (default: a search over 1e-9..1e-1, see :func:`choose_alpha`) by
@@ -177,6 +189,10 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         ``"relative"``: after a first estimate, the penalty of each harmonic
         is weighted by ``1 / |Gt_k|^2`` (:func:`relative_weight`) and, with
         ``alpha="auto"``, ``alpha`` is chosen again around the first choice.
+    n_harmonics_max : int
+        The largest ``n_h`` that ``n_harmonics="auto"`` considers (odd;
+        for records that are not steady-state multisines at most
+        ``N_HARMONICS_MAX_ESTIMATE``, the size of the trial estimate).
     n_probes : int
         Random noise vectors for ``G_std`` (its relative error is about
         ``1 / (2 sqrt(n_probes))``).
@@ -192,7 +208,40 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     records = [records] if isinstance(records, Record) else list(records)
     band_hz = check_arguments(records, n_harmonics, alpha, band_hz, solver, smoothness,
                                input_noise, n_probes)
-    n_harmonics = int(n_harmonics)
+    options = dict(alpha=alpha, band_hz=band_hz, windows=windows, solver=solver, linsol=linsol,
+                   alphas=alphas, floquet_multipliers=floquet_multipliers, transient=transient,
+                   peak_prior=peak_prior, transient_harmonics=transient_harmonics,
+                   input_noise=input_noise, smoothness=smoothness, n_probes=n_probes, seed=seed)
+    if n_harmonics != "auto":
+        return _estimate(records, int(n_harmonics), **options)
+    if not (isinstance(n_harmonics_max, (int, np.integer)) and n_harmonics_max >= 1
+            and n_harmonics_max % 2 == 1):
+        raise ValueError(f"n_harmonics_max={n_harmonics_max} must be an odd integer >= 1")
+    n_cap = min(max_harmonics(r, band_hz, int(n_harmonics_max)) for r in records)
+    found = line_significance(records, n_cap, band_hz) if windows is None else None
+    if found is not None:
+        N, ratios = found
+        htf, info = _estimate(records, 2 * N + 1, **options)
+        method = "lines"
+    else:
+        n_cap = min(n_cap, N_HARMONICS_MAX_ESTIMATE)
+        htf, info = _estimate(records, n_cap, **options)
+        N, ratios = estimate_significance(htf)
+        method = "estimate"
+        if 2 * N + 1 < n_cap:
+            htf, info = _estimate(records, 2 * N + 1, **options)
+    info.n_harmonics_auto = {"method": method, "n_harmonics": 2 * N + 1, "n_harmonics_max": n_cap,
+                             "ratios": [None if not np.isfinite(r) else float(r) for r in ratios]}
+    htf.metadata["estimate"] = info.to_dict()
+    return htf, info
+
+
+def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, linsol, alphas,
+              floquet_multipliers, transient, peak_prior, transient_harmonics, input_noise,
+              smoothness, n_probes, seed):
+    """:func:`estimate_htf` with ``n_harmonics`` fixed and the arguments checked."""
+    for r in records:
+        r.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
     if isinstance(floquet_multipliers, str):
         if floquet_multipliers != "auto":
             raise ValueError(f"floquet_multipliers={floquet_multipliers!r} must be 'auto', "
@@ -200,8 +249,14 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         a0 = AUTO_MU_ALPHA if isinstance(alpha, str) else float(alpha)
         # the free response's peaks are as clear with 11 harmonics as with more, at a fraction
         # of the cost
+        # a steady-state record has no free response in its steady windows, but its start
+        # (the lead-in) has one: the multiplier is found on the whole record
+        whole = [r if windows is not None else
+                 Record(r.t, r.u, r.y, r.period,
+                        {k: v for k, v in r.metadata.items() if k != "steady_windows_s"})
+                 for r in records]
         floquet_multipliers = [estimate_floquet_multiplier(
-            records, min(n_harmonics, MU_HARMONICS), band_hz=band_hz, alpha=a0,
+            whole, min(n_harmonics, MU_HARMONICS), band_hz=band_hz, alpha=a0,
             transient_harmonics=transient_harmonics, windows=windows, solver=solver)]
     period = records[0].period
     poles = prior_exp = None

@@ -22,7 +22,7 @@ from .spectra import DETECTION, EVEN, FIT, TRUNCATED
 LEVELS = ("linear", "noise", "odd", "even", "truncated")
 ADVICE = {"noise": "average more (more periods or a longer record) or raise the amplitude",
           "odd distortion": "lower the amplitude; realisations average it, periods do not",
-          "truncation": "raise n_h (--n-harmonics auto)",
+          "truncation": "raise n_h (with n_h auto, its cap n_harmonics_max)",
           "noise and odd distortion": "record P >= 2 blocks per realisation to tell them apart"}
 
 
@@ -89,7 +89,8 @@ class LineReport:
         ax.axvline(self.band_hz, color="0.7", lw=0.8)
         ax.set_xlabel("output frequency (Hz)")
         ax.set_ylabel("rms line amplitude")
-        ax.set_title(self.limit, fontsize=8)
+        import textwrap
+        ax.set_title("\n".join(textwrap.wrap(self.limit, 110)), fontsize=8)
         ax.legend(fontsize=7)
         return ax
 

@@ -230,6 +230,28 @@ def _alpha(text):
         raise argparse.ArgumentTypeError(f"--alpha {text!r} must be a number >= 0 or 'auto'") from None
 
 
+def _n_harmonics(text):
+    if text == "auto":
+        return "auto"
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if v < 1 or v % 2 == 0:
+        raise argparse.ArgumentTypeError(f"--n-harmonics {text!r} must be an odd integer >= 1 or 'auto'")
+    return v
+
+
+def _count(text):
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= 1")
+    return v
+
+
 def _positive(text):
     try:
         v = float(text)
@@ -268,10 +290,6 @@ def cmd_identify(args) -> int:
         log(f"estimating n_h = {args.n_harmonics} from {len(recs)} record(s) ...")
         alpha = "auto" if args.alpha is None else args.alpha
         mus = args.floquet_multipliers or "auto"
-        if mus == "auto" and all(r.metadata.get("steady_windows_s") for r in recs):
-            mus = "none"  # steady state: no free response to estimate the multiplier from
-            log("steady-state records: no free-response term (give --floquet-multipliers "
-                "for the peak prior)")
         htf, info = estimate_htf(recs, args.n_harmonics, alpha=alpha, band_hz=args.band_hz,
                                  floquet_multipliers=None if mus == "none" else mus,
                                  transient=not args.no_transient, seed=args.seed)
@@ -280,16 +298,20 @@ def cmd_identify(args) -> int:
             print("free-response multipliers: " + ", ".join(
                 f"{complex(*m):.5f}" for m in info.floquet_multipliers))
     else:
-        noisy = args.input_snr is not None or args.output_snr is not None
+        if args.excitation != "multisine" and (args.realisations != 1 or args.periods != 1):
+            raise ValueError("--realisations and --periods apply to --excitation multisine only")
         f1 = args.chirp_max_hz or (4.5 if args.excitation == "multisine" else 5.0)
         cfg = IdentConfig(f1_hz=f1, layout=args.layout, gap_s=args.gap_s,
                           taper_s=args.taper_s, alternate_sign=args.alternate_sign,
                           n_harmonics=args.n_harmonics, band_hz=args.band_hz,
                           transient=not args.no_transient, input_snr=args.input_snr,
                           output_snr=args.output_snr, seed=args.seed,
-                          excitation=args.excitation, duration_s_total=args.duration_s)
-        if noisy or args.excitation == "multisine":
-            cfg = cfg.robust()  # GCV alpha, relative smoothness, peak prior
+                          excitation=args.excitation, duration_s_total=args.duration_s,
+                          multisine_realisations=args.realisations, multisine_periods=args.periods,
+                          multipliers_from="data")
+        # the estimator of --data: GCV alpha, relative smoothness, peak prior, the
+        # multiplier from the record itself
+        cfg = cfg.robust()
         if args.alpha is not None:
             cfg = dataclasses.replace(cfg, alpha=args.alpha)
         params = _params(args)
@@ -312,6 +334,22 @@ def cmd_identify(args) -> int:
     if info.cv_alphas:
         print("alpha chosen by GCV: " + ", ".join(
             f"{a:.3g}: {e:.4g}" for a, e in zip(info.cv_alphas, info.cv_scores)))
+    if info.n_harmonics_auto:
+        a = info.n_harmonics_auto
+        print(f"n_h chosen from the data ({a['method']}): {a['n_harmonics']} of at most "
+              f"{a['n_harmonics_max']}")
+    if info.separation:
+        print(f"uncertainty: {info.separation}")
+    if info.limit:
+        print(info.limit)
+    if args.plot_lines:
+        if htf.lines is None:
+            raise ValueError("--plot-lines needs a periodic experiment (steady-state multisine "
+                             "windows): a transient record has no line report")
+        import matplotlib
+        matplotlib.use("Agg")
+        ax = htf.lines.plot()
+        ax.figure.savefig(args.plot_lines, dpi=120, bbox_inches="tight")
     print(f"training fit E_rms = {fit.e_rms_percent:.2f} %")
     return 0
 
@@ -413,10 +451,19 @@ def build_parser():
     p.add_argument("--gap-s", type=float, default=0.0, help="quiet time between copies (s)")
     p.add_argument("--taper-s", type=float, default=0.0, help="taper at copy ends (s)")
     p.add_argument("--alternate-sign", action="store_true")
-    p.add_argument("--n-harmonics", type=int, default=21, help="n_h = 2N + 1 (odd)")
+    p.add_argument("--n-harmonics", type=_n_harmonics, default="auto",
+                   help="n_h = 2N + 1 (odd), or 'auto' (default): the smallest model above which no "
+                   "harmonic stands above its uncertainty")
     p.add_argument("--alpha", type=_alpha, default=None,
-                   help="curvature weight (Hz^4) or 'auto' (GCV; default for --data, noisy or "
-                   "multisine runs; else 1e-7)")
+                   help="curvature weight (Hz^4) or 'auto' (default: generalised cross-validation)")
+    p.add_argument("--realisations", type=_count, default=1, metavar="M",
+                   help="multisine: M random-phase realisations (default 1)")
+    p.add_argument("--periods", type=_count, default=1, metavar="P",
+                   help="multisine: P steady-state blocks per realisation (default 1; P >= 2 "
+                   "separates noise from nonlinear distortion)")
+    p.add_argument("--plot-lines", metavar="FILE.png",
+                   help="periodic experiments: the output lines' levels (linear, noise, distortion, "
+                   "truncation) per frequency")
     p.add_argument("--band-hz", type=float, help="input band of the unknowns (Hz)")
     p.add_argument("--no-transient", action="store_true", help="no free-response term")
     p.add_argument("--floquet-multipliers", type=_multipliers,

@@ -48,6 +48,9 @@ class IdentConfig:
     ``excitation="multisine"`` replaces the chirps by the periodic design of
     :func:`estimation.signals.multisine` over ``duration_s_total`` seconds
     (lead-in included), at ``multisine_rms`` N over 0-``f1_hz`` Hz.
+    ``multisine_realisations`` and ``multisine_periods`` split it into ``M``
+    realisations of ``P`` steady blocks each. ``n_harmonics="auto"`` lets the
+    data choose (see :func:`estimation.estimate_htf`).
     ``input_noise="correct"`` takes the input noise's expected part off the
     normal equations (see :func:`estimation.estimate_htf`).
     """
@@ -76,6 +79,8 @@ class IdentConfig:
     multisine_rms: float = 0.1 / np.sqrt(2)
     design_seed: int = 0
     input_noise: InputNoise = "ignore"
+    multisine_realisations: int = 1
+    multisine_periods: int = 1
 
     def __post_init__(self):
         for name, allowed in (("layout", LAYOUTS), ("excitation", EXCITATIONS),
@@ -148,7 +153,8 @@ def _clean_record(cfg: IdentConfig, params: VhopParams) -> Record:
     """The noise-free record of ``cfg``'s input design (cached; its arrays are read-only)."""
     if cfg.excitation == "multisine":
         ms = multisine(period=params.period, duration_s=cfg.duration_s_total, f_max_hz=cfg.f1_hz,
-                       rms=cfg.multisine_rms, fs=cfg.fs, seed=cfg.design_seed)
+                       rms=cfg.multisine_rms, fs=cfg.fs, seed=cfg.design_seed,
+                       realisations=cfg.multisine_realisations, periods=cfg.multisine_periods)
         rec = vhop_record(ms.u, fs=cfg.fs, params=params,
                           metadata={"multisine": ms.settings,
                                     "steady_windows_s": ms.steady_windows_s,
