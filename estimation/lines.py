@@ -147,8 +147,8 @@ def line_report(prob: HTFProblem, noise_variance=None, *, bin_hz: float = 0.25,
 def limit_statement(rep: LineReport) -> str:
     """One line naming what limits the estimate: the largest of noise, odd distortion
     (detection level less the noise), medians over the input band, and truncation, the
-    median over every band that has truncated lines (harmonics beyond ``N`` put their
-    output near ``k / T``, far above the input band)."""
+    rms excess of the truncated lines over the detection lines of the same bands
+    (harmonics beyond ``N`` put their output near ``k / T``, far above the input band)."""
     inb = rep.f_hz <= rep.band_hz
 
     def med(v, sel=inb):
@@ -158,10 +158,11 @@ def limit_statement(rep: LineReport) -> str:
     lin, noise, odd, even = (med(getattr(rep, k)) for k in LEVELS[:4])
     # truncated lines hold noise and odd distortion too: what stands above the detection
     # lines of the same band is the output the model leaves out
-    floor = np.where(np.isfinite(rep.odd), rep.odd, 0.0)
-    with np.errstate(invalid="ignore"):
-        excess = np.sqrt(np.maximum(rep.truncated ** 2 - floor ** 2, 0.0))
-    trunc = med(excess, np.isfinite(rep.truncated))
+    # (powers pooled over those bands before the floor is taken off: band by band the
+    # difference of two noisy levels would be biased upwards)
+    both = np.isfinite(rep.truncated) & np.isfinite(rep.odd)
+    trunc = (float(np.sqrt(max(np.mean(rep.truncated[both] ** 2) - np.mean(rep.odd[both] ** 2), 0.0)))
+             if both.any() else float("nan"))
     if np.isfinite(noise):
         nl = float(np.sqrt(max(odd ** 2 - noise ** 2, 0.0))) if np.isfinite(odd) else float("nan")
         cands = {"noise": noise, "odd distortion": nl, "truncation": trunc}

@@ -22,6 +22,7 @@ def make_figures(out, summary, store, *, settings):
     _uncertainty_figure(out, summary["noise"], store, settings.noise_snr)
     _layouts_figure(out, summary)
     _theory_figure(out, store)
+    _lines_figure(out, store)
 
 
 def _orbit_figure(out):
@@ -196,4 +197,26 @@ def _uncertainty_figure(out, noise, store, snr):
     axs[0, 0].legend(fontsize=8)
     fig.suptitle(f"Uncertainty of a noisy estimate (SNR {snr:g}, seed {seed})")
     fig.savefig(out / "fig11b_uncertainty.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _lines_figure(out, store):
+    """What the noise-free and the first noisy multisine's output lines hold (noise, distortion,
+    truncation)."""
+    import matplotlib.pyplot as plt
+
+    from .sweeps import sweep_htf_path
+
+    paths = [sweep_htf_path(store.out / "htf", case, 0) for case in ("multisine",)]
+    paths += sorted((store.out / "htf").glob("multisine-SNR-*_seed*.npz"))[:1]
+    htfs = [(p.stem, HTF.load(p)) for p in paths if p.exists()]
+    htfs = [(name, h) for name, h in htfs if h.lines is not None]
+    if not htfs:
+        return
+    fig, axs = plt.subplots(len(htfs), 1, figsize=(9, 4 * len(htfs)), squeeze=False)
+    for ax, (name, h) in zip(axs[:, 0], htfs):
+        h.lines.plot(ax=ax)
+        ax.set_title(f"{name} (n_h = {h.n_harmonics}): " + ax.get_title(), fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "multisine_lines.png", dpi=110, bbox_inches="tight")
     plt.close(fig)

@@ -304,14 +304,16 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
     seeds = [int(x) for x in s.noise_seeds]
     multisine_configs = {
         "chirp": [robust],
-        "multisine": [IdentConfig(alpha=1e-9, **ms)],
+        "multisine": [IdentConfig(n_harmonics="auto", multipliers_from="data", **ms).robust()],
         f"chirp, SNR {snr:g}": [dataclasses.replace(robust, output_snr=snr, seed=x) for x in seeds],
-        f"multisine, SNR {snr:g}": [IdentConfig(output_snr=snr, seed=x, **ms).robust() for x in seeds],
+        f"multisine, SNR {snr:g}": [IdentConfig(output_snr=snr, seed=x, n_harmonics="auto",
+                                                multipliers_from="data", **ms).robust() for x in seeds],
     }
     groups = {
         "noise": ident_tasks(noise_configs(robust, cases, s.noise_seeds), s.noise_hz,
                              theory_path=theory, htf_dir=store.out / "htf"),
-        "multisine": ident_tasks(multisine_configs, s.multisine_hz, theory_path=theory),
+        "multisine": ident_tasks(multisine_configs, s.multisine_hz, theory_path=theory,
+                                 htf_dir=store.out / "htf"),
     }
     keyed = {f"{group}_{sweep_key(t['case'], t['config']['seed'])}": t
              for group, ts in groups.items() for t in ts}
@@ -416,7 +418,11 @@ def _summarise_multisine(rows, noise_rows) -> dict:
             "e_rms_percent": {f"{f:g}": float(np.median([r["e_rms_percent"] for r in sel if r["f_hz"] == f]))
                               for f in dict.fromkeys(r["f_hz"] for r in sel)},
             "median_e_rms_percent": float(np.median([r["e_rms_percent"] for r in sel])),
-            "alpha": float(np.median([r["alpha"] for r in sel]))}
+            "alpha": float(np.median([r["alpha"] for r in sel])),
+            "n_harmonics": sorted({int(r["n_harmonics"]) for r in sel})}
+        limits = {r["limit"] for r in sel if r.get("limit")}
+        if limits:
+            out["multisine"][case]["limit"] = sorted(limits)[0]
     for case in dict.fromkeys(r["case"] for r in noise_rows + rows):
         cov = [r["coverage_2sigma"] for r in noise_rows + rows if r["case"] == case and "coverage_2sigma" in r]
         if cov:
@@ -456,11 +462,15 @@ def summary_markdown(summary: dict) -> str:
     if "multisine" in summary:
         L += ["", "## Multisine against chirps (equal duration, rms 0.0707 N; median E_rms over seeds)", ""]
         freqs = next(iter(summary["multisine"].values()))["e_rms_percent"]
-        L += ["| case | alpha | " + " | ".join(f"{f} Hz (%)" for f in freqs) + " | median (%) |",
-              "|---|---|" + "---|" * (len(freqs) + 1)]
+        L += ["| case | n_h | alpha | " + " | ".join(f"{f} Hz (%)" for f in freqs) + " | median (%) |",
+              "|---|---|---|" + "---|" * (len(freqs) + 1)]
         for case, r in summary["multisine"].items():
-            L.append(f"| {case} | {r['alpha']:.2g} | " + " | ".join(f"{v:.3f}" for v in r["e_rms_percent"].values())
+            nh = "/".join(str(n) for n in r.get("n_harmonics", []))
+            L.append(f"| {case} | {nh} | {r['alpha']:.2g} | "
+                     + " | ".join(f"{v:.3f}" for v in r["e_rms_percent"].values())
                      + f" | {r['median_e_rms_percent']:.3f} |")
+        L += [""] + [f"- {case}: {r['limit']}" for case, r in summary["multisine"].items()
+                     if r.get("limit")]
         L += ["", "## Uncertainty: model-based G_k (|k| <= 2, 0.3-4.5 Hz) within 2 G_std "
               "(complex Gaussian: 98.2 %)", "", "| case | median | min | max |", "|---|---|---|---|"]
         for case, r in summary["uncertainty"].items():

@@ -80,7 +80,7 @@ def ident_rows(task: dict) -> list:
     htf, info, _ = identify(cfg)
     if task.get("htf_path"):
         htf.save(task["htf_path"])
-    extra = {"alpha": info.alpha}
+    extra = {"alpha": info.alpha, "n_harmonics": htf.n_harmonics, "limit": info.limit}
     if task.get("theory"):
         from .compare import band_coverage
         extra["coverage_2sigma"] = band_coverage(htf, _load_htf(task["theory"]))
