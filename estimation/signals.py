@@ -356,7 +356,9 @@ def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5
                 best, best_cf = phase, cf
         x = synth(best)
         start = sum(len(p) for p in parts) + lead
-        parts.append(np.concatenate([x[n_b - lead:]] + [x] * P))
+        # the lead-in is the periodic signal's last lead samples (tiled when longer than a block)
+        lead_in = np.tile(x, -(-lead // n_b))[len(x) * -(-lead // n_b) - lead:] if lead else x[:0]
+        parts.append(np.concatenate([lead_in] + [x] * P))
         windows += [((start + p * n_b) / fs, (start + (p + 1) * n_b) / fs) for p in range(P)]
         owners += [m] * P
         crest.append(float(best_cf))

@@ -2,6 +2,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from validation.cli import main
@@ -52,6 +53,10 @@ def test_limit_cycle_plot_and_sweep(tmp_path, capsys):
     (["limit-cycle", "--periods", "0"], "--periods 0 must be >= 1"),
     (["limit-cycle", "--map", "a=50:50:3", "period=0.3:0.4:2"], "range 50:50 is empty"),
     (["limit-cycle", "--map", "a=50:60:3", "zz=0.3:0.4:2"], "--map parameter 'zz' must be one of"),
+    (["identify", "--n-harmonics", "4", "--out", "x.npz"], "--n-harmonics '4' must be an odd integer"),
+    (["identify", "--periods", "2", "--out", "x.npz"], "apply to --excitation multisine only"),
+    (["identify", "--excitation", "multisine", "--realisations", "0", "--out", "x.npz"],
+     "'0' must be an integer >= 1"),
 ])
 def test_bad_options_are_refused(argv, message):
     proc = subprocess.run([sys.executable, "-m", "validation.cli", *argv],
@@ -169,3 +174,25 @@ def test_limit_cycle_map(tmp_path, capsys):
     assert p1["apex_height"] == pytest.approx(0.292160, abs=2e-3)
     assert (p2["orbit"], p2["periods"], p2["stable"]) == ("hopping", 2, False)
     assert p2["apex_height"] == pytest.approx(0.35636, abs=2e-3)
+
+
+def test_identify_simulated_multisine_with_periods_separates_noise(tmp_path, capsys):
+    # A 100 s multisine in 2 realisations x 2 blocks with output noise: the default n_h is
+    # chosen from the data, noise and distortion come apart, the lines figure is drawn, and
+    # the noise part dominates at SNR 12.5 (issue 16)
+    out, rec, png = tmp_path / "h.npz", tmp_path / "rec.npz", tmp_path / "lines.png"
+    assert main(["identify", "--excitation", "multisine", "--duration-s", "100", "--realisations", "2",
+                 "--periods", "2", "--output-snr", "12.5", "--seed", "1", "--out", str(out),
+                 "--record-out", str(rec), "--plot-lines", str(png), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "n_h chosen from the data (lines)" in text and "limited by noise" in text
+    from estimation import HTF, Record
+    htf = HTF.load(out)
+    assert htf.G_std_noise is not None and htf.lines is not None and png.stat().st_size > 0
+    assert htf.n_harmonics < 41  # noise hides the small harmonics
+    k0 = htf.n_harmonics // 2
+    sel = htf.identified[k0]
+    assert np.median(htf.G_std_noise[k0, sel]) > np.median(htf.G_std_nonlinear[k0, sel])
+    # the record's own period is kept: a different --period is refused, naming both
+    with pytest.raises(Exception, match="recorded with period 0.33 s, not the 0.4 s"):
+        Record.load(rec, period=0.4)

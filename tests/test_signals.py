@@ -108,3 +108,18 @@ def test_multisine_bad_arguments(kw, msg):
 
     with pytest.raises(ValueError, match=msg):
         multisine(period=0.33, **kw)
+
+
+def test_multisine_lead_in_longer_than_a_block_is_periodic():
+    from estimation import multisine
+
+    ms = multisine(period=0.33, duration_s=100.0, realisations=2, periods=2)
+    fs = ms.settings["fs"]
+    n_b = int(round(ms.block_s * fs))
+    assert ms.lead_in_s > ms.block_s and len(ms.u) / fs <= 100.0
+    for m in range(2):
+        a = int(round(ms.steady_windows_s[2 * m][0] * fs))
+        lead = int(round(ms.lead_in_s * fs))
+        # the record is periodic with the block from each realisation's start on
+        seg = ms.u[a - lead:a + 2 * n_b]
+        np.testing.assert_array_equal(seg[:-n_b], seg[n_b:])
