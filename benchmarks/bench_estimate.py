@@ -5,12 +5,12 @@ dense solve of the same normal equations for a smaller case (n_h = 7 on a
 0-2 Hz record) with the sparse time of that case, to show the scaling.
 Run by hand: ``python benchmarks/bench_estimate.py``.
 """
-import os
 import resource
 import time
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from vhop_cli import one_blas_thread  # noqa: E402
+
+one_blas_thread()  # before numpy loads
 
 import numpy as np  # noqa: E402
 

@@ -9,8 +9,9 @@ import os
 import sys
 import time
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from vhop_cli import one_blas_thread  # noqa: E402
+
+one_blas_thread()  # before numpy loads
 
 import numpy as np  # noqa: E402
 

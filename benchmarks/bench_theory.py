@@ -5,11 +5,11 @@ against the grid method (:class:`TheoryHTF`, 1e-4 s steps) in the same run,
 and prints their largest difference relative to each harmonic's peak.
 Run by hand: ``python benchmarks/bench_theory.py``.
 """
-import os
 import time
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from vhop_cli import one_blas_thread  # noqa: E402
+
+one_blas_thread()  # before numpy loads
 
 import numpy as np  # noqa: E402
 

@@ -62,9 +62,9 @@ from .lines import line_report
 from .multiplier import AUTO_MU_ALPHA, MU_HARMONICS, estimate_floquet_multiplier
 from .preprocess import check_same_system, detect_band_hz, input_noise_floor
 from .problem import HTFProblem
-from .record import Record
+from .record import Record, RecordError
 from .regularisation import SMOOTHNESS, Smoothness, regularised_solve
-from .solvers import SOLVERS, Solver
+from .solvers import Solver, check_solver
 from .uncertainty import uncertainty
 
 N_HARMONICS_MAX_ESTIMATE = 41  # the largest model auto fits to test a transient record's harmonics
@@ -101,8 +101,8 @@ class EstimateInfo:
 
 
 
-def check_arguments(records, n_harmonics, alpha, band_hz, solver, smoothness, input_noise,
-                     n_probes) -> float:
+def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options, smoothness,
+                    input_noise, n_probes) -> float:
     """Refuse bad arguments of :func:`estimate_htf`; returns the band (Hz) to use."""
     if not records or not all(isinstance(r, Record) for r in records):
         raise ValueError("records must be a Record or a non-empty list of Records")
@@ -111,8 +111,7 @@ def check_arguments(records, n_harmonics, alpha, band_hz, solver, smoothness, in
             raise ValueError(f"n_harmonics={n_harmonics!r} must be an odd integer >= 1 or 'auto'")
         n_harmonics = 1
     check_n_harmonics(n_harmonics)
-    if solver not in SOLVERS:
-        raise ValueError(f"solver={solver!r} must be one of {SOLVERS}")
+    check_solver(solver, solver_options)
     if smoothness not in SMOOTHNESS:
         raise ValueError(f"smoothness={smoothness!r} must be one of {SMOOTHNESS}")
     if input_noise not in INPUT_NOISE:
@@ -135,7 +134,7 @@ def check_arguments(records, n_harmonics, alpha, band_hz, solver, smoothness, in
 
 def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                  alpha: float | str = "auto", band_hz: float | None = None, windows=None,
-                 solver: Solver = "scipy", linsol: str = "csparse", alphas=None,
+                 solver: Solver = "banded", solver_options: dict | None = None, alphas=None,
                  floquet_multipliers=None,
                  transient: bool = True, peak_prior: bool = True,
                  transient_harmonics: int = 5, input_noise: InputNoise = "ignore",
@@ -166,10 +165,12 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         whole record trimmed at its end to a whole number of periods. An int
         splits each record into that many equal windows (the naive estimate
         when the record is gap-free); a list gives equal-length windows.
-    solver : {"scipy", "casadi"}
+    solver : {"banded", "casadi"}
         Banded Cholesky (LAPACK, SuperLU as fallback) or CasADi's ``Linsol``.
-    linsol : str
-        The CasADi ``Linsol`` plugin of ``solver="casadi"`` (default "csparse").
+    solver_options : dict, optional
+        ``solver="casadi"``: ``plugin`` (the ``Linsol`` plugin, default
+        "csparse"; e.g. "ma27", "mumps" where CasADi has them) and ``options``
+        (the plugin's own, passed to CasADi unchanged). ``"banded"`` takes none.
     floquet_multipliers : array_like of complex, "auto" or None
         Non-zero Floquet multipliers of the orbit (``0 < |mu| < 1``), or
         ``"auto"`` to estimate the slow one from the records
@@ -206,9 +207,10 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     info : EstimateInfo
     """
     records = [records] if isinstance(records, Record) else list(records)
-    band_hz = check_arguments(records, n_harmonics, alpha, band_hz, solver, smoothness,
-                               input_noise, n_probes)
-    options = dict(alpha=alpha, band_hz=band_hz, windows=windows, solver=solver, linsol=linsol,
+    band_hz = check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options,
+                              smoothness, input_noise, n_probes)
+    options = dict(alpha=alpha, band_hz=band_hz, windows=windows, solver=solver,
+                   solver_options=solver_options,
                    alphas=alphas, floquet_multipliers=floquet_multipliers, transient=transient,
                    peak_prior=peak_prior, transient_harmonics=transient_harmonics,
                    input_noise=input_noise, smoothness=smoothness, n_probes=n_probes, seed=seed)
@@ -236,7 +238,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     return htf, info
 
 
-def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, linsol, alphas,
+def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, solver_options, alphas,
               floquet_multipliers, transient, peak_prior, transient_harmonics, input_noise,
               smoothness, n_probes, seed):
     """:func:`estimate_htf` with ``n_harmonics`` fixed and the arguments checked."""
@@ -257,7 +259,8 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, lin
                  for r in records]
         floquet_multipliers = [estimate_floquet_multiplier(
             whole, min(n_harmonics, MU_HARMONICS), band_hz=band_hz, alpha=a0,
-            transient_harmonics=transient_harmonics, windows=windows, solver=solver)]
+            transient_harmonics=transient_harmonics, windows=windows, solver=solver,
+            solver_options=solver_options)]
     period = records[0].period
     poles = prior_exp = None
     if floquet_multipliers is not None:
@@ -267,20 +270,29 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, lin
                                       n_harmonics // 2 + int(np.ceil(band_hz * period)) + 1)
     s_u = float(np.mean([input_noise_floor(r) for r in records])) if input_noise == "correct" else 0.0
     prob = HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior_exp,
-                      input_noise_variance=s_u, linsol=linsol)
+                      input_noise_variance=s_u, solver=solver, solver_options=solver_options)
     if transient and poles is not None:
         prob.set_poles(poles)
-    alpha, theta, cr, cv_alphas, cv_scores = regularised_solve(prob, alpha, alphas, smoothness,
-                                                                seed, solver)
+    try:
+        fit = regularised_solve(prob, alpha, alphas, smoothness, seed)
+    except np.linalg.LinAlgError:
+        if not s_u:
+            raise
+        raise RecordError(f"input_noise='correct': the white input noise found (variance {s_u:.3g} "
+                          "per sample) outweighs the input at some lines of the band, and the "
+                          "corrected normal equations are no longer positive definite; narrow "
+                          "band_hz to where the input stands above its noise, or use "
+                          "input_noise='ignore'") from None
+    alpha, theta, cr = fit.alpha, fit.theta, fit.cr
     G = prob.to_grid(prob.unknowns(theta))
-    unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed, solver=solver)
+    unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed)
     s2 = unc.total_variance[prob.fit_rows] / prob.norm
     lines = (line_report(prob, unc.noise_variance, band_hz=band_hz)
              if prob.steady_rows.any() else None)
     mus = [] if floquet_multipliers is None else [complex(m) for m in np.atleast_1d(floquet_multipliers)]
     info = EstimateInfo(alpha=alpha, band_hz=band_hz, n_windows=prob.n_windows,
                         window_s=prob.window_s, df_hz=prob.df_hz, n_unknowns=prob.n_unknowns,
-                        solver=solver, cv_alphas=cv_alphas, cv_scores=[float(s) for s in cv_scores],
+                        solver=solver, cv_alphas=fit.cv_alphas, cv_scores=fit.cv_scores,
                         floquet_multipliers=[[m.real, m.imag] for m in mus],
                         n_records=len(records), peak_prior=prior_exp is not None,
                         noise_rms_per_bin=float(np.sqrt(np.median(s2))),

@@ -22,6 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from .record import Record
+from .smoothing import moving_average
 from .spectra import UNREACHED, line_reach, record_windows
 
 SIGNIFICANCE_Z = 4.0  # a harmonic's lines must stand 4 sigma above noise alone
@@ -61,9 +62,7 @@ def line_significance(records: Sequence[Record], n_max: int, band_hz: float):
             if not detect.any():
                 return None
             n_s = max(1, int(round(LEVEL_SMOOTH_HZ / df)))
-            kern = np.ones(n_s)
-            s2 = (np.convolve(np.where(detect, Y2, 0.0), kern, mode="same")
-                  / np.maximum(np.convolve(detect.astype(float), kern, mode="same"), 1e-12))
+            s2 = moving_average(Y2, n_s, weights=detect)
             s2 = np.where(s2 > 0, s2, np.mean(Y2[detect]))
             s2 = np.maximum(s2, 1e-300)
             k = np.abs(reach)

@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import atomic_write
 
 
 def check_n_harmonics(n_harmonics) -> int:
@@ -231,21 +233,23 @@ class HTF:
 
         Written to a temporary file and renamed: an interrupted save leaves no partial file.
         """
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            extra = {k: getattr(self, k) for k in ("G_std_noise", "G_std_nonlinear")
-                     if getattr(self, k) is not None}
-            if self.lines is not None:
-                extra.update(self.lines.to_arrays())
-            np.savez(fh, omega=self.omega, harmonics=self.harmonics, G=self.G, period=self.period,
-                     identified=self.identified, G_std=self.G_std,
-                     metadata=json.dumps(self.metadata, default=float), **extra)
-        os.replace(tmp, path)
-        return path
+        extra = {k: getattr(self, k) for k in ("G_std_noise", "G_std_nonlinear")
+                 if getattr(self, k) is not None}
+        if self.lines is not None:
+            extra.update(self.lines.to_arrays())
+        return atomic_write(path, lambda fh: np.savez(
+            fh, omega=self.omega, harmonics=self.harmonics, G=self.G, period=self.period,
+            identified=self.identified, G_std=self.G_std,
+            metadata=json.dumps(self.metadata, default=float), **extra))
 
     @classmethod
     def load(cls, path) -> "HTF":
+        """Read an HTF written by :meth:`save`; ValueError naming the file if it is not one."""
+        if not Path(path).exists():
+            raise FileNotFoundError(f"no such HTF file: {path}")
+        if not zipfile.is_zipfile(path):
+            raise ValueError(f"{path} is not an HTF file: an HTF is the .npz that HTF.save "
+                             "(vhop identify --out) writes")
         with np.load(path) as f:
             missing = {"omega", "harmonics", "G", "period"} - set(f.files)
             if missing:

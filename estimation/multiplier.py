@@ -9,6 +9,7 @@ import scipy.optimize
 from .floquet import floquet_poles
 from .problem import HTFProblem
 from .record import Record
+from .smoothing import moving_average
 from .solvers import Solver
 
 MU_HARMONICS = 11  # harmonics of the estimate that finds the slow multiplier
@@ -18,7 +19,8 @@ AUTO_MU_ALPHA = 1e-7  # alpha (Hz^4) used to estimate the multiplier when alpha 
 def estimate_floquet_multiplier(record: Record | Sequence[Record], n_harmonics: int, *,
                                 band_hz: float, alpha: float = AUTO_MU_ALPHA,
                                 transient_harmonics: int = 5, windows=None,
-                                solver: Solver = "scipy") -> complex:
+                                solver: Solver = "banded",
+                                solver_options: dict | None = None) -> complex:
     """The slow Floquet multiplier, from the records' own free response.
 
     Without a free-response term, the residual spectrum of the estimate peaks
@@ -28,16 +30,17 @@ def estimate_floquet_multiplier(record: Record | Sequence[Record], n_harmonics: 
     over ``log|mu|`` and ``arg mu``; the factorisation is shared).
     """
     records = [record] if isinstance(record, Record) else list(record)
-    prob = HTFProblem(records, n_harmonics, band_hz, windows)
+    prob = HTFProblem(records, n_harmonics, band_hz, windows, solver=solver,
+                      solver_options=solver_options)
     T = prob.period
-    theta, cr = prob.solve(alpha, None, solver)
+    theta, cr = prob.solve(alpha)
     R = np.abs(prob.Ys - prob.fitted(theta, cr)) ** 2
     w0 = prob.windows[0]
     R = R[:len(w0.Y)]
     df = prob.fs / w0.L
     f = df * np.arange(len(R))
     n_s = max(1, int(round(0.02 / df)))
-    Rs = np.convolve(R, np.ones(n_s) / n_s, mode="same")
+    Rs = moving_average(R, n_s)
     i = int(np.argmax(Rs[1:])) + 1
     half = Rs[i] / 2
     lo, hi = i, i
@@ -58,7 +61,7 @@ def estimate_floquet_multiplier(record: Record | Sequence[Record], n_harmonics: 
         if not 0 < abs(mu) < 1:
             return np.inf
         prob.set_poles(floquet_poles([mu], T, transient_harmonics))
-        return prob.residual_power(alpha, solver)
+        return prob.residual_power(alpha)
 
     x0 = np.array([-2 * np.pi * sigma_hz * T, 2 * np.pi * f0 * T])
     if min(f0, fp / 2 - f0) <= sigma_hz:

@@ -6,6 +6,7 @@ from typing import Sequence
 import numpy as np
 
 from .record import Record, RecordError
+from .smoothing import moving_average
 
 
 def detect_band_hz(record: Record, energy_fraction: float = 1 - 1e-4) -> float:
@@ -19,22 +20,25 @@ def detect_band_hz(record: Record, energy_fraction: float = 1 - 1e-4) -> float:
     f = np.fft.rfftfreq(len(record.u), record.dt)
     if not P.any():
         raise RecordError("the input u is identically zero: nothing to identify")
-    floor = input_noise_floor(record)
+    floor = input_noise_floor(record) * len(record.u)
     n_s = max(1, int(round(1.0 / (f[1] - f[0]))))  # 1 Hz of smoothing
-    excess = np.convolve(P, np.ones(n_s) / n_s, mode="same") - 10 * floor
+    excess = moving_average(P, n_s) - 10 * floor
     c = np.cumsum(np.where(excess > 0, P, 0.0))
     return float(f[np.searchsorted(c, energy_fraction * c[-1])])
 
 
 def input_noise_floor(record: Record) -> float:
-    """Mean ``|DFT(u)|^2`` of white noise on ``u``, from the upper half band.
+    """Variance (per sample, u's units squared) of white noise on ``u``, from the upper
+    half band of its spectrum.
 
-    The median of an exponential variable is ``ln 2`` times its mean; an
-    input that is exactly zero there (a simulated, noise-free one) gives 0.
+    White noise of variance ``s^2`` gives ``|DFT(u)|^2`` of mean ``N s^2`` in
+    every bin of an ``N``-sample DFT, exponentially distributed; the median
+    of an exponential variable is ``ln 2`` times its mean. An input that is
+    exactly zero there (a simulated, noise-free one) gives 0.
     """
     P = np.abs(np.fft.rfft(record.u)) ** 2
     upper = P[len(P) // 2:]
-    return float(np.median(upper) / np.log(2)) if len(upper) else 0.0
+    return float(np.median(upper) / np.log(2) / len(record.u)) if len(upper) else 0.0
 
 def check_same_system(records: Sequence[Record]):
     """Refuse records that disagree in period or sample rate (names both values)."""

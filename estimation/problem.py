@@ -7,7 +7,8 @@ import scipy.sparse as sp
 
 from .floquet import peak_prior
 from .record import RecordError
-from .solvers import Solver, linear_solver
+from .smoothing import moving_average
+from .solvers import Solver, check_solver, linear_solver
 from .spectra import (DC, DETECTION, EVEN, FIT, TRUNCATED, UNREACHED, Window, line_reach,
                       modulated_spectra,
                       record_windows)
@@ -33,13 +34,15 @@ class HTFProblem:
     input_noise_variance : float
         Mean ``|DFT(u)|^2`` of white noise on the input; its expected
         contribution to the normal matrix is taken off (errors in variables).
-    linsol : str
-        CasADi ``Linsol`` plugin used with ``solver="casadi"`` (e.g. "csparse", "ma27").
+    solver, solver_options
+        The linear solver of the normal equations and its options (see
+        :func:`~estimation.solvers.linear_solver`).
     """
 
     def __init__(self, records, n_harmonics: int, band_hz: float, windows=None, *,
-                 peak_exponents=None, input_noise_variance: float = 0.0, linsol: str = "csparse"):
-        self.linsol = linsol
+                 peak_exponents=None, input_noise_variance: float = 0.0,
+                 solver: Solver = "banded", solver_options: dict | None = None):
+        self.solver, self.solver_options = solver, check_solver(solver, solver_options)
         records = list(records)
         rec0 = records[0]
         self.period = rec0.period
@@ -115,7 +118,7 @@ class HTFProblem:
         self.set_penalty_weight(None)
         Kc = (self.A.conj().T @ self.A).tocsr()
         if input_noise_variance:
-            Kc = Kc - input_noise_variance * self.norm * (A_noise.conj().T @ A_noise)
+            Kc = Kc - input_noise_variance * self.norm * (A_noise.conj().T @ A_noise).tocsr()
         self.data_normal = (self.P.T @ real_form(Kc) @ self.P).tocsc()
         self.Ys = np.concatenate([w.Y for w in self.windows]) * np.sqrt(self.norm)
         self.set_poles(None)
@@ -124,11 +127,14 @@ class HTFProblem:
         """Complex sparse ``A`` (window bins x unknowns), scaled by ``sqrt(1/(R s))``.
 
         With ``noise_design`` also ``A_noise`` (else None): the same with every
-        input value replaced by 1, so that ``s_u^2 A_noise^H A_noise`` is the
-        expected part of ``A^H A`` that white input noise of bin variance
-        ``s_u^2`` adds.
+        input value replaced by ``sqrt(L)`` (the window's DFT length) and one
+        row per bin and harmonic, so that ``s_u^2 A_noise^H A_noise`` is the
+        expected part of ``A^H A`` that white input noise of variance ``s_u^2``
+        per sample adds: within one output bin, the harmonics' input values
+        are different input bins, whose noise is independent.
         """
-        rows, cols, vals, ones, raw = [], [], [], [], []
+        rows, cols, vals, ones, raw, noise_rows = [], [], [], [], [], []
+        n_h = len(self.harmonics)
         offset = 0
         n_g = len(self.omega)
         for w in self.windows:
@@ -145,7 +151,8 @@ class HTFProblem:
                     rows.append(offset + m[sel])
                     cols.append(idx[sel])
                     vals.append(w.U[i, sel] * c)
-                    ones.append(c)
+                    ones.append(c * np.sqrt(w.L))
+                    noise_rows.append((offset + m[sel]) * n_h + i)
                     raw.append(w.U[i, sel] * coef[sel])
             offset += len(w.Y)
         rows, cols = np.concatenate(rows), np.concatenate(cols)
@@ -157,7 +164,9 @@ class HTFProblem:
         self.norm = 1.0 / (self.n_windows * scale)
         r = np.sqrt(self.norm)
         A = sp.csr_matrix((vals * r, (rows, cols)), shape=shape)
-        A_noise = sp.csr_matrix((ones, (rows, cols)), shape=shape) if noise_design else None
+        A_noise = (sp.csr_matrix((ones, (np.concatenate(noise_rows), cols)),
+                                 shape=(self.n_rows * n_h, self.n_unknowns))
+                   if noise_design else None)
         return A, A_noise
 
     def set_poles(self, transient_poles):
@@ -267,22 +276,22 @@ class HTFProblem:
         bcr[0::2], bcr[1::2] = bc.real, bc.imag
         return self.P.T @ br, bcr
 
-    def factor(self, alpha: float, solver: Solver = "scipy"):
+    def factor(self, alpha: float):
         """A solve function for ``K = A^H A + alpha D^T D`` (cached for the last alpha)."""
-        key = (float(alpha), solver)
+        key = float(alpha)
         if key not in self._factors:
             K = (self.data_normal + alpha * self.penalty).tocsc()
-            self._factors = {key: linear_solver(K, solver, self.linsol)}
+            self._factors = {key: linear_solver(K, self.solver, self.solver_options)}
             self._schur = {}
         return self._factors[key]
 
-    def solve(self, alpha: float, rhs=None, solver: Solver = "scipy"):
+    def solve(self, alpha: float, rhs=None):
         """``(theta, c)`` for ``rhs = (b, bc)`` (default: the record's own); columns allowed."""
         b, bc = self.rhs(self.Ys) if rhs is None else rhs
-        solve = self.factor(alpha, solver)
+        solve = self.factor(alpha)
         if not self.n_c:
             return solve(b), np.zeros((0,) + b.shape[1:])
-        key = (float(alpha), solver)
+        key = float(alpha)
         if key not in self._schur:
             Z = solve(self.Kgc)
             S = self.Kcc - self.Kgc.T @ Z
@@ -311,9 +320,9 @@ class HTFProblem:
         c = cr[0::2] + 1j * cr[1::2]
         return self.A @ self.unknowns(theta) + (self.Ac @ c if self.n_c else 0)
 
-    def residual_power(self, alpha, solver: Solver = "scipy"):
+    def residual_power(self, alpha):
         """``sum |Y - A Gt - Ac c|^2 / sum |Y|^2`` of the estimate with ``alpha``."""
-        theta, cr = self.solve(alpha, None, solver)
+        theta, cr = self.solve(alpha)
         e = self.Ys - self.fitted(theta, cr)
         return float(np.vdot(e, e).real / np.vdot(self.Ys, self.Ys).real)
 
@@ -324,10 +333,7 @@ class HTFProblem:
         for w in self.windows:
             m = len(w.Y)
             n_s = max(1, int(round(NOISE_SMOOTH_HZ * w.L / self.fs)))
-            k = np.ones(n_s)
-            seg = x[offset:offset + m]
-            out[offset:offset + m] = (np.convolve(seg, k, mode="same")
-                                      / np.convolve(np.ones(m), k, mode="same"))
+            out[offset:offset + m] = moving_average(x[offset:offset + m], n_s)
             offset += m
         return out
 

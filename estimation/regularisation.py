@@ -1,12 +1,13 @@
 """The curvature penalty's weight: alpha by generalised cross-validation, relative smoothness."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Literal, get_args
 
 import numpy as np
 
 from .problem import HTFProblem
-from .solvers import Solver
+from .smoothing import moving_average
 
 Smoothness = Literal["relative", "uniform"]
 SMOOTHNESS = get_args(Smoothness)
@@ -18,7 +19,16 @@ def noise_probes(prob: HTFProblem, n: int, seed: int):
     return (rng.standard_normal((prob.n_rows, n)) + 1j * rng.standard_normal((prob.n_rows, n))) / np.sqrt(2)
 
 
-def gcv_score(prob: HTFProblem, alpha: float, probes, solver: Solver = "scipy"):
+def hat_applied(prob: HTFProblem, alpha: float, probes, rows):
+    """``(H z, tr H)``: the hat matrix of ``alpha`` on ``rows`` (a mask) applied to
+    ``z = probes`` on those rows, and Hutchinson's estimate ``mean z^H H z`` of its trace."""
+    z = probes * rows[:, None]
+    th, ch = prob.solve(alpha, prob.rhs(z))
+    Hz = prob.fitted(th, ch) * rows[:, None]
+    return Hz, float(np.mean(np.sum(np.conj(z) * Hz, axis=0).real))
+
+
+def gcv_score(prob: HTFProblem, alpha: float, probes):
     """``(score, tr H)`` of ``alpha`` over the fitted rows, ``tr H`` by Hutchinson.
 
     Generalised cross-validation ``n |r|^2 / (n - tr H)^2`` over the fitted
@@ -26,18 +36,16 @@ def gcv_score(prob: HTFProblem, alpha: float, probes, solver: Solver = "scipy"):
     noise (without them every line of a multisine is fitted exactly and GCV
     cannot tell noise from signal).
     """
-    theta, cr = prob.solve(alpha, None, solver)
+    theta, cr = prob.solve(alpha)
     fit = prob.fit_rows | prob.noise_rows
     r = (prob.Ys - prob.fitted(theta, cr))[fit]
-    th, ch = prob.solve(alpha, prob.rhs(probes * fit[:, None]), solver)
-    Hz = prob.fitted(th, ch)[fit]
-    tr = float(np.mean(np.sum(np.conj(probes[fit]) * Hz, axis=0).real))
+    tr = hat_applied(prob, alpha, probes, fit)[1]
     n = int(fit.sum())
     return float(n * np.vdot(r, r).real / (n - tr) ** 2), tr
 
 
 def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
-                 solver: Solver = "scipy", extend: bool = False):
+                 extend: bool = False):
     """The ``alpha`` of least generalised cross-validation score.
 
     ``alphas``: a list of candidates, all scored; or None for a search over
@@ -51,7 +59,7 @@ def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
 
     def score(a):
         if a not in tried:
-            tried[a] = gcv_score(prob, a, probes, solver)[0]
+            tried[a] = gcv_score(prob, a, probes)[0]
         return tried[a]
 
     if alphas is not None:
@@ -87,27 +95,39 @@ def relative_weight(prob: HTFProblem, theta, floor: float = 1e-3) -> np.ndarray:
     G = np.zeros(prob.active.shape, complex)
     G[prob.active] = prob.unknowns(theta)[prob.index[prob.active]]
     n_s = max(1, int(round(1.0 / prob.df_hz)))
-    k = np.ones(n_s) / n_s
-    mag = np.array([np.convolve(np.abs(g) ** 2, k, mode="same") for g in G])
+    mag = np.array([moving_average(np.abs(g) ** 2, n_s) for g in G])
     mag = np.maximum(mag, floor ** 2 * mag.max())
     w = 1.0 / mag
     return w / np.median(w[prob.active])
 
 
-def regularised_solve(prob: HTFProblem, alpha, alphas, smoothness, seed, solver):
-    """``(alpha, theta, c, cv_alphas, cv_scores)``: alpha chosen if "auto", and with
-    relative smoothness a second pass with the penalty weighted by the first estimate."""
+@dataclass
+class Regularised:
+    """A regularised estimate: its ``alpha`` (Hz^4), the reduced unknowns ``theta`` and
+    free-response coefficients ``cr``, and the GCV scores ``cv_scores`` of the candidates
+    ``cv_alphas`` tried (empty for a given alpha)."""
+
+    alpha: float
+    theta: np.ndarray
+    cr: np.ndarray
+    cv_alphas: list
+    cv_scores: list
+
+
+def regularised_solve(prob: HTFProblem, alpha, alphas, smoothness, seed) -> Regularised:
+    """The estimate with ``alpha`` (chosen by GCV if "auto"); with relative smoothness a
+    second pass with the penalty weighted by the first estimate."""
     cv_alphas, cv_scores = [], []
     auto = alpha == "auto"
     if auto:
-        alpha, cv_alphas, cv_scores = choose_alpha(prob, alphas, seed=seed, solver=solver)
+        alpha, cv_alphas, cv_scores = choose_alpha(prob, alphas, seed=seed)
     alpha = float(alpha)
-    theta, cr = prob.solve(alpha, None, solver)
+    theta, cr = prob.solve(alpha)
     if smoothness == "relative":
         prob.set_penalty_weight(relative_weight(prob, theta))
         if auto:
             alpha, a2, s2 = choose_alpha(prob, [alpha * 10 ** e for e in (0, 0.5, 1, 1.5)],
-                                         seed=seed, solver=solver, extend=True)
+                                         seed=seed, extend=True)
             cv_alphas, cv_scores = cv_alphas + a2, cv_scores + s2
-        theta, cr = prob.solve(alpha, None, solver)
-    return alpha, theta, cr, cv_alphas, cv_scores
+        theta, cr = prob.solve(alpha)
+    return Regularised(alpha, theta, cr, cv_alphas, [float(s) for s in cv_scores])

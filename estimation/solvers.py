@@ -8,7 +8,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-Solver = Literal["scipy", "casadi"]
+Solver = Literal["banded", "casadi"]
 SOLVERS = get_args(Solver)
 
 
@@ -32,15 +32,16 @@ def banded_cholesky(K):
     return lambda rhs: scipy.linalg.cho_solve_banded((cb, False), rhs, check_finite=False)
 
 
-def casadi_solver(K, plugin: str = "csparse"):
-    """A solve function for the real sparse ``K`` by CasADi's ``Linsol`` (``plugin``)."""
+def casadi_solver(K, plugin: str = "csparse", options: dict | None = None):
+    """A solve function for the real sparse ``K`` by CasADi's ``Linsol`` ``plugin``, with
+    the plugin's own ``options`` (passed to CasADi unchanged)."""
     import casadi as ca
 
     K = K.tocsc()
     K.sort_indices()
     n = K.shape[0]
     sparsity = ca.Sparsity(n, n, K.indptr.tolist(), K.indices.tolist())
-    lin = ca.Linsol("htf", plugin, sparsity)
+    lin = ca.Linsol("htf", plugin, sparsity, dict(options or {}))
     Kdm = ca.DM(sparsity, K.data)
 
     def solve(b):
@@ -49,12 +50,25 @@ def casadi_solver(K, plugin: str = "csparse"):
     return solve
 
 
-SOLVER_FACTORIES = {"scipy": lambda K, linsol: banded_cholesky(K),
-                    "casadi": lambda K, linsol: casadi_solver(K, linsol)}
+SOLVER_FACTORIES = {"banded": banded_cholesky, "casadi": casadi_solver}
+SOLVER_OPTIONS = {"banded": (), "casadi": ("plugin", "options")}
 
 
-def linear_solver(K, solver: Solver = "scipy", linsol: str = "csparse"):
-    """A solve function for the symmetric positive definite ``K`` by the solver named ``solver``."""
+def check_solver(solver, solver_options) -> dict:
+    """``solver_options`` as a dict, or ValueError naming what ``solver`` takes."""
     if solver not in SOLVER_FACTORIES:
         raise ValueError(f"solver={solver!r} must be one of {SOLVERS}")
-    return SOLVER_FACTORIES[solver](K, linsol)
+    options = dict(solver_options or {})
+    unknown = set(options) - set(SOLVER_OPTIONS[solver])
+    if unknown:
+        allowed = ", ".join(SOLVER_OPTIONS[solver]) or "none"
+        raise ValueError(f"solver_options {sorted(unknown)} are not options of solver={solver!r} "
+                         f"(it takes: {allowed})")
+    return options
+
+
+def linear_solver(K, solver: Solver = "banded", solver_options: dict | None = None):
+    """A solve function for the symmetric positive definite ``K`` by the solver named
+    ``solver``, with its ``solver_options`` (``casadi``: ``plugin``, e.g. "csparse" or
+    "ma27", and the plugin's ``options``)."""
+    return SOLVER_FACTORIES[solver](K, **check_solver(solver, solver_options))

@@ -22,8 +22,7 @@ import numpy as np
 
 from .problem import HTFProblem
 from .record import RecordError
-from .regularisation import noise_probes
-from .solvers import Solver
+from .regularisation import hat_applied, noise_probes
 
 
 @dataclass
@@ -127,15 +126,15 @@ def _shared_probes(prob: HTFProblem, n: int, seed: int):
     return z
 
 
-def _propagate(prob, alpha, z, solver):
+def _propagate(prob, alpha, z):
     """Variance of ``G`` on the grid from bin perturbations ``z`` (n_rows, n) pushed through."""
-    th, _ = prob.solve(alpha, prob.rhs(z), solver)
+    th, _ = prob.solve(alpha, prob.rhs(z))
     var = np.mean(np.abs(prob.unknowns(th)) ** 2, axis=1)
     return grid_variance(prob, var), var
 
 
 def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32, seed: int = 0,
-                solver: Solver = "scipy") -> Uncertainty:
+) -> Uncertainty:
     """The standard deviations of the estimate ``theta`` (see the module docstring).
 
     The noise level of transient windows comes from the residual, divided
@@ -144,9 +143,7 @@ def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32
     """
     fit = prob.fit_rows
     probes = noise_probes(prob, max(8, n_probes // 4), seed + 1) * fit[:, None]
-    th, ch = prob.solve(alpha, prob.rhs(probes), solver)
-    Hz = prob.fitted(th, ch) * fit[:, None]
-    tr = float(np.mean(np.sum(np.conj(probes) * Hz, axis=0).real))
+    Hz, tr = hat_applied(prob, alpha, probes, fit)
     leave = np.mean(np.abs(probes - Hz) ** 2, axis=1)  # diag (I - H)(I - H)^H
     r = (prob.Ys - prob.fitted(theta, cr)) * fit
     s2 = prob.smooth_rows(np.abs(r) ** 2) / np.maximum(prob.smooth_rows(leave), 1e-12)
@@ -158,23 +155,23 @@ def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32
     s2 = np.where(fit & np.isfinite(s2), s2, 0.0)
     z = noise_probes(prob, n_probes, seed + 2)
     if s2_noise is None:
-        V, var = _propagate(prob, alpha, z * np.sqrt(s2)[:, None], solver)
+        V, var = _propagate(prob, alpha, z * np.sqrt(s2)[:, None])
         G_std, G_noise, G_nl = np.sqrt(V), None, None
         separation = ("steady blocks, one per realisation: noise and odd distortion measured "
                       "together on the detection lines, not apart (P >= 2 blocks separate them)"
                       if steady else "transient record: noise and distortion lumped in one residual")
     else:
         s2_noise = np.where(fit, s2_noise, 0.0)
-        V_n, var_n = _propagate(prob, alpha, z * np.sqrt(s2_noise)[:, None], solver)
+        V_n, var_n = _propagate(prob, alpha, z * np.sqrt(s2_noise)[:, None])
         s2_nl = np.maximum(s2 - s2_noise, 0.0)
         zs = _shared_probes(prob, n_probes, seed + 3)
-        V_nl, var_nl = _propagate(prob, alpha, zs * np.sqrt(s2_nl)[:, None], solver)
+        V_nl, var_nl = _propagate(prob, alpha, zs * np.sqrt(s2_nl)[:, None])
         G_noise, G_nl = np.sqrt(V_n), np.sqrt(V_nl)
         G_std, var = np.sqrt(V_n + V_nl), var_n + var_nl
         separation = ("steady blocks with P >= 2 per realisation: noise from block-to-block "
                       "differences, odd distortion from the detection lines less the noise")
     # plug-in size of the penalty's bias: alpha K^-1 D^T D theta
-    bias = prob.unknowns(alpha * prob.factor(alpha, solver)(prob.penalty @ theta))
+    bias = prob.unknowns(alpha * prob.factor(alpha)(prob.penalty @ theta))
     ok = var > 0
     bias_over_std = float(np.median(np.abs(bias[ok]) / np.sqrt(var[ok]))) if ok.any() else float("nan")
     return Uncertainty(G_std, G_noise, G_nl, s2, s2_noise, tr, bias_over_std, separation)

@@ -19,10 +19,10 @@ QUICK = os.environ.get("VHOP_QUICK") == "1"
 # %%
 lc = find_limit_cycle(vhop_model(VhopParams()))
 report = orbit_report(lc)
-print(report["orbit"], "residual", report["residual"])
-for e in report["events"]:
+print(report.orbit, "residual", report.residual)
+for e in report.events:
     print(f"{e['kind']:>10s} at t = {e['time']:.6f} s (phase {e['phase']:.4f})")
-print("Floquet multipliers:", np.round([complex(*m) for m in report["floquet_multipliers"]], 5))
+print("Floquet multipliers:", np.round(report.floquet_multipliers, 5))
 
 # %%
 plot_orbit(lc.trajectory(2e4), title=orbit_title(lc))
@@ -42,11 +42,12 @@ plt.show()
 # %%
 values = np.linspace(90, 60, 3) if QUICK else np.linspace(70, 30, 9)
 result = sweep(VhopParams(), "a", values)
-rows = result["rows"]
+rows = result.rows
 for r in rows:
-    print(f"a = {r['value']:5.1f} N: {r['orbit']:<12s} spectral radius {r.get('spectral_radius', float('nan')):.4f}")
-for b in result["bifurcations"]:
-    print(f"{b['kind']} at a = {b['value']:.3f} N, multiplier {complex(*b['multiplier']):.4f}; "
-          f"beyond it: {b.get('beyond', '-')}")
-plot_sweep(rows, "a (N)", bifurcations=result["bifurcations"])
+    rho = float("nan") if r.spectral_radius is None else r.spectral_radius
+    print(f"a = {r.value:5.1f} N: {r.orbit:<12s} spectral radius {rho:.4f}")
+for b in result.bifurcations:
+    print(f"{b.kind} at a = {b.value:.3f} N, multiplier {b.multiplier:.4f}; "
+          f"beyond it: {b.beyond or '-'}")
+plot_sweep(rows, "a (N)", bifurcations=result.bifurcations)
 plt.show()

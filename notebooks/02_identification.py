@@ -38,9 +38,9 @@ plt.show()
 _, lc = hopping_orbit(VhopParams())
 theory = theory_htf(lc, cfg.n_harmonics, band_hz=5.0, df_hz=0.02 if QUICK else 0.005)
 cmp_ = compare_htfs(htf, theory, band_hz=5.0)
-for row in cmp_["per_harmonic"]:
-    if abs(row["k"]) <= 3:
-        print(f"k = {row['k']:+d}: median relative error {100 * row['median_relative_error']:.2f} %")
+for row in cmp_.per_harmonic:
+    if abs(row.k) <= 3:
+        print(f"k = {row.k:+d}: median relative error {100 * row.median_relative_error:.2f} %")
 plot_comparison(htf, theory, band_hz=5.0)
 plt.show()
 

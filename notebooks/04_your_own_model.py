@@ -79,13 +79,13 @@ def family(A):
 
 up = continue_orbit(family, np.linspace(0.08, 0.105, 6 if QUICK else 11), guess=lc)
 down = continue_orbit(family, np.linspace(0.08, 0.06, 3 if QUICK else 5), guess=lc)
-for b in up["bifurcations"] + down["bifurcations"]:
-    print(f"A = {b['value']:.6f} m: {b['kind']} on the {b['periods']}-period orbit,"
-          f" multiplier {complex(*b['multiplier']):.4f} {b.get('detail', '')}")
+for b in up.bifurcations + down.bifurcations:
+    print(f"A = {b.value:.6f} m: {b.kind} on the {b.periods}-period orbit,"
+          f" multiplier {b.multiplier:.4f} {b.detail or ''}")
 p = BallParams()
 print(f"closed-form fold: A = {(1 - p.e) * p.g * p.period / (2 * (1 + p.e) * p.omega_p):.6f} m")
-rows = [r for r in up["rows"] + down["rows"] if r["hopping"]]
-plt.plot([r["value"] for r in rows], [r["spectral_radius"] for r in rows], "o")
+rows = [r for r in up.rows + down.rows if r.hopping]
+plt.plot([r.value for r in rows], [r.spectral_radius for r in rows], "o")
 plt.axhline(1, color="k", lw=0.8)
 plt.xlabel("table amplitude A (m)")
 plt.ylabel("spectral radius")
@@ -134,9 +134,9 @@ traj = sim.simulate(x0, mode0, len(train.u), train.u)
 rec = Record(traj.t, traj.uc, output_deviation(lc, traj), model.period, {"source": "ball"})
 htf, info = estimate_htf(rec, n_h, alpha=1e-7, band_hz=2.5, floquet_multipliers=st.multipliers)
 G_ref = theory_htf(lc, n_h, band_hz=1.5, df_hz=0.01)
-for row in compare_htfs(htf, G_ref, band_hz=1.5)["per_harmonic"]:
-    if abs(row["k"]) <= 2:
-        print(f"k = {row['k']:+d}: median relative error {100 * row['median_relative_error']:.2f} %")
+for row in compare_htfs(htf, G_ref, band_hz=1.5).per_harmonic:
+    if abs(row.k) <= 2:
+        print(f"k = {row.k:+d}: median relative error {100 * row.median_relative_error:.2f} %")
 yhat = htf.predict(u_test, fs=fs)
 print(f"identified HTF, 1 Hz sinusoid: E_rms = {e_rms(y_test[window], yhat[window]):.2f} %")
 ax = G_ref.plot(harmonics=[0, 1], label="model-based")

@@ -1,9 +1,9 @@
-import os
 
 # Tiny matrix products in Python loops run far slower with a multithreaded BLAS
 # on a shared 2-core machine.
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from vhop_cli import one_blas_thread  # noqa: E402
+
+one_blas_thread()  # before numpy loads
 
 import pytest  # noqa: E402
 
@@ -25,7 +25,7 @@ def quick_reproduction(tmp_path_factory):
     """``(out, summary)`` of one quick reproduction (figures on, two worker processes),
     shared by the tests that read it: it is the suite's longest computation."""
     from validation.reproduce import Settings, reproduce
-    from validation.sweeps import default_executor
+    from validation.executors import default_executor
 
     out = tmp_path_factory.mktemp("quick") / "rep"
     with default_executor(2) as ex:

@@ -68,18 +68,18 @@ def test_continuation_in_the_table_amplitude():
 
     lc = find_limit_cycle(family(0.08))
     up = continue_orbit(family, np.linspace(0.08, 0.1, 5), guess=lc)
-    kinds = [b["kind"] for b in up["bifurcations"]]
+    kinds = [b.kind for b in up.bifurcations]
     assert kinds == ["period-doubling"]
-    pd = up["bifurcations"][0]
+    pd = up.bifurcations[0]
     # the independent map's eigenvalue at the located value is -1 (location to 1e-4 of the
     # range: 2e-6 m, and d mu / dA ~ 70 / m there)
-    p = BallParams(A=pd["value"])
-    lc_pd = find_limit_cycle(family(pd["value"]), guess=lc)
+    p = BallParams(A=pd.value)
+    lc_pd = find_limit_cycle(family(pd.value), guess=lc)
     mu = np.linalg.eigvals(map_jacobian(p, lc_pd.events[0][1], lc_pd.segment_states[1, 1]))
     assert np.min(mu.real) == pytest.approx(-1, abs=1e-3)
     # past it the period-2 orbit: two impacts, residual, multipliers of the map's 2nd iterate
-    last = up["rows"][-1]
-    assert last["periods"] == 2 and last["stable"]
+    last = up.rows[-1]
+    assert last.periods == 2 and last.stable
     # (a drop chatters here: start beside the unstable period-1 orbit)
     lc1 = find_limit_cycle(family(0.1), guess=lc_pd)
     lc2 = find_limit_cycle(family(0.1), lc1.state0 + [1e-3, 0.0], "flight", periods=2)
@@ -90,11 +90,11 @@ def test_continuation_in_the_table_amplitude():
     # downwards the orbit ends where it meets the unstable one (phase -phi): a fold at
     # cos(phi) = 1, A = (1 - e) g T / (2 (1 + e) wp)
     down = continue_orbit(family, np.linspace(0.08, 0.06, 5), guess=lc)
-    (fold,) = down["bifurcations"]
+    (fold,) = down.bifurcations
     p = BallParams()
     a_min = (1 - p.e) * p.g * p.period / (2 * (1 + p.e) * p.omega_p)
-    assert fold["kind"] == "fold" and fold["value"] == pytest.approx(a_min, abs=1e-3 * 0.02)
-    assert fold["beyond"] == "not found"
+    assert fold.kind == "fold" and fold.value == pytest.approx(a_min, abs=1e-3 * 0.02)
+    assert fold.beyond == "not found"
 
 
 def test_bad_inputs_are_refused():

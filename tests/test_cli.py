@@ -95,6 +95,49 @@ def test_identify_and_predict_on_a_csv_record(tmp_path, capsys):
         assert np.all(f["yhat_std"] >= 0) and np.mean(f["yhat_std"]) < 0.1 * np.std(f["y"])
     # n_h = 3 leaves out harmonics |k| >= 2 (~1 % of this output)
     assert e < 3.0
+    # --window: E_rms over t in [10, 20) s only, 1000 samples at 100 Hz
+    assert main(["predict", "--htf", str(htf), "--data", str(csv), "--period", str(L.T),
+                 "--window", "10:20", "--out", str(pred)]) == 0
+    text = capsys.readouterr().out
+    with np.load(pred) as f:
+        sel = (f["t"] >= 10) & (f["t"] < 20)
+        ref = 100 * np.sqrt(np.mean((f["y"] - f["yhat"])[sel] ** 2) / np.mean(f["y"][sel] ** 2))
+    assert "over 1000 samples" in text
+    assert float(text.split("E_rms = ")[1].split(" %")[0]) == pytest.approx(ref, abs=1e-3)
+    for window, message in (("99:100", "holds no samples"), ("10", "must be START:STOP")):
+        with pytest.raises(SystemExit):
+            main(["predict", "--htf", str(htf), "--data", str(csv), "--period", str(L.T),
+                  "--window", window, "--out", str(pred)])
+        assert message in capsys.readouterr().err
+    # an HTF file that is not one
+    with pytest.raises(SystemExit):
+        main(["predict", "--htf", str(csv), "--data", str(csv), "--out", str(pred)])
+    assert "rec.csv is not an HTF file" in capsys.readouterr().err
+
+
+def test_identify_simulated_chirp_with_noise_and_record_out(tmp_path, capsys):
+    # the simulated path: --excitation, --duration-s, the SNR flags and --record-out. The noise
+    # is measured against the same design without noise: SNR = (rms x / rms noise)^2 (SPEC 6)
+    import numpy as np
+
+    from estimation import Record
+
+    common = ["identify", "--excitation", "chirp", "--duration-s", "40", "--n-harmonics", "3",
+              "--alpha", "1e-7", "--quiet"]
+    assert main(common + ["--record-out", str(tmp_path / "clean.npz"), "--out",
+                          str(tmp_path / "h0.npz")]) == 0
+    assert main(common + ["--input-snr", "50", "--output-snr", "12.5", "--seed", "4",
+                          "--record-out", str(tmp_path / "noisy.npz"), "--out",
+                          str(tmp_path / "h1.npz")]) == 0
+    clean, noisy = Record.load(tmp_path / "clean.npz"), Record.load(tmp_path / "noisy.npz")
+    # two 20 s chirps (and the clean lead-out the simulation adds, under one period)
+    assert clean.t[-1] - clean.t[0] == pytest.approx(40.0, abs=0.34)
+    np.testing.assert_array_equal(clean.t, noisy.t)
+    # 40 000 samples: the variance of white noise is measured to sqrt(2 / N) = 0.7 %
+    for x0, x, snr in ((clean.u, noisy.u, 50), (clean.y, noisy.y, 12.5)):
+        measured = np.mean(x0 ** 2) / np.mean((x - x0) ** 2)
+        assert measured == pytest.approx(snr, rel=0.03)
+    assert noisy.metadata["output_snr"] == 12.5 and noisy.metadata["seed"] == 4
 
 
 def test_htf_theory_refuses_bad_grids():
@@ -142,11 +185,14 @@ def test_identify_empty_csv_is_a_clear_error(tmp_path, capsys):
 def test_vhop_entry_point_sets_one_blas_thread_before_numpy_loads():
     import os
 
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
-    code = "import vhop_cli, os, sys; print(os.environ['OPENBLAS_NUM_THREADS'], 'numpy' in sys.modules)"
+    from vhop_cli import BLAS_THREAD_VARS
+
+    env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
+    code = ("import vhop_cli, os, sys; print(*(os.environ[v] for v in vhop_cli.BLAS_THREAD_VARS),"
+            " 'numpy' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
-    assert out.stdout.split() == ["1", "False"], out.stderr
+    assert out.stdout.split() == ["1"] * len(BLAS_THREAD_VARS) + ["False"], out.stderr
+    assert {"OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"} <= set(BLAS_THREAD_VARS)
 
 
 def test_limit_cycle_periods_json(capsys):

@@ -44,16 +44,24 @@ def test_invariances(ltp_record):
     np.testing.assert_allclose(scaled.G, 7.0 * base.G, rtol=0, atol=1e-8 * np.abs(base.G).max())
 
 
-def test_scipy_and_casadi_solvers_agree():
+def test_banded_and_casadi_solvers_agree():
     c = chirp_train(period=L.T, f1_hz=2.0, duration_s=5.0, n_copies=5, fs=50.0)
     rec = Record(c.t, c.u, L.simulate(c.t, c.u), L.T)
-    a, _ = estimate_htf(rec, 3, alpha=1e-6, band_hz=3.0, solver="scipy", floquet_multipliers=[MU])
-    b, _ = estimate_htf(rec, 3, alpha=1e-6, band_hz=3.0, solver="casadi", floquet_multipliers=[MU])
+    kw = dict(alpha=1e-6, band_hz=3.0, floquet_multipliers=[MU])
+    a, _ = estimate_htf(rec, 3, solver="banded", **kw)
+    b, _ = estimate_htf(rec, 3, solver="casadi", **kw)
     np.testing.assert_allclose(a.G, b.G, rtol=0, atol=1e-9 * np.abs(a.G).max())
-    # the Linsol plugin is passed through to CasADi
-    c, _ = estimate_htf(rec, 3, alpha=1e-6, band_hz=3.0, solver="casadi", linsol="lapacklu",
-                        floquet_multipliers=[MU])
+    # the Linsol plugin and its options are passed through to CasADi
+    c, _ = estimate_htf(rec, 3, solver="casadi", solver_options={"plugin": "lapacklu"}, **kw)
     np.testing.assert_allclose(c.G, a.G, rtol=0, atol=1e-9 * np.abs(a.G).max())
+    with pytest.raises(RuntimeError, match="no_such_plugin"):
+        estimate_htf(rec, 3, solver="casadi", solver_options={"plugin": "no_such_plugin"}, **kw)
+    with pytest.raises(RuntimeError, match="no_such_option"):
+        estimate_htf(rec, 3, solver="casadi", solver_options={"options": {"no_such_option": 1}}, **kw)
+    with pytest.raises(ValueError, match=r"\['plugin'\] are not options of solver='banded'"):
+        estimate_htf(rec, 3, solver="banded", solver_options={"plugin": "ma27"}, **kw)
+    with pytest.raises(ValueError, match="solver='scipy' must be one of"):
+        estimate_htf(rec, 3, solver="scipy", **kw)
 
 
 def test_auto_alpha_reports_choice(ltp_record):
@@ -132,3 +140,33 @@ def test_detect_band_hz_ignores_white_input_noise(ltp_record):
     noisy_u = r.u + rng.normal(0, np.sqrt(np.mean(r.u ** 2) / 12.5), r.u.shape)
     noisy = detect_band_hz(Record(r.t, noisy_u, r.y, r.period))
     assert 5.0 <= noisy <= 7.0, noisy
+
+
+def test_input_noise_correction_removes_the_bias(ltp_record):
+    # white noise on the measured input only (the system was driven by the clean input),
+    # at 0.3 of the input's power: least squares shrinks G towards zero, by about 3 % here
+    r = ltp_record
+    kw = dict(alpha=1e-6, band_hz=8.0, floquet_multipliers=[MU], smoothness="uniform")
+    clean, _ = estimate_htf(r, 5, **kw)
+    sigma2 = np.mean(r.u ** 2) / 0.3
+    u = r.u + np.random.default_rng(1).normal(0, np.sqrt(sigma2), r.u.shape)
+    noisy = Record(r.t, u, r.y, L.T)
+    nu = np.abs(clean.omega) / (2 * np.pi)
+    sel = clean.identified[2] & (nu > 0.3) & (nu < 4.5)
+
+    def gain(mode):
+        htf, info = estimate_htf(noisy, 5, input_noise=mode, **kw)
+        return float(np.median((htf.G[2, sel] / clean.G[2, sel]).real)), info
+
+    biased, _ = gain("ignore")
+    corrected, info = gain("correct")
+    # the noise variance from the upper half band, to the median's spread (0.3 % here)
+    assert info.input_noise_variance == pytest.approx(sigma2, rel=0.01)
+    # measured: 0.971 ignored, 1.001 corrected (the median over 4000 grid points)
+    assert biased < 0.98
+    assert abs(corrected - 1) < 0.2 * (1 - biased)
+    # noise above the input at lines of the band: a clear error, not a failed factorisation
+    loud = Record(r.t, r.u + np.random.default_rng(1).normal(0, np.sqrt(10 * np.mean(r.u ** 2)),
+                                                               r.u.shape), r.y, L.T)
+    with pytest.raises(RecordError, match="outweighs the input at some lines"):
+        estimate_htf(loud, 5, input_noise="correct", **kw)

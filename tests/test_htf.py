@@ -76,6 +76,15 @@ def test_save_load_roundtrip(tmp_path, balance_htf):
     assert back.period == L.T
 
 
+def test_load_refuses_files_that_are_not_htfs(tmp_path):
+    np.savez(tmp_path / "rec.npz", t=np.arange(3.0), u=np.zeros(3), y=np.zeros(3), period=0.33)
+    with pytest.raises(ValueError, match=r"rec.npz is not an HTF file: it lacks \['G', 'harmonics', 'omega'\]"):
+        HTF.load(tmp_path / "rec.npz")
+    (tmp_path / "h.npz").write_text("not a zip")
+    with pytest.raises(ValueError, match="h.npz is not an HTF file"):
+        HTF.load(tmp_path / "h.npz")
+
+
 def test_plot(balance_htf):
     import matplotlib
     matplotlib.use("Agg")

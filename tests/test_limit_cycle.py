@@ -169,16 +169,16 @@ def test_continuation_locates_the_period_doubling():
 
     out = continue_orbit(family, [180.0, 200.0])
     # past it the continuation goes on along the doubled branch: stable, two apexes
-    assert [(r["periods"], r["stable"]) for r in out["rows"]] == [(1, True), (1 * 2, True)]
-    (pd,) = out["bifurcations"]
-    assert pd["kind"] == "period-doubling" and pd["periods"] == 1
+    assert [(r.periods, r.stable) for r in out.rows] == [(1, True), (1 * 2, True)]
+    (pd,) = out.bifurcations
+    assert pd.kind == "period-doubling" and pd.periods == 1
     # located to 1e-4 of the parameter range (0.002 N); the multiplier there is -1
-    assert abs(pd["multiplier"][0] + 1) < 1e-2 and pd["multiplier"][1] == 0
+    assert abs(pd.multiplier.real + 1) < 1e-2 and pd.multiplier.imag == 0
     # an independent look on either side, continued from the orbit at 180 N
-    side = continue_orbit(family, [180.0, pd["value"] - 0.05, pd["value"] + 0.05],
-                          switch_branches=False)["rows"]
-    mu_below = min(m[0] for m in side[1]["floquet_multipliers"])
-    mu_above = min(m[0] for m in side[2]["floquet_multipliers"])
+    side = continue_orbit(family, [180.0, pd.value - 0.05, pd.value + 0.05],
+                          switch_branches=False).rows
+    mu_below = min(side[1].floquet_multipliers.real)
+    mu_above = min(side[2].floquet_multipliers.real)
     assert -1 < mu_below and mu_above < -1, (mu_below, mu_above)
 
 
@@ -188,14 +188,14 @@ def test_coexisting_attractors_of_the_default_hopper():
     # a = 75 N: a 0.1 m drop hops (apex 0.292 m, the continued orbit); drops from
     # 0.02 m and 0.3 m come to rest in stance: two attractors side by side
     found = coexisting_attractors(VhopParams())
-    kinds = {f["orbit"]: f for f in found}
+    kinds = {f.orbit: f for f in found}
     assert set(kinds) == {"hopping", "stance-only"}
-    assert kinds["hopping"]["clearances"] == [0.1] and kinds["hopping"]["periods"] == 1
-    assert kinds["hopping"]["apex_heights"][0] == pytest.approx(0.29216, abs=1e-3)
+    assert kinds["hopping"].clearances == [0.1] and kinds["hopping"].periods == 1
+    assert kinds["hopping"].apex_heights[0] == pytest.approx(0.29216, abs=1e-3)
     # a = 200 N: the drop settles on the period-2 orbit that --periods 2 finds
     m = settled_motion(vhop_model(VhopParams(a=200.0)), drop_state(VhopParams(a=200.0)), "flight")
-    assert m["periods"] == 2
-    assert sorted(m["apex_heights"]) == pytest.approx([0.26496, 0.35636], abs=2e-3)
+    assert m.periods == 2
+    assert sorted(m.apex_heights) == pytest.approx([0.26496, 0.35636], abs=2e-3)
 
 
 def test_continuation_down_the_pumping_ends_in_a_fold():
@@ -206,9 +206,13 @@ def test_continuation_down_the_pumping_ends_in_a_fold():
     # where the multiplier pair turns real and one goes to +1 (0.959 at 34.2, 0.976 at
     # 34.198; a scan in steps of 1e-3 N finds the orbit at 34.198 and not at 34.195): a fold
     out = continue_orbit(lambda a: vhop_model(VhopParams(a=a)), [30.0, 40.0, 50.0, 60.0])
-    assert [r["hopping"] for r in out["rows"]] == [False, True, True, True]
-    assert [r.get("continued") for r in out["rows"]] == [None, "backwards", "backwards", None]
-    (fold,) = out["bifurcations"]
-    assert fold["kind"] == "fold" and fold["beyond"] == "stance-only"
-    assert 34.195 - 3e-4 < fold["value"] < 34.198 + 3e-4
-    assert fold["multiplier"][0] > 0.95 and fold["multiplier"][1] == 0
+    assert [r.hopping for r in out.rows] == [False, True, True, True]
+    assert [r.continued for r in out.rows] == [None, "backwards", "backwards", None]
+    (fold,) = out.bifurcations
+    assert fold.kind == "fold" and fold.beyond == "stance-only"
+    assert 34.195 - 3e-4 < fold.value < 34.198 + 3e-4
+    assert fold.multiplier.real > 0.95 and fold.multiplier.imag == 0
+    # the JSON form keeps the keys a script reads
+    d = out.to_dict()
+    assert d["bifurcations"][0]["multiplier"] == [fold.multiplier.real, 0.0]
+    assert d["rows"][1]["continued"] == "backwards" and "floquet_multipliers" not in d["rows"][0]

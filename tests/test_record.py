@@ -45,6 +45,26 @@ def test_bad_records_are_refused(change, msg):
         Record(**kw)
 
 
+def test_load_refuses_files_that_are_not_records(tmp_path):
+    with pytest.raises(RecordError, match="no such record file"):
+        Record.load(tmp_path / "missing.npz")
+    (tmp_path / "r.txt").write_text("t,u,y\n0,0,0\n")
+    with pytest.raises(RecordError, match="a record is a .npz or a .csv file"):
+        Record.load(tmp_path / "r.txt")
+    np.savez(tmp_path / "partial.npz", t=np.arange(3.0), u=np.zeros(3))
+    with pytest.raises(RecordError, match=r"lacks keys \['period', 'y'\]"):
+        Record.load(tmp_path / "partial.npz")
+    (tmp_path / "cols.csv").write_text("time,force,height\n0,0,0\n0.1,0,0\n")
+    with pytest.raises(RecordError, match="header row with columns t,u,y"):
+        Record.load(tmp_path / "cols.csv", period=0.33)
+    (tmp_path / "head.csv").write_text("t,u,y\n")
+    with pytest.raises(RecordError, match="no data rows"):
+        Record.load(tmp_path / "head.csv", period=0.33)
+    path = _rec().save(tmp_path / "r.npz")
+    with pytest.raises(RecordError, match="recorded with period 0.33 s, not the 0.5 s"):
+        Record.load(path, period=0.5)
+
+
 def test_checks_for_the_estimator():
     rec = _rec(1000, fs=100.0)
     with pytest.raises(RecordError, match="too low for n_harmonics=31"):

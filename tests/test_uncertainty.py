@@ -159,14 +159,16 @@ def test_identified_htf_matches_the_model_based_one(clean_record, model_htf):
     from validation.compare import compare_htfs
 
     htf, _, _ = identify(CFG, record=clean_record)
-    rows = {r["k"]: r for r in compare_htfs(htf, model_htf, band_hz=4.5)["per_harmonic"]}
+    cmp_ = compare_htfs(htf, model_htf, band_hz=4.5)
+    err = {r.k: r.median_relative_error for r in cmp_.per_harmonic}
     # measured on this 110 s record: median relative error 0.14 % (k = 0),
     # 0.42 % (|k| = 1), 1.0 % (|k| = 2); the bounds are twice that
-    assert rows[0]["median_relative_error"] < 0.003
-    assert max(rows[k]["median_relative_error"] for k in (-1, 1)) < 0.009
-    assert max(rows[k]["median_relative_error"] for k in (-2, 2)) < 0.02
+    assert err[0] < 0.003
+    assert max(err[k] for k in (-1, 1)) < 0.009
+    assert max(err[k] for k in (-2, 2)) < 0.02
     # the conjugate symmetry of a real system: G_-k(-w) = conj G_k(w)
-    assert rows[-2]["median_relative_error"] == pytest.approx(rows[2]["median_relative_error"], rel=1e-6)
+    assert err[-2] == pytest.approx(err[2], rel=1e-6)
+    assert cmp_.harmonic(2).median_relative_error == err[2]
 
 
 def test_complex_floquet_multiplier_from_data(clean_record, vhop_lc):

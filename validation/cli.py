@@ -36,26 +36,26 @@ def _params(args):
 
 
 def _print_orbit(rep):
-    P = rep.get("periods", 1)
-    print(f"orbit: {rep['orbit']}   period {rep['period']:g} s" + (f" x {P}" if P > 1 else "")
-          + f"   residual {rep['residual']:.2e}")
-    print("state at t=0 (h, ht, hd, htd): " + ", ".join(f"{v:.6g}" for v in rep["state0"]))
-    for e in rep["events"]:
+    P = rep.periods
+    print(f"orbit: {rep.orbit}   period {rep.period:g} s" + (f" x {P}" if P > 1 else "")
+          + f"   residual {rep.residual:.2e}")
+    print("state at t=0 (h, ht, hd, htd): " + ", ".join(f"{v:.6g}" for v in rep.state0))
+    for e in rep.events:
         print(f"  {e['kind']:<10s} t = {e['time']:.9f} s   phase {e['phase']:.6f}")
     if P > 1:
         print("apex heights (one per clock period): "
-              + ", ".join(f"{h:.6f}" for h in rep["apex_heights"]) + " m")
+              + ", ".join(f"{h:.6f}" for h in rep.apex_heights) + " m")
     else:
-        print(f"apex height: {rep['apex_height']:.6f} m")
-    mus = ", ".join(f"{complex(r, i):.6f}" for r, i in rep["floquet_multipliers"])
+        print(f"apex height: {rep.apex_height:.6f} m")
+    mus = ", ".join(f"{complex(m):.6f}" for m in rep.floquet_multipliers)
     print(f"Floquet multipliers: {mus}")
-    print(f"spectral radius {rep['spectral_radius']:.6f}: "
-          f"{'stable' if rep['stable'] else 'NOT stable'}")
+    print(f"spectral radius {rep.spectral_radius:.6f}: "
+          f"{'stable' if rep.stable else 'NOT stable'}")
 
 
-def describe_bifurcation(name: str, b: dict) -> str:
-    """One bifurcation of a sweep in words."""
-    mu = complex(*b["multiplier"])
+def describe_bifurcation(name: str, b) -> str:
+    """One :class:`~vhop_casadi.continuation.Bifurcation` of a sweep in words."""
+    mu = complex(b.multiplier)
     words = {"period-doubling": "period-doubling: a multiplier passes through -1; past it the "
                                 "hopper settles on an orbit of twice the period, which the "
                                 "sweep follows from there (P doubles)",
@@ -66,13 +66,13 @@ def describe_bifurcation(name: str, b: dict) -> str:
              "loss-of-hopping": "loss of hopping: no orbit with flight is found from here on",
              "end-of-branch": "end of the branch: its orbit is not found past here, and its "
                               "multipliers and events do not say why"}
-    text = f"{name} = {b['value']:.6g}: {words[b['kind']]}"
-    if b.get("detail"):
-        text += f" ({b['detail']})"
-    if b["kind"] != "loss-of-hopping" and np.isfinite(mu):
-        text += f", multiplier {mu:.4f}, on the {b['periods']}-period orbit"
-    if b.get("beyond"):
-        text += f"; beyond it: {b['beyond']}"
+    text = f"{name} = {b.value:.6g}: {words[b.kind]}"
+    if b.detail:
+        text += f" ({b.detail})"
+    if b.kind != "loss-of-hopping" and np.isfinite(mu):
+        text += f", multiplier {mu:.4f}, on the {b.periods}-period orbit"
+    if b.beyond:
+        text += f"; beyond it: {b.beyond}"
     return text
 
 
@@ -99,14 +99,14 @@ def parse_sweep(spec: str, option: str = "--sweep") -> tuple:
 def _executor(args):
     """``(executor, close)`` from ``--dask``/``--workers``: a Dask client's executor or a
     local process pool."""
-    from validation.sweeps import default_executor
+    from validation.executors import default_executor
 
     if args.dask:
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError:
             raise ValueError("--dask needs the optional extra: pip install 'vhop-htf[dask]'") from None
-        from validation.sweeps import single_threaded_blas_for_workers
+        from validation.executors import single_threaded_blas_for_workers
         single_threaded_blas_for_workers()
         client = Client(LocalCluster(n_workers=args.workers or 2, threads_per_worker=1)) \
             if args.dask == "local" else Client(args.dask)
@@ -117,10 +117,8 @@ def _executor(args):
 
 def _limit_cycle_map(args, base) -> int:
     from validation.sweeps import design_map
-    from validation.orbit_plot import REGIONS, map_region
+    from validation.design_plots import REGIONS, map_region
 
-    if len(args.map) != 2:
-        raise ValueError(f"--map takes two NAME=START:STOP:N, got {len(args.map)}")
     (name, values), (name2, values2) = (parse_sweep(m, "--map") for m in args.map)
     executor, close = _executor(args)
 
@@ -134,15 +132,15 @@ def _limit_cycle_map(args, base) -> int:
     finally:
         close()
     if args.json:
-        print(json.dumps(result))
+        print(json.dumps(result.to_dict()))
     else:
-        counts = np.bincount([map_region(p) for p in result["points"]], minlength=len(REGIONS))
+        counts = np.bincount([map_region(p) for p in result.points], minlength=len(REGIONS))
         for label, n in zip(REGIONS, counts):
             print(f"{label:<30s} {n:4d} points")
     if args.plot:
         import matplotlib
         matplotlib.use("Agg")
-        from validation.orbit_plot import plot_map
+        from validation.design_plots import plot_map
         ax = plot_map(result)
         ax.figure.savefig(args.plot, dpi=120, bbox_inches="tight")
     return 0
@@ -162,24 +160,25 @@ def cmd_limit_cycle(args) -> int:
     if args.sweep:
         name, values = parse_sweep(args.sweep)
         result = sweep(base, name, values, periods=args.periods)
-        rows, bifs = result["rows"], result["bifurcations"]
+        rows, bifs = result.rows, result.bifurcations
         if args.json:
-            print(json.dumps({"parameter": name, "rows": rows, "bifurcations": bifs}))
+            print(json.dumps({"parameter": name, **result.to_dict()}))
         else:
             print(f"{name:>10s}  {'orbit':<12s} {'P':>2s} {'radius':>8s}  stable  residual")
             for r in rows:
-                rho = r.get("spectral_radius", float("nan"))
-                print(f"{r['value']:10.5g}  {r['orbit']:<12s} {r['periods']:2d} {rho:8.5f}  "
-                      f"{str(r.get('stable', '-')):<6s}  {r['residual']:.1e}")
+                rho = float("nan") if r.spectral_radius is None else r.spectral_radius
+                stable = "-" if r.stable is None else str(r.stable)
+                print(f"{r.value:10.5g}  {r.orbit:<12s} {r.periods:2d} {rho:8.5f}  "
+                      f"{stable:<6s}  {r.residual:.1e}")
             for b in bifs:
                 print(describe_bifurcation(name, b))
         if args.plot:
             import matplotlib
             matplotlib.use("Agg")
-            from validation.orbit_plot import plot_sweep
+            from validation.design_plots import plot_sweep
             ax = plot_sweep(rows, name, bifurcations=bifs)
             ax.figure.savefig(args.plot, dpi=120, bbox_inches="tight")
-        return 0 if any(r["hopping"] for r in rows) else 1
+        return 0 if any(r.hopping for r in rows) else 1
     try:
         lc, rep = design(base, periods=args.periods)
     except LimitCycleError as err:
@@ -188,19 +187,19 @@ def cmd_limit_cycle(args) -> int:
     from vhop_casadi.design import coexisting_attractors
 
     found = coexisting_attractors(base)
-    rep["attractors"] = found
+    rep.attractors = found
     if args.json:
-        print(json.dumps(rep))
+        print(json.dumps(rep.to_dict()))
     else:
         _print_orbit(rep)
     if len(found) > 1:
         print("warning: drops from different heights settle on different motions "
               "(coexisting attractors):", file=sys.stderr)
         for f in found:
-            kind = (f"{f['orbit']}, {f['periods']} period(s)" if f["periods"]
-                    else f"{f['orbit']}, no period up to 4 (chaotic or longer)")
-            apex = ", ".join(f"{h:.4f}" for h in f["apex_heights"][:4])
-            print(f"  toe clearance {', '.join(f'{c:g}' for c in f['clearances'])} m: {kind}; "
+            kind = (f"{f.orbit}, {f.periods} period(s)" if f.periods
+                    else f"{f.orbit}, no period up to 4 (chaotic or longer)")
+            apex = ", ".join(f"{h:.4f}" for h in f.apex_heights[:4])
+            print(f"  toe clearance {', '.join(f'{c:g}' for c in f.clearances)} m: {kind}; "
                   f"apex {apex} m", file=sys.stderr)
     if args.plot:
         import matplotlib
@@ -208,8 +207,8 @@ def cmd_limit_cycle(args) -> int:
         from validation.orbit_plot import orbit_title, plot_orbit
         ax = plot_orbit(lc.trajectory(2e4), title=orbit_title(lc))
         ax[0].figure.savefig(args.plot, dpi=120, bbox_inches="tight")
-    if rep["orbit"] != "hopping":
-        print(f"no hopping orbit: the drop settles on the {rep['orbit']} orbit", file=sys.stderr)
+    if rep.orbit != "hopping":
+        print(f"no hopping orbit: the drop settles on the {rep.orbit} orbit", file=sys.stderr)
         return 1
     return 0
 
@@ -301,12 +300,21 @@ def cmd_identify(args) -> int:
         if args.excitation != "multisine" and (args.realisations != 1 or args.periods != 1):
             raise ValueError("--realisations and --periods apply to --excitation multisine only")
         f1 = args.chirp_max_hz or (4.5 if args.excitation == "multisine" else 5.0)
-        cfg = IdentConfig(f1_hz=f1, layout=args.layout, gap_s=args.gap_s,
+        chirp_s = IdentConfig.duration_s
+        n_copies = IdentConfig.n_copies
+        if args.excitation == "chirp" and args.duration_s is not None:
+            n_copies = int(args.duration_s // (chirp_s + args.gap_s))
+            if n_copies < 2:
+                raise ValueError(f"--duration-s {args.duration_s:g} holds {n_copies} chirp(s) of "
+                                 f"{chirp_s:g} s (gap {args.gap_s:g} s); an identification needs "
+                                 "at least 2")
+        cfg = IdentConfig(f1_hz=f1, n_copies=n_copies, layout=args.layout, gap_s=args.gap_s,
                           taper_s=args.taper_s, alternate_sign=args.alternate_sign,
                           n_harmonics=args.n_harmonics, band_hz=args.band_hz,
                           transient=not args.no_transient, input_snr=args.input_snr,
                           output_snr=args.output_snr, seed=args.seed,
-                          excitation=args.excitation, duration_s_total=args.duration_s,
+                          excitation=args.excitation,
+                          duration_s_total=args.duration_s or IdentConfig.duration_s_total,
                           multisine_realisations=args.realisations, multisine_periods=args.periods,
                           multipliers_from="data")
         # the estimator of --data: GCV alpha, relative smoothness, peak prior, the
@@ -316,7 +324,7 @@ def cmd_identify(args) -> int:
             cfg = dataclasses.replace(cfg, alpha=args.alpha)
         params = _params(args)
         from validation.experiments import identification_record
-        what = (f"a {args.duration_s:g} s multisine 0-{cfg.f1_hz:g} Hz" if cfg.excitation == "multisine"
+        what = (f"a {cfg.duration_s_total:g} s multisine 0-{cfg.f1_hz:g} Hz" if cfg.excitation == "multisine"
                 else f"{cfg.n_copies} chirps 0-{cfg.f1_hz:g} Hz ({cfg.layout} layout)")
         log(f"simulating the VHOP under {what} ...")
         rec = identification_record(cfg, params)
@@ -368,7 +376,11 @@ def cmd_predict(args) -> int:
     yhat, yhat_std = htf.predict(rec.u, fs=rec.fs, t0=rec.t[0], return_std=True)
     sel = np.ones(len(rec.t), bool)
     if args.window:
-        a, b = (float(v) for v in args.window.split(":"))
+        try:
+            a, b = (float(v) for v in args.window.split(":"))
+        except ValueError:
+            raise ValueError(f"--window {args.window!r} must be START:STOP in seconds, "
+                             "e.g. 10:20") from None
         sel = (rec.t >= a) & (rec.t < b)
         if not sel.any():
             raise ValueError(f"--window {args.window} holds no samples of the record "
@@ -439,8 +451,9 @@ def build_parser():
                    "records of one system, estimated together; --period gives a CSV record's period T (s)")
     p.add_argument("--excitation", choices=["chirp", "multisine"], default="chirp",
                    help="simulated VHOP: phase-shifted chirps (default) or a periodic odd multisine")
-    p.add_argument("--duration-s", type=_positive, default=440.0,
-                   help="multisine: the whole record (s), lead-in included (default 440)")
+    p.add_argument("--duration-s", type=_positive, default=None,
+                   help="the whole record (s): multisine, lead-in included (default 440); chirps, "
+                        "as many 20 s chirps (and gaps) as fit (default 21 chirps, 420 s)")
     p.add_argument("--input-snr", type=_positive, help="simulated VHOP: noise on the measured input, "
                    "SNR = (rms signal / rms noise)^2")
     p.add_argument("--output-snr", type=_positive, help="simulated VHOP: noise on the measured output")

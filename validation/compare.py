@@ -1,18 +1,47 @@
 """Identified against model-based HTF, harmonic by harmonic."""
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from estimation import HTF
 
 
-def compare_htfs(identified: HTF, reference: HTF, *, band_hz: float, n_points: int = 2001) -> dict:
-    """Relative error ``|G_id - G_ref| / |G_ref|`` over input frequencies ``|nu| <= band_hz``.
+@dataclass
+class HarmonicError:
+    """The error of one harmonic ``G_k``: the median of ``|G_id - G_ref| / |G_ref|`` and
+    the largest ``|G_id - G_ref|`` divided by the peak of ``|G_ref,k|``."""
 
-    Returns ``{"band_hz", "per_harmonic": [{"k", "median_relative_error",
-    "error_over_peak"}]}`` for the harmonics both HTFs hold; ``error_over_peak``
-    is the largest error divided by the peak of ``|G_ref,k|``.
-    """
+    k: int
+    median_relative_error: float
+    error_over_peak: float
+
+
+@dataclass
+class HTFComparison:
+    """What :func:`compare_htfs` found: ``band_hz`` (input frequencies compared, Hz) and
+    ``per_harmonic`` (:class:`HarmonicError`, in order of ``k``)."""
+
+    band_hz: float
+    per_harmonic: list = field(default_factory=list)
+
+    def harmonic(self, k: int) -> HarmonicError:
+        """The error of ``G_k``; KeyError if it was not compared."""
+        for r in self.per_harmonic:
+            if r.k == k:
+                return r
+        raise KeyError(f"harmonic {k} was not compared (|k| <= {len(self.per_harmonic) // 2})")
+
+    def to_dict(self) -> dict:
+        return {"band_hz": self.band_hz, "per_harmonic": [dataclasses.asdict(r) for r in self.per_harmonic]}
+
+
+def compare_htfs(identified: HTF, reference: HTF, *, band_hz: float,
+                 n_points: int = 2001) -> HTFComparison:
+    """Relative error ``|G_id - G_ref| / |G_ref|`` over input frequencies ``|nu| <= band_hz``,
+    for the harmonics both HTFs hold."""
     wp = 2 * np.pi / reference.period
     nu = 2 * np.pi * np.linspace(-band_hz, band_hz, n_points)
     N = min(identified.n_harmonics, reference.n_harmonics) // 2
@@ -23,10 +52,9 @@ def compare_htfs(identified: HTF, reference: HTF, *, band_hz: float, n_points: i
         g_id = identified.evaluate(k, w)
         ok = np.abs(g_ref) > 0
         err = np.abs(g_id - g_ref)
-        rows.append({"k": k,
-                     "median_relative_error": float(np.median(err[ok] / np.abs(g_ref[ok]))),
-                     "error_over_peak": float(err.max() / np.abs(g_ref).max())})
-    return {"band_hz": band_hz, "per_harmonic": rows}
+        rows.append(HarmonicError(k, float(np.median(err[ok] / np.abs(g_ref[ok]))),
+                                  float(err.max() / np.abs(g_ref).max())))
+    return HTFComparison(band_hz, rows)
 
 
 def plot_comparison(identified: HTF, reference: HTF, *, band_hz: float, harmonics=(-1, 0, 1, 2),

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -19,6 +18,7 @@ from typing import Literal, get_args
 import numpy as np
 
 from estimation import HTF, Record, chirp_train, e_rms, estimate_htf
+from estimation.atomic import atomic_write
 from estimation.estimator import INPUT_NOISE, InputNoise
 from estimation.regularisation import SMOOTHNESS, Smoothness
 from estimation.signals import LAYOUTS, Layout, multisine, sinusoid, step
@@ -217,14 +217,10 @@ class PredictionResult:
         """``.npz`` of the samples with ``t`` in ``t_range = (t0, t1)`` (s; default all)."""
         sel = np.ones(len(self.t), bool) if t_range is None else (
             (self.t >= t_range[0]) & (self.t < t_range[1]))
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            np.savez(fh, t=self.t[sel], u=self.u[sel], y=self.y[sel], yhat=self.yhat[sel],
-                     window=np.asarray(self.window, float), e_rms_percent=self.e_rms_percent,
-                     name=self.name, extra=json.dumps(self.extra))
-        os.replace(tmp, path)
-        return path
+        return atomic_write(path, lambda fh: np.savez(
+            fh, t=self.t[sel], u=self.u[sel], y=self.y[sel], yhat=self.yhat[sel],
+            window=np.asarray(self.window, float), e_rms_percent=self.e_rms_percent,
+            name=self.name, extra=json.dumps(self.extra)))
 
     @classmethod
     def load(cls, path) -> "PredictionResult":

@@ -8,18 +8,18 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import sys
 import time
-from concurrent.futures import as_completed
 from pathlib import Path
 
 import numpy as np
 
 from estimation import HTF
+from estimation.atomic import atomic_write
 from vhop_casadi import VhopParams
 
 from .experiments import IdentConfig, identify, sinusoid_test, step_test, training_fit
+from .executors import completed
 from .sweeps import ident_rows, ident_tasks, noise_configs, sinusoid_sweep, sweep_key
 
 PAPER = {"sinusoid_1hz_percent": 3.3, "step_percent": 68.0}
@@ -104,9 +104,7 @@ class CaseStore:
     @staticmethod
     def write_text(path: Path, text: str):
         """Write ``text`` to ``path`` atomically (temporary file, then rename)."""
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(text)
-        os.replace(tmp, path)
+        atomic_write(path, lambda fh: fh.write(text.encode()))
 
     def load(self, key):
         """The value of case ``key`` saved before (with ``resume``), or None."""
@@ -148,12 +146,8 @@ class CaseStore:
             self.log(f"  {len(values)} cases done before, skipped")
         failed = []
         t0 = time.perf_counter()
-        if executor is None:
-            outcomes = ((key, lambda key=key: tasks[key][0](*tasks[key][1])) for key in todo)
-        else:
-            futures = {executor.submit(tasks[k][0], *tasks[k][1]): k for k in todo}
-            outcomes = ((futures[fut], fut.result) for fut in as_completed(futures))
-        for i, (key, result) in enumerate(outcomes):
+        for i, (j, result) in enumerate(completed([tasks[k] for k in todo], executor)):
+            key = todo[j]
             try:
                 values[key] = result()
             except Exception as err:  # noqa: BLE001 - reported after the others are saved
@@ -396,7 +390,7 @@ def _summarise(s, store, paper, layouts, sweep_rows, tests, noise_rows):
     for key in ("layout_paper", "layout_jump-free", "layout_jump-free-gaps"):
         if key in tests:
             cmp_ = compare_htfs(HTF.load(store.htf_path(key)), th, band_hz=5.0)
-            comparison[key.replace("layout_", "")] = cmp_
+            comparison[key.replace("layout_", "")] = cmp_.to_dict()
     out["theory"] = {
         "n_harmonics": s.theory_n_harmonics,
         "e_rms_1hz_percent": tests["theory"]["sinusoid_1hz"],

@@ -1,46 +1,20 @@
-"""Sweeps that run on any ``concurrent.futures.Executor``.
-
-Tasks are plain configs (dicts, dataclasses of floats, file paths); each
-worker rebuilds the CasADi model and loads HTFs from disk itself, so a
-process pool or a Dask cluster (``Client.get_executor()``) work alike.
-"""
+"""Sweeps that run on any ``concurrent.futures.Executor`` (see :mod:`validation.executors`)."""
 from __future__ import annotations
 
-import multiprocessing
-import os
+import dataclasses
 import re
-from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from concurrent.futures import Executor
 from functools import lru_cache
 from pathlib import Path
 
 from estimation import HTF
 from vhop_casadi import VhopParams
-from vhop_casadi.design import PARAM_NAMES, map_line
+from vhop_casadi import continue_orbit, drop_state, orbit_report
+from vhop_casadi.design import PARAM_NAMES, settled_motion, vhop_family
 
+from .executors import run_tasks
 from .experiments import IdentConfig, identify, sinusoid_test
-
-
-BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def single_threaded_blas_for_workers():
-    """Make worker processes started from now on use one BLAS thread each.
-
-    Several processes with a multithreaded BLAS each oversubscribe the cores:
-    two identifications side by side on 2 cores took 43 s each instead of
-    12 s. The variables are read when a process loads its BLAS, so they are
-    set here, in this process's environment, for the children (a value the
-    user set is kept).
-    """
-    for var in BLAS_THREAD_VARS:
-        os.environ.setdefault(var, "1")
-
-
-def default_executor(max_workers: int | None = None) -> Executor:
-    """A local pool of freshly started processes over the machine's cores, one BLAS thread each."""
-    single_threaded_blas_for_workers()
-    return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1,
-                               mp_context=multiprocessing.get_context("spawn"))
 
 
 @lru_cache(maxsize=32)
@@ -137,18 +111,89 @@ def noise_sweep(base: IdentConfig, cases: dict, seeds, freqs_hz, *,
                        theory_path=theory_path, htf_dir=htf_dir)
 
 
+@dataclass
+class MapPoint:
+    """One grid point of a design map.
+
+    Attributes
+    ----------
+    value, value2 : float
+        The two parameters' values there.
+    orbit : str
+        What a drop from 0.1 m settles on: ``"hopping"`` or ``"<mode>-only"``.
+    periods : int or None
+        Its period in clock periods (1 .. 4; None: longer or chaotic).
+    apex_height : float
+        The largest apex of that motion (m).
+    stable, spectral_radius, period1_apex_height
+        The period-1 orbit continued along the first parameter: stability,
+        spectral radius and apex (m); None where it is not found.
+    period1_orbit : str
+        Its kind: ``"hopping"``, ``"<mode>-only"`` or ``"not found"``.
+    """
+
+    value: float
+    value2: float
+    orbit: str
+    periods: int | None
+    apex_height: float
+    stable: bool | None = None
+    spectral_radius: float | None = None
+    period1_orbit: str = "not found"
+    period1_apex_height: float | None = None
+
+
+@dataclass
+class DesignMap:
+    """A design map (:func:`design_map`): ``parameters`` (two names) and ``points``
+    (:class:`MapPoint`, the first parameter varying fastest)."""
+
+    parameters: tuple
+    points: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        n1, n2 = self.parameters
+        rows = []
+        for p in self.points:
+            d = dataclasses.asdict(p)
+            rows.append({n1: d.pop("value"), n2: d.pop("value2"), **d})
+        return {"parameters": list(self.parameters), "points": rows}
+
+
+def map_line(task: dict) -> list:
+    """One line of a design map (:func:`design_map`): ``name`` over ``values`` at fixed
+    ``name2 = value2`` (``task`` holds these and ``base``, a :class:`VhopParams` as a dict).
+    For each value, what a drop from 0.1 m settles on and the period-1 orbit continued
+    along the line; module level, so a process pool can run it."""
+    base = dataclasses.replace(VhopParams(**task["base"]), **{task["name2"]: task["value2"]})
+    name, values = task["name"], task["values"]
+    models = {}
+
+    def family(v):  # each value's model built once, for the continuation and the drop
+        if v not in models:
+            models[v] = vhop_family(base, name)(v)
+        return models[v]
+
+    line = continue_orbit(family, values, report=orbit_report, switch_branches=False,
+                          locate=False).rows
+    points = []
+    for v, row in zip(values, line):
+        settled = settled_motion(family(v), drop_state(dataclasses.replace(base, **{name: v})),
+                                 "flight")
+        points.append(MapPoint(v, task["value2"], settled.orbit, settled.periods,
+                               max(settled.apex_heights), row.stable, row.spectral_radius,
+                               row.orbit,
+                               row.report.apex_height if row.report is not None else None))
+    return points
+
+
 def design_map(base: VhopParams, name: str, values, name2: str, values2, *,
-               executor: Executor | None = None, progress=None) -> dict:
+               executor: Executor | None = None, progress=None) -> DesignMap:
     """A design map of the VHOP over two parameters.
 
-    For every grid point: what a drop from 0.1 m settles on (``orbit``,
-    ``periods``: 1, 2, .., 4 or None for longer or chaotic, ``apex_height``:
-    the largest apex of that motion, m) and the period-1 orbit continued
-    along ``name`` (``stable``, ``spectral_radius``, ``period1_orbit``,
-    ``period1_apex_height``; None where it is not found). Each value of
-    ``name2`` is one task (:func:`vhop_casadi.design.map_line`) on ``executor``.
-
-    Returns ``{"parameters": [name, name2], "points": [...]}``, ``name`` varying fastest.
+    For every grid point (:class:`MapPoint`): what a drop from 0.1 m settles
+    on and the period-1 orbit continued along ``name``. Each value of
+    ``name2`` is one task (:func:`map_line`) on ``executor``.
     """
     for n in (name, name2):
         if n not in PARAM_NAMES:
@@ -161,21 +206,8 @@ def design_map(base: VhopParams, name: str, values, name2: str, values2, *,
                          f"{len(values2)}")
     tasks = [{"base": base.to_dict(), "name": name, "values": values, "name2": name2, "value2": w}
              for w in values2]
-    return {"parameters": [name, name2], "points": _run(map_line, tasks, executor, progress)}
+    return DesignMap((name, name2), _run(map_line, tasks, executor, progress))
 
 
 def _run(fn, tasks, executor, progress):
-    if executor is None:
-        results = []
-        for i, t in enumerate(tasks):
-            results.append(fn(t))
-            if progress:
-                progress(i + 1, len(tasks))
-        return [row for r in results for row in r]
-    futures = [executor.submit(fn, t) for t in tasks]
-    results = []
-    for i, fut in enumerate(futures):
-        results.append(fut.result())
-        if progress:
-            progress(i + 1, len(tasks))
-    return [row for r in results for row in r]
+    return [row for rows in run_tasks(fn, tasks, executor, progress) for row in rows]

@@ -24,7 +24,8 @@ found, and named from the last orbit: ``"grazing"`` (its margin below
 """
 from __future__ import annotations
 
-from typing import Callable
+from dataclasses import dataclass, field
+from typing import Any, Callable
 
 import numpy as np
 
@@ -37,6 +38,115 @@ from .stability import Stability, stability
 REAL_TOL = 1e-6  # |Im mu| below this counts as a real multiplier
 GRAZING_MARGIN = 0.2  # a branch ending with its margin below this ends in a grazing
 FOLD_DISTANCE = 0.2  # ... with a real multiplier this close to +1, in a fold
+
+
+def multiplier_pairs(mu) -> list:
+    """Multipliers as JSON pairs ``[[re, im], ...]``."""
+    return [[float(m.real), float(m.imag)] for m in np.atleast_1d(mu)]
+
+
+@dataclass
+class OrbitRow:
+    """One parameter value of a continuation.
+
+    Attributes
+    ----------
+    value : float
+        The parameter value.
+    periods : int
+        Clock periods of the orbit followed there.
+    hopping : bool
+        Whether an orbit with events was found; the fields below are None where not.
+    orbit : str
+        ``"hopping"``, ``"<mode>-only"`` or ``"not found"``.
+    residual : float
+        Shooting residual of the orbit (NaN where none was found).
+    floquet_multipliers : numpy.ndarray or None
+        Complex Floquet multipliers.
+    spectral_radius : float or None
+        Largest ``|multiplier|`` leaving out the trivial one.
+    stable : bool or None
+        Whether the spectral radius is below 1.
+    continued : str or None
+        ``"backwards"`` when found by continuing a branch back over values a
+        drop missed.
+    report : Any
+        What ``continue_orbit``'s ``report`` gave for the orbit (e.g. an
+        :class:`~vhop_casadi.design.OrbitReport`), or None.
+    """
+
+    value: float
+    periods: int
+    hopping: bool
+    orbit: str
+    residual: float
+    floquet_multipliers: np.ndarray | None = None
+    spectral_radius: float | None = None
+    stable: bool | None = None
+    continued: str | None = None
+    report: Any = None
+
+    def to_dict(self) -> dict:
+        """Plain JSON types; the report's keys merged in."""
+        out = {"value": self.value, "periods": self.periods, "hopping": self.hopping,
+               "orbit": self.orbit, "residual": self.residual}
+        if self.hopping:
+            out.update(floquet_multipliers=multiplier_pairs(self.floquet_multipliers),
+                       spectral_radius=self.spectral_radius, stable=self.stable)
+        if self.report is not None:
+            out.update(self.report.to_dict() if hasattr(self.report, "to_dict") else self.report)
+        if self.continued:
+            out["continued"] = self.continued
+        return out
+
+
+@dataclass
+class Bifurcation:
+    """A bifurcation located along a continuation.
+
+    Attributes
+    ----------
+    kind : str
+        ``"period-doubling"``, ``"fold"``, ``"neimark-sacker"``, ``"grazing"``,
+        ``"loss-of-hopping"`` or ``"end-of-branch"``.
+    value : float
+        The parameter value, located by bisection.
+    multiplier : complex
+        The critical multiplier (imaginary part >= 0; NaN where none is).
+    periods : int
+        Clock periods of the branch's orbit.
+    detail : str or None
+        For a grazing, which event or segment (in words).
+    beyond : str or None
+        At a branch's end: the orbit found past it, ``"not found"`` or e.g.
+        ``"stance-only"``.
+    """
+
+    kind: str
+    value: float
+    multiplier: complex
+    periods: int
+    detail: str | None = None
+    beyond: str | None = None
+
+    def to_dict(self) -> dict:
+        out = {"kind": self.kind, "value": self.value,
+               "multiplier": [float(self.multiplier.real), float(self.multiplier.imag)],
+               "periods": self.periods}
+        out.update({k: v for k, v in (("detail", self.detail), ("beyond", self.beyond)) if v})
+        return out
+
+
+@dataclass
+class Continuation:
+    """What :func:`continue_orbit` found: ``rows`` (one per value) and ``bifurcations``."""
+
+    rows: list = field(default_factory=list)
+    bifurcations: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {"rows": [r.to_dict() for r in self.rows],
+                "bifurcations": [b.to_dict() for b in self.bifurcations]}
 
 
 def _test_functions(mu, margin: float) -> dict:
@@ -132,9 +242,9 @@ def _solve(family, value, prev, periods):
 
 def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: LimitCycle | None = None,
                    periods: int = 1, scale: float | None = None,
-                   report: Callable[[LimitCycle, Stability], dict] | None = None,
+                   report: Callable[[LimitCycle, Stability], Any] | None = None,
                    switch_branches: bool = True, locate: bool = True,
-                   both_ways: bool = True) -> dict:
+                   both_ways: bool = True) -> Continuation:
     """Follow the orbit of ``family(value)`` over ``values`` and locate its bifurcations.
 
     Parameters
@@ -150,7 +260,7 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
     scale : float, optional
         Bisection stops at ``1e-4 scale`` (default: the range of ``values``).
     report : callable, optional
-        ``(LimitCycle, Stability) -> dict`` of further keys for each hopping row.
+        ``(LimitCycle, Stability) -> report`` kept as ``OrbitRow.report`` of each hopping row.
     switch_branches : bool
         Past a period-doubling, go on along the doubled branch (``periods``
         doubled), seeded from the orbit pushed along the critical eigenvector;
@@ -162,18 +272,13 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
         When a branch is first found after values where none was, continue it
         backwards over those values too: a drop may miss an orbit that exists
         (the VHOP's hopping coexists with rest below 50 N). Rows found so carry
-        ``"continued": "backwards"``.
+        ``continued="backwards"``.
 
     Returns
     -------
-    dict
-        ``{"rows": [...], "bifurcations": [...]}``. A row: ``value``,
-        ``hopping``, ``periods``, ``orbit``, ``residual``, ``floquet_multipliers``
-        (``[re, im]``), ``spectral_radius``, ``stable``. A bifurcation:
-        ``kind``, ``value``, ``multiplier`` (``[re, im]``), ``periods``; a grazing
-        also ``detail`` (which event or segment, in words) and a branch's end
-        ``beyond`` (the orbit found past it, ``"not found"`` or e.g.
-        ``"stance-only"``).
+    Continuation
+        ``rows`` (:class:`OrbitRow`, one per value) and ``bifurcations``
+        (:class:`Bifurcation`); ``to_dict()`` gives plain JSON.
 
     Raises
     ------
@@ -218,9 +323,8 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
                 lc = None
             tf = _test_functions(st.multipliers, 1.0)
         if not _hopping(lc):
-            rows.append({"value": v, "periods": periods, "hopping": False,
-                         "orbit": "not found" if lc is None else lc.orbit,
-                         "residual": float("nan") if lc is None else lc.residual})
+            rows.append(OrbitRow(v, periods, False, "not found" if lc is None else lc.orbit,
+                                 float("nan") if lc is None else lc.residual))
             prev, last = [], None
             continue
         # just past the bifurcation the doubled orbit hardly differs from the branch and a
@@ -231,27 +335,24 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
                 lc, periods, prev, pending = doubled, doubled.periods, [], False
                 st, ref = stability(lc), event_margins(lc)
                 tf = _test_functions(st.multipliers, 1.0)
-        row = {"value": v, "periods": periods, "hopping": True, "orbit": lc.orbit,
-               "residual": lc.residual,
-               "floquet_multipliers": [[float(m.real), float(m.imag)] for m in st.multipliers],
-               "spectral_radius": st.spectral_radius, "stable": bool(st.stable)}
-        if report is not None:
-            row.update(report(lc, st))
-        rows.append(row)
-        if both_ways and started and i > 0 and not rows[-2]["hopping"]:
+        rows.append(OrbitRow(v, periods, True, lc.orbit, lc.residual, st.multipliers,
+                             st.spectral_radius, bool(st.stable),
+                             report=None if report is None else report(lc, st)))
+        if both_ways and started and i > 0 and not rows[-2].hopping:
             j0 = i - 1
-            while j0 > 0 and not rows[j0 - 1]["hopping"]:
+            while j0 > 0 and not rows[j0 - 1].hopping:
                 j0 -= 1
             back = continue_orbit(family, values[j0:i + 1][::-1], guess=lc, periods=periods,
                                   scale=scale, report=report, switch_branches=False,
                                   locate=locate, both_ways=False)
-            for k, r in enumerate(back["rows"][1:], 1):
-                if r["hopping"]:
-                    rows[i - k] = {**r, "continued": "backwards"}
-            found.extend(back["bifurcations"])
+            for k, r in enumerate(back.rows[1:], 1):
+                if r.hopping:
+                    r.continued = "backwards"
+                    rows[i - k] = r
+            found.extend(back.bifurcations)
         prev = (prev + [(v, lc)])[-2:]
         last = (v, lc, tf)
-    return {"rows": rows, "bifurcations": found}
+    return Continuation(rows, found)
 
 
 def _doubled_orbit(lc: LimitCycle, st: Stability) -> LimitCycle | None:
@@ -272,10 +373,9 @@ def _doubled_orbit(lc: LimitCycle, st: Stability) -> LimitCycle | None:
     return lc2 if lc2.orbit == "hopping" and max(h) - min(h) > 1e-6 else None
 
 
-def _bisect(family, kind, va, lca, ga, vb, mu_b, scale, periods, ref: EventMargins) -> dict:
+def _bisect(family, kind, va, lca, ga, vb, mu_b, scale, periods, ref: EventMargins) -> Bifurcation:
     """Locate the sign change of test function ``kind`` between ``va`` (orbit ``lca``, test
     value ``ga``) and ``vb`` (multipliers ``mu_b``)."""
-    lcb = None
     while abs(vb - va) > 1e-4 * scale:
         vm = 0.5 * (va + vb)
         lc = _warm_solve(_model(family, vm), vm, [(va, lca)])
@@ -287,7 +387,7 @@ def _bisect(family, kind, va, lca, ga, vb, mu_b, scale, periods, ref: EventMargi
         if (gm < 0) == (ga < 0):
             va, lca, ga = vm, lc, gm
         else:
-            vb, mu_b, lcb = vm, mu, lc
+            vb, mu_b = vm, mu
     crit = {"period-doubling": -1.0, "fold": 1.0}.get(kind)
     if kind == "grazing":
         m = mu_b[np.argmax(np.abs(mu_b))]
@@ -295,14 +395,11 @@ def _bisect(family, kind, va, lca, ga, vb, mu_b, scale, periods, ref: EventMargi
         m = mu_b[np.argmin(np.abs(np.abs(mu_b) - 1))]
     else:
         m = mu_b[np.argmin(np.abs(mu_b - crit))]
-    out = {"kind": kind, "value": 0.5 * (va + vb), "multiplier": [float(m.real), float(abs(m.imag))],
-           "periods": periods}
-    if kind == "grazing":
-        out["detail"] = event_margins(lca).nearest(ref, lca)
-    return out
+    return Bifurcation(kind, 0.5 * (va + vb), complex(m.real, abs(m.imag)), periods,
+                       detail=event_margins(lca).nearest(ref, lca) if kind == "grazing" else None)
 
 
-def _branch_end(family, va, lca, vb, beyond, scale, periods, ref: EventMargins) -> dict:
+def _branch_end(family, va, lca, vb, beyond, scale, periods, ref: EventMargins) -> Bifurcation:
     """Locate and name where the branch through ``(va, lca)`` stops before ``vb`` (where the
     orbit found is ``beyond``, or None).
 
@@ -318,20 +415,17 @@ def _branch_end(family, va, lca, vb, beyond, scale, periods, ref: EventMargins) 
     mu = stability(lca).multipliers
     margins = event_margins(lca)
     real = mu[np.abs(mu.imag) < REAL_TOL].real
-    out = {"value": 0.5 * (va + vb), "periods": periods}
     grazing = margins.margin(ref) < GRAZING_MARGIN
+    detail = None
     if real.size and np.min(np.abs(real - 1)) < FOLD_DISTANCE:
-        m = complex(real[np.argmin(np.abs(real - 1))])
-        out["kind"] = "fold"
+        m, kind = complex(real[np.argmin(np.abs(real - 1))]), "fold"
         if grazing:
-            out["detail"] = "with a grazing: " + margins.nearest(ref, lca)
+            detail = "with a grazing: " + margins.nearest(ref, lca)
     elif grazing:
-        m = mu[np.argmax(np.abs(mu))]
-        out.update(kind="grazing", detail=margins.nearest(ref, lca))
+        m, kind, detail = mu[np.argmax(np.abs(mu))], "grazing", margins.nearest(ref, lca)
     else:
         m = complex(np.nan, np.nan)
-        out["kind"] = "loss-of-hopping" if not _hopping(beyond) else "end-of-branch"
-    out["multiplier"] = [float(m.real), float(abs(m.imag))]
-    if out["kind"] != "loss-of-hopping":
-        out["beyond"] = "not found" if beyond is None else beyond.orbit
-    return out
+        kind = "loss-of-hopping" if not _hopping(beyond) else "end-of-branch"
+    return Bifurcation(kind, 0.5 * (va + vb), complex(m.real, abs(m.imag)), periods, detail=detail,
+                       beyond=None if kind == "loss-of-hopping"
+                       else ("not found" if beyond is None else beyond.orbit))

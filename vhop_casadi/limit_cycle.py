@@ -79,9 +79,6 @@ class LimitCycle:
         """``"hopping"`` when the orbit has events, else ``"<mode>-only"``."""
         return "hopping" if self.events else f"{self.modes[0]}-only"
 
-    def event_phases(self) -> list:
-        return [t / self.period for _, t in self.events]
-
     def mode_at(self, t) -> np.ndarray:
         """Index of the segment containing each time ``t`` (s), taken modulo T."""
         tt = np.mod(np.asarray(t, dtype=float), self.period)

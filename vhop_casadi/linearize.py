@@ -38,7 +38,6 @@ class EventJump:
     time: float
     S: np.ndarray
     J: np.ndarray
-    time_shift_gain: np.ndarray  # d(t_e) = -(time_shift_gain . [dx-, uc])
 
 
 def guard_rate(model: HybridModel, tr: Transition, time: float, x_minus) -> float:
@@ -80,7 +79,7 @@ def event_jump(model: HybridModel, tr: Transition, time: float, x_minus) -> Even
     jump = f_plus - Rx @ f_minus
     S = Rx + np.outer(jump, gx) / gdot
     J = jump * float(gu.ravel()[0]) / gdot
-    return EventJump(tr.kind, float(time), S, J, np.concatenate([gx, gu.ravel()]) / gdot)
+    return EventJump(tr.kind, float(time), S, J)
 
 
 @dataclass
