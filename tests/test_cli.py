@@ -43,6 +43,9 @@ def test_limit_cycle_plot_and_sweep(tmp_path, capsys):
     assert all(r["periods"] == 1 for r in rows)
     assert [r["value"] for r in rows] == [70.0, 75.0, 80.0]
     assert all(r["hopping"] for r in rows)
+    # at 75 N the slow pair of test_multipliers_match_finite_difference_stroboscopic_map:
+    # |mu| = |0.16035 + 0.83261j| = 0.84792
+    assert rows[1]["spectral_radius"] == pytest.approx(0.84792, abs=1e-4)
     assert sweep_png.stat().st_size > 5000
 
 

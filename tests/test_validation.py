@@ -55,6 +55,17 @@ def small_htf(tmp_path_factory, vhop_lc):
     return path
 
 
+def test_design_map_refuses_bad_grids():
+    from vhop_casadi import VhopParams
+    from validation.sweeps import design_map
+
+    for args, message in ((("zz", [1, 2], "a", [1, 2]), "map parameter 'zz' must be one of"),
+                          (("a", [1, 2], "a", [1, 2]), "must differ, got 'a' twice"),
+                          (("a", [70], "period", [0.3, 0.33]), "needs >= 2 values of each")):
+        with pytest.raises(ValueError, match=message):
+            design_map(VhopParams(), *args)
+
+
 def test_sweep_same_on_process_pool_and_serially(small_htf):
     freqs = [0.5, 1.5]
     serial = sinusoid_sweep({"t": small_htf}, freqs)

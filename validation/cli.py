@@ -229,26 +229,25 @@ def _alpha(text):
         raise argparse.ArgumentTypeError(f"--alpha {text!r} must be a number >= 0 or 'auto'") from None
 
 
-def _n_harmonics(text):
-    if text == "auto":
-        return "auto"
-    try:
-        v = int(text)
-    except ValueError:
-        v = -1
-    if v < 1 or v % 2 == 0:
-        raise argparse.ArgumentTypeError(f"--n-harmonics {text!r} must be an odd integer >= 1 or 'auto'")
-    return v
-
-
-def _count(text):
+def _count(text, odd: bool = False):
+    """An integer >= 1 (odd with ``odd``) from the command line."""
     try:
         v = int(text)
     except ValueError:
         v = 0
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= 1")
+    if v < 1 or (odd and v % 2 == 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be an {'odd ' if odd else ''}integer >= 1")
     return v
+
+
+def _n_harmonics(text):
+    if text == "auto":
+        return "auto"
+    try:
+        return _count(text, odd=True)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"--n-harmonics {text!r} must be an odd integer >= 1 "
+                                         "or 'auto'") from None
 
 
 def _positive(text):
