@@ -161,6 +161,28 @@ class HTF:
         gm, inside_m = self._interp(self.n_harmonics - 1 - i, -w)
         return np.where(inside, g, np.where(inside_m, np.conj(gm), 0.0))
 
+    def to_frd(self, k: int = 0, *, smooth: bool = True):
+        """``G_k`` as python-control's ``FrequencyResponseData`` over its identified band.
+
+        Indexed by the input frequency ``nu = omega - k wp > 0`` (rad/s): the
+        response is the output at ``nu + k wp`` per unit input at ``nu``, so
+        ``k = 0`` is the usual frequency response. ``smooth`` lets control
+        interpolate between grid points. Needs the optional extra
+        (``pip install -e ".[control]"``).
+        """
+        try:
+            import control
+        except ImportError:
+            raise ImportError("HTF.to_frd needs python-control: pip install -e '.[control]'") from None
+        if abs(k) > self.n_harmonics // 2:
+            raise ValueError(f"k={k} is outside the harmonics -{self.n_harmonics // 2}..{self.n_harmonics // 2}")
+        i = k + self.n_harmonics // 2
+        nu = self.omega - k * self.omega_p
+        sel = self.identified[i] & (nu > 0)
+        if sel.sum() < 2:
+            raise ValueError(f"G_{k} is identified at fewer than 2 positive input frequencies")
+        return control.FrequencyResponseData(self.G[i, sel], nu[sel], smooth=smooth)
+
     def predict(self, u, *, fs: float, t0: float = 0.0, pad_s: float | None = None,
                 return_std: bool = False):
         """Output ``yhat`` for input samples ``u`` at rate ``fs`` (Hz) from time ``t0`` (s).

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write
+
 
 class RecordError(ValueError):
     """A record that cannot be used; the message names the problem."""
@@ -118,13 +120,27 @@ class Record:
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_suffix(".npz")
-        np.savez(path, t=self.t, u=self.u, y=self.y, period=self.period)
-        path.with_suffix(".json").write_text(json.dumps(self.metadata, indent=1, default=float))
+        atomic_write(path, lambda fh: np.savez(fh, t=self.t, u=self.u, y=self.y, period=self.period))
+        text = json.dumps(self.metadata, indent=1, default=float)
+        atomic_write(path.with_suffix(".json"), lambda fh: fh.write(text.encode()))
         return path
 
     @classmethod
-    def load(cls, path, *, period: float | None = None) -> "Record":
-        """Read a ``.npz`` record (with optional sidecar) or a ``.csv`` with columns t,u,y."""
+    def load(cls, path, *, period: float | None = None, design=None) -> "Record":
+        """Read a ``.npz`` record (with optional sidecar) or a ``.csv`` with columns t,u,y.
+
+        ``design``: the excitation the record was measured under (the path of
+        its ``.json`` written by ``vhop excite``, or that design as a dict);
+        the record is matched to it (:func:`~estimation.excitation.match_design`)
+        and carries its steady windows and lines. A CSV's period then defaults
+        to the design's.
+        """
+        if design is not None:
+            from .excitation import load_design, match_design
+
+            design = design if isinstance(design, dict) else load_design(design)
+            rec = cls.load(path, period=design["period"] if period is None else period)
+            return match_design(rec, design)
         path = Path(path)
         if not path.exists():
             raise RecordError(f"no such record file: {path}")

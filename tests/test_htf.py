@@ -76,6 +76,29 @@ def test_save_load_roundtrip(tmp_path, balance_htf):
     assert back.period == L.T
 
 
+def test_to_frd_gives_back_g_k(balance_htf):
+    # the test extra installs python-control: a missing one is a broken install, not a skip
+    import control
+
+    h = balance_htf
+    for k in (0, 1):
+        frd = h.to_frd(k)
+        assert isinstance(frd, control.FrequencyResponseData)
+        nu = frd.omega
+        # control's own evaluation at the grid points and between them
+        np.testing.assert_allclose(frd.eval(nu[::7]), h.evaluate(k, nu[::7] + k * h.omega_p),
+                                   rtol=1e-9)
+        mid = 0.5 * (nu[10:-10:13] + nu[11:-9:13])
+        np.testing.assert_allclose(frd.eval(mid), h.evaluate(k, mid + k * h.omega_p),
+                                   rtol=1e-3, atol=1e-6 * np.abs(h.G).max())
+    # at k = 0 the known HTF of the test system, computed afresh by harmonic balance
+    nu = h.to_frd(0).omega[5:-5:50]
+    ref = L.htf_harmonic_balance(0, nu, n_trunc=12)
+    np.testing.assert_allclose(h.to_frd(0).eval(nu), ref, rtol=1e-9)
+    with pytest.raises(ValueError, match="k=99 is outside"):
+        h.to_frd(99)
+
+
 def test_load_refuses_files_that_are_not_htfs(tmp_path):
     np.savez(tmp_path / "rec.npz", t=np.arange(3.0), u=np.zeros(3), y=np.zeros(3), period=0.33)
     with pytest.raises(ValueError, match=r"rec.npz is not an HTF file: it lacks \['G', 'harmonics', 'omega'\]"):

@@ -276,13 +276,43 @@ def _median_relative_std(htf) -> float:
     return float(np.median(htf.G_std[ok] / np.abs(htf.G[ok]))) if ok.any() else float("nan")
 
 
+def cmd_excite(args) -> int:
+    from estimation.excitation import make_excitation
+
+    if Path(args.out).suffix not in (".csv", ".npz"):
+        raise ValueError(f"--out {args.out}: the samples are written as .csv or .npz")
+    ex = make_excitation(args.excitation, period=args.period, fs=args.fs,
+                         duration_s=args.duration_s, f_max_hz=args.f_max_hz, rms=args.rms,
+                         realisations=args.realisations, periods=args.periods, seed=args.seed)
+    path = ex.save(args.out)
+    d = ex.design
+    what = (f"{len(d['lines'])} lines to {d['settings']['f_max_hz']:g} Hz, "
+            f"{len(d['detection_lines'])} detection lines, {len(d['steady_windows_s'])} steady "
+            f"block(s) of {d['block_s']:g} s after {d['lead_in_s']:g} s lead-in(s)"
+            if d["kind"] == "multisine" else
+            f"{d['settings']['n_copies']} chirps 0-{d['settings']['f1_hz']:g} Hz")
+    print(f"{d['kind']}: {len(ex.u)} samples at {args.fs:g} Hz ({len(ex.u) / args.fs:g} s), {what}, "
+          f"rms {np.sqrt(np.mean(ex.u ** 2)):.4g}, peak {np.max(np.abs(ex.u)):.4g}")
+    print(f"written to {path} and {path.with_suffix('.json')}")
+    return 0
+
+
 def cmd_identify(args) -> int:
     from estimation import Record, estimate_htf
     from validation.experiments import IdentConfig, identify, training_fit
 
     log = _progress(args.quiet)
+    if args.design and not args.data:
+        raise ValueError("--design goes with --data: it names the excitation a measured record "
+                         "was made with")
     if args.data:
-        recs = [Record.load(p, period=args.period) for p in args.data]
+        designs = args.design or [None]
+        if len(designs) == 1:
+            designs = designs * len(args.data)
+        if len(designs) != len(args.data):
+            raise ValueError(f"give one --design for all records or one per --data: got "
+                             f"{len(args.design)} for {len(args.data)} records")
+        recs = [Record.load(p, period=args.period, design=d) for p, d in zip(args.data, designs)]
         for p, rec in zip(args.data, recs):
             log(f"record {p}: {rec.duration_s:.1f} s at {rec.fs:g} Hz, T = {rec.period:g} s")
         log(f"estimating n_h = {args.n_harmonics} from {len(recs)} record(s) ...")
@@ -444,10 +474,29 @@ def build_parser():
     p.add_argument("--quiet", action="store_true", help="--map: no progress")
     p.set_defaults(func=cmd_limit_cycle)
 
+    p = sub.add_parser("excite", help="write an identification input and its design for a robot")
+    p.add_argument("--excitation", choices=["multisine", "chirp"], default="multisine")
+    p.add_argument("--period", type=_positive, required=True, help="the robot's hopping period T (s)")
+    p.add_argument("--fs", type=_positive, required=True, help="sample rate (Hz); T fs a whole number")
+    p.add_argument("--duration-s", type=_positive, default=440.0,
+                   help="the whole input (s), lead-ins included (default 440)")
+    p.add_argument("--f-max-hz", type=_positive,
+                   help="highest excited frequency (Hz; default 4.5 multisine, 5 chirp)")
+    p.add_argument("--rms", type=_positive, help="input rms (default 0.0707, the VHOP's 0.1 N chirps)")
+    p.add_argument("--realisations", type=_count, default=1, metavar="M")
+    p.add_argument("--periods", type=_count, default=1, metavar="P")
+    p.add_argument("--seed", type=int, default=0, help="seed of the multisine's phases")
+    p.add_argument("--out", required=True, help="samples t,u (.csv or .npz); the design beside it (.json)")
+    p.set_defaults(func=cmd_excite)
+
     p = sub.add_parser("identify", help="estimate the HTF from chirp data (simulated VHOP or a record)")
     p.add_argument("--data", action="append", metavar="REC",
                    help="a measured record (.npz or .csv with columns t,u,y); repeat it for several "
                    "records of one system, estimated together; --period gives a CSV record's period T (s)")
+    p.add_argument("--design", action="append", metavar="U.json",
+                   help="the excitation a --data record was measured under (written by vhop "
+                        "excite): the record is checked against it and its steady windows and "
+                        "lines are used; one for all records or one per --data")
     p.add_argument("--excitation", choices=["chirp", "multisine"], default="chirp",
                    help="simulated VHOP: phase-shifted chirps (default) or a periodic odd multisine")
     p.add_argument("--duration-s", type=_positive, default=None,
