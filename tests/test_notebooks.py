@@ -73,5 +73,14 @@ def _own_model_numbers(stdout):
     assert g0 < 5.0, g0
 
 
+def _measured_record_numbers(stdout):
+    # quick settings: a 60 s multisine (27 lines, one 39.6 s block) on the hidden hopper at
+    # output SNR 1000; measured 2.2 % at 1 Hz against the hopper's own noise-free response
+    # (1.2 % at the full 440 s)
+    assert "1 steady block(s)" in stdout and "limited by" in stdout
+    e = float(re.search(r"E_rms = ([0-9.]+) % over 20000 samples", stdout).group(1))
+    assert e < 8.0, e
+
+
 NUMBERS = {"02_identification": _identification_numbers, "03_validation": _validation_numbers,
-           "04_your_own_model": _own_model_numbers}
+           "04_your_own_model": _own_model_numbers, "05_measured_record": _measured_record_numbers}
