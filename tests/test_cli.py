@@ -245,3 +245,27 @@ def test_identify_simulated_multisine_with_periods_separates_noise(tmp_path, cap
     # the record's own period is kept: a different --period is refused, naming both
     with pytest.raises(Exception, match="recorded with period 0.33 s, not the 0.4 s"):
         Record.load(rec, period=0.4)
+
+
+def test_limit_cycle_basins_and_lyapunov(tmp_path, capsys):
+    # at the default hopper a 0.02 m drop rests and a 0.1 m drop hops (the coexisting
+    # attractors of test_coexisting_attractors_of_the_default_hopper)
+    png = tmp_path / "basins.png"
+    assert main(["limit-cycle", "--basins", "toe=0.02:0.1:2", "velocity=0:0.5:2", "--json",
+                 "--plot", str(png), "--workers", "1", "--quiet"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    at = {(p["toe"], p["velocity"]): p for p in out["points"]}
+    assert at[(0.02, 0.0)]["label"] == "rest" and at[(0.1, 0.0)]["label"] == "period 1"
+    assert at[(0.1, 0.0)]["apex_heights"][0] == pytest.approx(0.29216, abs=2e-3)
+    assert png.stat().st_size > 5000
+    for argv, message in ((["--basins", "toe=0:0.1:2", "velocity=0:1:2"], "must be > 0 (m)"),
+                          (["--basins", "a=1:2:2", "velocity=0:1:2"], "parameter 'a' must be one of toe"),
+                          (["--basins", "toe=0.1:0.2:2", "velocity=0:1:2", "--sweep", "a=70:80:2"],
+                           "give one of --sweep, --map and --basins")):
+        with pytest.raises(SystemExit):
+            main(["limit-cycle", *argv])
+        assert message in capsys.readouterr().err
+    # the exponent of the orbit a drop settles on, beside the monodromy's rate
+    assert main(["limit-cycle", "--a", "90", "--lyapunov", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["lyapunov"] == pytest.approx(np.log(rep["spectral_radius"]) / 0.33, abs=0.02)

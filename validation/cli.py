@@ -76,8 +76,9 @@ def describe_bifurcation(name: str, b) -> str:
     return text
 
 
-def parse_sweep(spec: str, option: str = "--sweep") -> tuple:
-    """``"NAME=START:STOP:N"`` -> ``(name, values)``; N >= 2 values, inclusive, START != STOP."""
+def parse_sweep(spec: str, option: str = "--sweep", names=None) -> tuple:
+    """``"NAME=START:STOP:N"`` -> ``(name, values)``; N >= 2 values, inclusive, START != STOP;
+    ``NAME`` one of ``names`` (default: the VHOP's parameters)."""
     try:
         name, rng = spec.split("=", 1)
         start, stop, n = rng.split(":")
@@ -86,8 +87,9 @@ def parse_sweep(spec: str, option: str = "--sweep") -> tuple:
         raise ValueError(f"{option} {spec!r} must look like NAME=START:STOP:N, e.g. a=60:90:7") from None
     from vhop_casadi.design import PARAM_NAMES
 
-    if name not in PARAM_NAMES:
-        raise ValueError(f"{option} parameter {name!r} must be one of {', '.join(PARAM_NAMES)}")
+    names = PARAM_NAMES if names is None else names
+    if name not in names:
+        raise ValueError(f"{option} parameter {name!r} must be one of {', '.join(names)}")
     if n < 2:
         raise ValueError(f"{option} N={n} must be >= 2")
     if not (np.isfinite(start) and np.isfinite(stop)) or start == stop:
@@ -146,6 +148,36 @@ def _limit_cycle_map(args, base) -> int:
     return 0
 
 
+def _limit_cycle_basins(args, base) -> int:
+    from validation.sweeps import basin_map
+
+    (n1, toe), (n2, vel) = (parse_sweep(b, "--basins", names) for b, names in
+                            zip(args.basins, (("toe",), ("velocity",))))
+    executor, close = _executor(args)
+
+    def progress(done, total):
+        if not args.quiet:
+            print(f"basins: {done}/{total} velocities", file=sys.stderr, flush=True)
+
+    try:
+        result = basin_map(base, toe, vel, executor=executor, progress=progress)
+    finally:
+        close()
+    if args.json:
+        print(json.dumps(result.to_dict()))
+    else:
+        labels = sorted({p.label for p in result.points})
+        for label in labels:
+            print(f"{label:<16s} {sum(p.label == label for p in result.points):4d} points")
+    if args.plot:
+        import matplotlib
+        matplotlib.use("Agg")
+        from validation.design_plots import plot_basins
+        ax = plot_basins(result)
+        ax.figure.savefig(args.plot, dpi=120, bbox_inches="tight")
+    return 0
+
+
 def cmd_limit_cycle(args) -> int:
     from vhop_casadi.design import design, sweep
     from vhop_casadi.limit_cycle import LimitCycleError
@@ -153,10 +185,12 @@ def cmd_limit_cycle(args) -> int:
     base = _params(args)
     if args.periods < 1:
         raise ValueError(f"--periods {args.periods} must be >= 1")
-    if args.sweep and args.map:
-        raise ValueError("give --sweep or --map, not both")
+    if sum(bool(x) for x in (args.sweep, args.map, args.basins)) > 1:
+        raise ValueError("give one of --sweep, --map and --basins")
     if args.map:
         return _limit_cycle_map(args, base)
+    if args.basins:
+        return _limit_cycle_basins(args, base)
     if args.sweep:
         name, values = parse_sweep(args.sweep)
         result = sweep(base, name, values, periods=args.periods)
@@ -183,15 +217,31 @@ def cmd_limit_cycle(args) -> int:
         lc, rep = design(base, periods=args.periods)
     except LimitCycleError as err:
         print(f"error: no limit cycle found: {err} (residual {err.residual:.3g})", file=sys.stderr)
+        if args.lyapunov:
+            from vhop_casadi import drop_state, vhop_model
+            from vhop_casadi.lyapunov import lyapunov_exponent
+
+            lam = lyapunov_exponent(vhop_model(base), drop_state(base), "flight").exponent
+            print(f"largest Lyapunov exponent of the motion a 0.1 m drop settles on: {lam:.4f} 1/s"
+                  + (" (chaotic)" if lam > 0.05 else ""))
         return 2
     from vhop_casadi.design import coexisting_attractors
 
     found = coexisting_attractors(base)
     rep.attractors = found
+    if args.lyapunov:
+        from vhop_casadi import drop_state, vhop_model
+        from vhop_casadi.lyapunov import lyapunov_exponent
+
+        rep.lyapunov = lyapunov_exponent(vhop_model(base), drop_state(base), "flight").exponent
     if args.json:
         print(json.dumps(rep.to_dict()))
     else:
         _print_orbit(rep)
+        if rep.lyapunov is not None:
+            rate = np.log(rep.spectral_radius) / (rep.periods * rep.period)
+            print(f"largest Lyapunov exponent of the motion a 0.1 m drop settles on: "
+                  f"{rep.lyapunov:.4f} 1/s (the orbit's ln(radius) / (P T): {rate:.4f} 1/s)")
     if len(found) > 1:
         print("warning: drops from different heights settle on different motions "
               "(coexisting attractors):", file=sys.stderr)
@@ -469,9 +519,16 @@ def build_parser():
                    help="find an orbit that closes after P clock periods (2 past a period-doubling)")
     p.add_argument("--map", nargs=2, metavar="NAME=START:STOP:N",
                    help="design map over two parameters: what a drop settles on at each point")
-    p.add_argument("--dask", metavar="ADDRESS", help="--map: run on a Dask cluster ('local' for one here)")
-    p.add_argument("--workers", type=int, help="--map: local worker processes (default: all cores)")
-    p.add_argument("--quiet", action="store_true", help="--map: no progress")
+    p.add_argument("--basins", nargs=2, metavar=("toe=START:STOP:N", "velocity=START:STOP:N"),
+                   help="basin map: what drops from each toe clearance (m, > 0) and velocity (m/s) "
+                        "settle on (rest, period P, chaotic by the Lyapunov exponent)")
+    p.add_argument("--lyapunov", action="store_true",
+                   help="also the largest Lyapunov exponent of the motion a 0.1 m drop settles on")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="--map/--basins: run on a Dask cluster ('local' for one here)")
+    p.add_argument("--workers", type=int,
+                   help="--map/--basins: local worker processes (default: all cores)")
+    p.add_argument("--quiet", action="store_true", help="--map/--basins: no progress")
     p.set_defaults(func=cmd_limit_cycle)
 
     p = sub.add_parser("excite", help="write an identification input and its design for a robot")

@@ -75,3 +75,36 @@ def plot_map(result, ax=None):
     ax.set_ylabel(f"{n2} ({UNITS.get(n2, '-')})")
     ax.set_title("what a drop settles on; contours: apex height of the stable period-1 hop")
     return ax
+
+
+def plot_basins(result, ax=None):
+    """What each initial state of a basin map (:func:`validation.sweeps.basin_map`) settles
+    on, one colour per label, over toe clearance (m) and velocity (m/s)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(7, 5))
+    toe = sorted({p.toe for p in result.points})
+    vel = sorted({p.velocity for p in result.points})
+    labels = sorted({p.label for p in result.points}, key=_label_order)
+    grid = np.zeros((len(vel), len(toe)))
+    for p in result.points:
+        grid[vel.index(p.velocity), toe.index(p.toe)] = labels.index(p.label)
+    palette = {"rest": "0.85", "period 1": "tab:green", "period 2": "tab:orange",
+               "period 3": "tab:purple", "period 4": "tab:brown", "longer period": "tab:blue",
+               "chaotic": "tab:red"}
+    colours = [palette.get(lab, "k") for lab in labels]
+    ax.pcolormesh(toe, vel, grid, cmap=ListedColormap(colours),
+                  norm=BoundaryNorm(np.arange(-0.5, len(labels)), len(labels)), shading="nearest")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in colours]
+    ax.legend(handles, labels, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1))
+    ax.set_xlabel("toe clearance of the drop (m)")
+    ax.set_ylabel("initial velocity (m/s)")
+    ax.set_title("what each initial state settles on")
+    return ax
+
+
+def _label_order(label: str):
+    order = ["rest", "period 1", "period 2", "period 3", "period 4", "longer period", "chaotic"]
+    return order.index(label) if label in order else len(order)

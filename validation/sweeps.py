@@ -11,7 +11,9 @@ from pathlib import Path
 from estimation import HTF
 from vhop_casadi import VhopParams
 from vhop_casadi import continue_orbit, drop_state, orbit_report
-from vhop_casadi.design import PARAM_NAMES, settled_motion, vhop_family
+from vhop_casadi.design import PARAM_NAMES, motion_label, settled_motion, vhop_family
+from vhop_casadi.lyapunov import lyapunov_exponent
+from vhop_casadi.vhop import vhop_model
 
 from .executors import run_tasks
 from .experiments import IdentConfig, identify, sinusoid_test
@@ -130,6 +132,10 @@ class MapPoint:
         spectral radius and apex (m); None where it is not found.
     period1_orbit : str
         Its kind: ``"hopping"``, ``"<mode>-only"`` or ``"not found"``.
+    lyapunov : float or None
+        The largest Lyapunov exponent (1/s) of the drop's motion where it has
+        no period up to 4 (positive: chaotic); None elsewhere, where the
+        period-1 orbit's ``ln(spectral_radius) / T`` gives it.
     """
 
     value: float
@@ -141,6 +147,7 @@ class MapPoint:
     spectral_radius: float | None = None
     period1_orbit: str = "not found"
     period1_apex_height: float | None = None
+    lyapunov: float | None = None
 
 
 @dataclass
@@ -178,12 +185,14 @@ def map_line(task: dict) -> list:
                           locate=False).rows
     points = []
     for v, row in zip(values, line):
-        settled = settled_motion(family(v), drop_state(dataclasses.replace(base, **{name: v})),
-                                 "flight")
+        x0 = drop_state(dataclasses.replace(base, **{name: v}))
+        settled = settled_motion(family(v), x0, "flight")
+        lyap = (lyapunov_exponent(family(v), x0, "flight").exponent
+                if settled.orbit == "hopping" and settled.periods is None else None)
         points.append(MapPoint(v, task["value2"], settled.orbit, settled.periods,
                                max(settled.apex_heights), row.stable, row.spectral_radius,
                                row.orbit,
-                               row.report.apex_height if row.report is not None else None))
+                               row.report.apex_height if row.report is not None else None, lyap))
     return points
 
 
@@ -207,6 +216,72 @@ def design_map(base: VhopParams, name: str, values, name2: str, values2, *,
     tasks = [{"base": base.to_dict(), "name": name, "values": values, "name2": name2, "value2": w}
              for w in values2]
     return DesignMap((name, name2), _run(map_line, tasks, executor, progress))
+
+
+@dataclass
+class BasinPoint:
+    """What one initial state settles on (:func:`basin_map`): the drop's toe clearance (m)
+    and initial velocity (m/s), the motion (``orbit``, ``periods``, ``apex_heights``), its
+    largest Lyapunov exponent (1/s; computed where the motion has no period up to 4, None
+    elsewhere) and ``label`` (``"rest"``, ``"period P"``, ``"chaotic"`` or
+    ``"longer period"``)."""
+
+    toe: float
+    velocity: float
+    orbit: str
+    periods: int | None
+    apex_heights: list
+    lyapunov: float | None
+    label: str
+
+
+@dataclass
+class BasinMap:
+    """A basin map of the VHOP: ``points`` (:class:`BasinPoint`, the toe clearance varying
+    fastest) and the ``params`` (a dict of :class:`VhopParams`)."""
+
+    params: dict
+    points: list = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {"params": self.params, "points": [dataclasses.asdict(p) for p in self.points]}
+
+
+def basin_line(task: dict) -> list:
+    """One line of a basin map (:func:`basin_map`): the toe clearances at one velocity."""
+    params = VhopParams(**task["params"])
+    model = vhop_model(params)
+    points = []
+    for c in task["toe"]:
+        x0 = drop_state(params, c)
+        x0[2:] = task["velocity"]  # body and toe move together, the leg at rest length
+        motion = settled_motion(model, x0, "flight")
+        # 100 periods tell chaos (about 1.8 1/s past the VHOP's cascade) from a long period
+        lyap = (lyapunov_exponent(model, x0, "flight", n_settle=80, n_periods=100).exponent
+                if motion.orbit == "hopping" and motion.periods is None else None)
+        points.append(BasinPoint(c, task["velocity"], motion.orbit, motion.periods,
+                                 motion.apex_heights, lyap, motion_label(motion, lyap)))
+    return points
+
+
+def basin_map(params: VhopParams, toe, velocity, *, executor: Executor | None = None,
+              progress=None) -> BasinMap:
+    """What every initial state of a grid settles on: a drop from toe clearance ``toe`` (m,
+    > 0) with body and toe moving at ``velocity`` (m/s, up positive), leg at rest length.
+
+    Each point is classified by :func:`~vhop_casadi.design.settled_motion` and, where the
+    motion has no period up to 4, its largest Lyapunov exponent
+    (:func:`~vhop_casadi.lyapunov.lyapunov_exponent`: chaotic when positive); each
+    velocity is one task on ``executor``.
+    """
+    toe, velocity = [float(v) for v in toe], [float(v) for v in velocity]
+    if len(toe) < 1 or len(velocity) < 1:
+        raise ValueError("a basin map needs >= 1 value of toe and of velocity")
+    bad = [c for c in toe if not c > 0]
+    if bad:
+        raise ValueError(f"toe clearances {bad} must be > 0 (m): the drop starts in flight")
+    tasks = [{"params": params.to_dict(), "toe": toe, "velocity": v} for v in velocity]
+    return BasinMap(params.to_dict(), _run(basin_line, tasks, executor, progress))
 
 
 def _run(fn, tasks, executor, progress):

@@ -79,6 +79,9 @@ class OrbitReport:
         Whether the spectral radius is below 1.
     attractors : list of SettledMotion
         The motions drops from several heights settle on, when asked for.
+    lyapunov : float or None
+        The largest Lyapunov exponent (1/s) of the motion a drop settles on,
+        when asked for.
     """
 
     period: float
@@ -93,6 +96,7 @@ class OrbitReport:
     spectral_radius: float
     stable: bool
     attractors: list = field(default_factory=list)
+    lyapunov: float | None = None
 
     @property
     def apex_height(self) -> float:
@@ -108,6 +112,8 @@ class OrbitReport:
                "spectral_radius": self.spectral_radius, "stable": self.stable}
         if self.attractors:
             out["attractors"] = [a.to_dict() for a in self.attractors]
+        if self.lyapunov is not None:
+            out["lyapunov"] = self.lyapunov
         return out
 
 
@@ -165,6 +171,19 @@ def settled_motion(model, x0, mode: str, *, n_periods: int = 80, samples_per_per
         if np.all(np.abs(apex[P:] - apex[:-P]) < tol):
             return SettledMotion("hopping", P, apex[-P:].tolist())
     return SettledMotion("hopping", None, apex.tolist())
+
+
+CHAOS_EXPONENT = 0.05  # 1/s: a motion with no period up to 4 and an exponent above this is chaotic
+
+
+def motion_label(motion: SettledMotion, exponent: float | None = None) -> str:
+    """``"rest"``, ``"period P"``, ``"chaotic"`` or ``"longer period"`` for a settled motion
+    (``exponent``: its largest Lyapunov exponent, 1/s, where it has no period up to 4)."""
+    if motion.orbit != "hopping":
+        return "rest"
+    if motion.periods is not None:
+        return f"period {motion.periods}"
+    return "chaotic" if exponent is not None and exponent > CHAOS_EXPONENT else "longer period"
 
 
 def coexisting_attractors(params: VhopParams, clearances=(0.02, 0.1, 0.3)) -> list:
