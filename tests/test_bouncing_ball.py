@@ -105,3 +105,4 @@ def test_bad_inputs_are_refused():
     with pytest.raises(TypeError, match="must return a HybridModel"):
         continue_orbit(lambda A: BallParams(A=A), [0.08, 0.09])
     assert isinstance(ball_model(), HybridModel)
+

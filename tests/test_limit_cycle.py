@@ -216,3 +216,26 @@ def test_continuation_down_the_pumping_ends_in_a_fold():
     d = out.to_dict()
     assert d["bifurcations"][0]["multiplier"] == [fold.multiplier.real, 0.0]
     assert d["rows"][1]["continued"] == "backwards" and "floquet_multipliers" not in d["rows"][0]
+
+
+def test_arclength_goes_round_the_fold_onto_the_unstable_branch():
+    from vhop_casadi.continuation import continue_orbit
+    from vhop_casadi.design import orbit_report
+
+    # down from 60 N the stable hop ends in the fold at 34.197 N; round it, the branch runs
+    # back up in a along the orbit with a real multiplier above 1 (measured at 45 N: 2.043,
+    # apex 0.27838 m against the stable orbit's 0.28678 m)
+    out = continue_orbit(lambda a: vhop_model(VhopParams(a=a)), [60.0, 45.0, 35.0, 30.0],
+                         method="arclength", report=orbit_report)
+    beyond = {r.value: r for r in out.rows if r.branch == 1}
+    stable = {r.value: r for r in out.rows if r.branch == 0 and r.hopping}
+    assert set(beyond) == {35.0, 45.0, 60.0} and set(stable) == {35.0, 45.0, 60.0}
+    for v, r in beyond.items():
+        real = r.floquet_multipliers[np.abs(r.floquet_multipliers.imag) < 1e-9].real
+        assert not r.stable and real.max() > 1 and r.residual < 1e-9
+        assert stable[v].stable
+        assert stable[v].report.apex_height - r.report.apex_height > 1e-3
+    assert beyond[45.0].spectral_radius == pytest.approx(2.0433, abs=1e-3)
+    assert out.to_dict()["rows"][-1]["branch"] == 1
+    with pytest.raises(ValueError, match="method='newton' must be one of"):
+        continue_orbit(lambda a: vhop_model(VhopParams(a=a)), [60.0], method="newton")

@@ -198,12 +198,12 @@ def cmd_limit_cycle(args) -> int:
         if args.json:
             print(json.dumps({"parameter": name, **result.to_dict()}))
         else:
-            print(f"{name:>10s}  {'orbit':<12s} {'P':>2s} {'radius':>8s}  stable  residual")
+            print(f"{name:>10s}  {'orbit':<12s} {'P':>2s} {'radius':>8s}  stable  residual  branch")
             for r in rows:
                 rho = float("nan") if r.spectral_radius is None else r.spectral_radius
                 stable = "-" if r.stable is None else str(r.stable)
                 print(f"{r.value:10.5g}  {r.orbit:<12s} {r.periods:2d} {rho:8.5f}  "
-                      f"{stable:<6s}  {r.residual:.1e}")
+                      f"{stable:<6s}  {r.residual:.1e}  {r.branch:6d}")
             for b in bifs:
                 print(describe_bifurcation(name, b))
         if args.plot:

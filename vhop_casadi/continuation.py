@@ -29,6 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .arclength import round_fold
 from .hybrid import HybridModel
 from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
 from .grazing import EventMargins, event_margins, same_cycle
@@ -38,6 +39,7 @@ from .stability import Stability, stability
 REAL_TOL = 1e-6  # |Im mu| below this counts as a real multiplier
 GRAZING_MARGIN = 0.2  # a branch ending with its margin below this ends in a grazing
 FOLD_DISTANCE = 0.2  # ... with a real multiplier this close to +1, in a fold
+METHODS = ("natural", "arclength")
 
 
 def multiplier_pairs(mu) -> list:
@@ -73,6 +75,9 @@ class OrbitRow:
     report : Any
         What ``continue_orbit``'s ``report`` gave for the orbit (e.g. an
         :class:`~vhop_casadi.design.OrbitReport`), or None.
+    branch : int
+        0 on the branch followed from the start; 1, 2, .. beyond each fold
+        gone round (``method="arclength"``).
     """
 
     value: float
@@ -85,6 +90,7 @@ class OrbitRow:
     stable: bool | None = None
     continued: str | None = None
     report: Any = None
+    branch: int = 0
 
     def to_dict(self) -> dict:
         """Plain JSON types; the report's keys merged in."""
@@ -97,6 +103,8 @@ class OrbitRow:
             out.update(self.report.to_dict() if hasattr(self.report, "to_dict") else self.report)
         if self.continued:
             out["continued"] = self.continued
+        if self.branch:
+            out["branch"] = self.branch
         return out
 
 
@@ -244,7 +252,7 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
                    periods: int = 1, scale: float | None = None,
                    report: Callable[[LimitCycle, Stability], Any] | None = None,
                    switch_branches: bool = True, locate: bool = True,
-                   both_ways: bool = True) -> Continuation:
+                   both_ways: bool = True, method: str = "natural") -> Continuation:
     """Follow the orbit of ``family(value)`` over ``values`` and locate its bifurcations.
 
     Parameters
@@ -273,6 +281,11 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
         backwards over those values too: a drop may miss an orbit that exists
         (the VHOP's hopping coexists with rest below 50 N). Rows found so carry
         ``continued="backwards"``.
+    method : {"natural", "arclength"}
+        ``"arclength"``: where a branch ends in a fold, go round it by
+        pseudo-arclength continuation (:func:`~vhop_casadi.arclength.round_fold`)
+        and follow the branch beyond it back over the values already visited;
+        its rows (``branch`` 1, 2, ..) follow the others.
 
     Returns
     -------
@@ -288,6 +301,9 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
     values = [float(v) for v in values]
     if not values:
         raise ValueError("values must hold at least one parameter value")
+    if method not in METHODS:
+        raise ValueError(f"method={method!r} must be one of {METHODS}")
+    beyond_folds = []
     scale = float(np.ptp(values)) if scale is None else float(scale)
     rows, found, prev = [], [], []
     if guess is not None:
@@ -314,6 +330,9 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
         elif last is not None:
             if locate:
                 found.append(_branch_end(family, last[0], last[1], v, lc, scale, periods, ref))
+                if method == "arclength" and found[-1].kind == "fold" and len(prev) == 2:
+                    beyond_folds += _beyond_fold(family, prev, values[i - 1::-1], scale, report,
+                                                 branch=1 + len({r.branch for r in beyond_folds}))
             last = None
         if st is None and _hopping(lc):  # a branch starts here
             started = True
@@ -352,7 +371,20 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
             found.extend(back.bifurcations)
         prev = (prev + [(v, lc)])[-2:]
         last = (v, lc, tf)
-    return Continuation(rows, found)
+    return Continuation(rows + beyond_folds, found)
+
+
+def _beyond_fold(family, prev, values, scale, report, branch) -> list:
+    """Rows of the branch beyond the fold past ``prev`` (its last two ``(value, orbit)``),
+    at ``values`` (those visited, nearest the fold first)."""
+    (va, lca), (vb, lcb) = prev
+    rows = []
+    for v, lc in round_fold(family, lca, lcb, va, vb, values, scale=scale)[0]:
+        st = stability(lc)
+        rows.append(OrbitRow(v, lc.periods, _hopping(lc), lc.orbit, lc.residual, st.multipliers,
+                             st.spectral_radius, bool(st.stable),
+                             report=None if report is None else report(lc, st), branch=branch))
+    return rows
 
 
 def _doubled_orbit(lc: LimitCycle, st: Stability) -> LimitCycle | None:

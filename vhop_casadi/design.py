@@ -138,10 +138,12 @@ def sweep(base: VhopParams, name: str, values, periods: int = 1) -> Continuation
 
     :func:`~vhop_casadi.continuation.continue_orbit` on the family
     ``value -> vhop_model(base with name = value)``, starting on the orbit of
-    ``periods`` clock periods; past a period-doubling it follows the doubled one. Each
-    hopping row's ``report`` is its :class:`OrbitReport`.
+    ``periods`` clock periods; past a period-doubling it follows the doubled one, and
+    round a fold (pseudo-arclength) it follows the branch beyond back over the values.
+    Each hopping row's ``report`` is its :class:`OrbitReport`.
     """
-    return continue_orbit(vhop_family(base, name), values, periods=periods, report=orbit_report)
+    return continue_orbit(vhop_family(base, name), values, periods=periods, report=orbit_report,
+                          method="arclength")
 
 
 def vhop_family(base: VhopParams, name: str):

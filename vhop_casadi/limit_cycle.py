@@ -222,6 +222,11 @@ class Shooting:
         residual accepted. ``rootfinder`` is a CasADi rootfinder plugin, ``rootfinder_options``
         its options (merged over ``abstol`` 1e-13, ``abstolStep`` 1e-15 and ``max_iter``
         where the plugin takes them, see ``ROOTFINDER_OPTIONS``)."""
+        T = self.periods * self.model.period
+        if len(times) and np.any(np.diff(np.concatenate([[0.0], np.asarray(times, float), [T]])) < 0):
+            # CVODES would be asked to integrate backwards (and print its inputs on failure)
+            raise LimitCycleError(f"the guess's event times {np.asarray(times).tolist()} are not "
+                                  f"in order inside [0, T={T:g}]")
         w0 = self.pack(states, times)
         z = ca.MX.sym("z", self.n_unknowns)
         G = ca.Function("G", [z], [self.residual(z)])
@@ -237,7 +242,6 @@ class Shooting:
             raise LimitCycleError(f"shooting failed inside CasADi: {first}") from None
         r = float(np.max(np.abs(np.asarray(self.residual(w)))))
         states, times = self.unpack(w)
-        T = self.periods * self.model.period
         if not np.isfinite(r) or r > tol:
             raise LimitCycleError(f"shooting did not converge: residual {r:.3g} > {tol:g}", r)
         if len(times) and (np.any(np.diff(np.concatenate([[0.0], times, [T]])) <= 0)):
