@@ -106,3 +106,38 @@ def test_bad_inputs_are_refused():
         continue_orbit(lambda A: BallParams(A=A), [0.08, 0.09])
     assert isinstance(ball_model(), HybridModel)
 
+
+
+def test_bifurcation_curves_of_the_ball_against_closed_form_and_impact_map():
+    from scipy.optimize import brentq
+
+    from vhop_casadi.bifurcation_curve import continue_bifurcation
+
+    def family(A, T):
+        return ball_model(BallParams(A=A, period=T))
+
+    Ts = [0.4, 0.5, 0.6]
+    # the fold: cos(phi) = 1, A_min = (1 - e) g T / (2 (1 + e) wp); measured within 5e-10
+    fold = continue_bifurcation(family, "fold", (0.08, 0.5), Ts)
+    assert [p.value2 for p in fold.points] == Ts and not fold.failed
+    for p in fold.points:
+        q = BallParams(period=p.value2)
+        a_min = (1 - q.e) * q.g * q.period / (2 * (1 + q.e) * q.omega_p)
+        assert p.value == pytest.approx(a_min, rel=1e-6)
+    # the period-doubling: the independent impact map's Jacobian at the closed-form orbit
+    # has an eigenvalue -1, det(I + J) = 0, solved by Brent in A
+    pd = continue_bifurcation(family, "period-doubling", (0.09, 0.5), Ts)
+    assert [p.value2 for p in pd.points] == Ts
+
+    def det_plus_one(A, T):
+        q = BallParams(A=A, period=T)
+        phi = impact_phase(q)
+        w = q.g * T / 2 - A * q.omega_p * np.cos(phi)  # relative velocity after the impact
+        return np.linalg.det(np.eye(2) + map_jacobian(q, phi / q.omega_p, w))
+
+    for p in pd.points:
+        q = BallParams(period=p.value2)
+        a_min = (1 - q.e) * q.g * q.period / (2 * (1 + q.e) * q.omega_p)
+        ref = brentq(det_plus_one, 1.01 * a_min, 3 * a_min, args=(p.value2,), xtol=1e-12)
+        assert p.value == pytest.approx(ref, rel=1e-4)
+        assert p.multiplier.real == pytest.approx(-1, abs=1e-8) and p.residual < 1e-10

@@ -261,7 +261,7 @@ def test_limit_cycle_basins_and_lyapunov(tmp_path, capsys):
     for argv, message in ((["--basins", "toe=0:0.1:2", "velocity=0:1:2"], "must be > 0 (m)"),
                           (["--basins", "a=1:2:2", "velocity=0:1:2"], "parameter 'a' must be one of toe"),
                           (["--basins", "toe=0.1:0.2:2", "velocity=0:1:2", "--sweep", "a=70:80:2"],
-                           "give one of --sweep, --map and --basins")):
+                           "give one of --sweep, --map, --basins and --curve")):
         with pytest.raises(SystemExit):
             main(["limit-cycle", *argv])
         assert message in capsys.readouterr().err
@@ -269,3 +269,23 @@ def test_limit_cycle_basins_and_lyapunov(tmp_path, capsys):
     assert main(["limit-cycle", "--a", "90", "--lyapunov", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["lyapunov"] == pytest.approx(np.log(rep["spectral_radius"]) / 0.33, abs=0.02)
+
+
+def test_limit_cycle_curve(capsys):
+    assert main(["limit-cycle", "--curve", "period-doubling", "--at", "a=190", "--along",
+                 "period=0.33:0.34:2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["parameters"] == ["a", "period"] and out["kind"] == "period-doubling"
+    pts = out["points"]
+    assert [p["value2"] for p in pts] == [0.33, 0.34]
+    # at 0.33 s the one-parameter sweep's period-doubling, 189.95 N (to its 1e-4 bisection)
+    assert pts[0]["value"] == pytest.approx(189.9586, abs=5e-3)
+    assert all(abs(p["multiplier"][0] + 1) < 1e-8 and p["residual"] < 1e-10 for p in pts)
+    for argv, message in ((["--curve", "fold", "--at", "a=40"], "--curve needs --at"),
+                          (["--curve", "fold", "--at", "a", "--along", "period=0.3:0.4:2"],
+                           "must look like NAME=VALUE"),
+                          (["--curve", "fold", "--at", "a=40", "--along", "a=30:40:2"],
+                           "two parameters, got 'a' twice")):
+        with pytest.raises(SystemExit):
+            main(["limit-cycle", *argv])
+        assert message in capsys.readouterr().err

@@ -239,3 +239,29 @@ def test_arclength_goes_round_the_fold_onto_the_unstable_branch():
     assert out.to_dict()["rows"][-1]["branch"] == 1
     with pytest.raises(ValueError, match="method='newton' must be one of"):
         continue_orbit(lambda a: vhop_model(VhopParams(a=a)), [60.0], method="newton")
+
+
+def test_period_doubling_curve_against_one_parameter_bisection():
+    from vhop_casadi.bifurcation_curve import continue_bifurcation
+    from vhop_casadi.continuation import continue_orbit
+
+    def family(a, T):
+        return vhop_model(VhopParams(a=a, period=T))
+
+    curve = continue_bifurcation(family, "period-doubling", (190.0, 0.33), [0.30, 0.33, 0.36])
+    assert [p.value2 for p in curve.points] == [0.30, 0.33, 0.36] and not curve.failed
+    for p in curve.points:
+        assert abs(p.multiplier + 1) < 1e-8 and p.residual < 1e-10
+    # a second method at the ends: the one-parameter continuation's bisection on the
+    # multiplier (to 1e-4 of a 30 N range) at that period; measured 157.998 and 224.992 N
+    # (at 0.36 s a drop misses the orbit: it is continued there in T from 0.33 s first)
+    for p in (curve.points[0], curve.points[-1]):
+        a0 = round(p.value) - 15.0
+        along_t = continue_orbit(lambda T: family(a0, T), [0.33, (0.33 + p.value2) / 2, p.value2],
+                                 switch_branches=False, report=lambda lc, st: lc)
+        sweep = continue_orbit(lambda a: family(a, p.value2), [a0, a0 + 30.0],
+                               guess=along_t.rows[-1].report, switch_branches=False)
+        (pd,) = [b for b in sweep.bifurcations if b.kind == "period-doubling"]
+        assert p.value == pytest.approx(pd.value, abs=0.05)
+    with pytest.raises(ValueError, match="kind='grazing' must be one of"):
+        continue_bifurcation(family, "grazing", (190.0, 0.33), [0.33])

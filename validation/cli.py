@@ -178,6 +178,48 @@ def _limit_cycle_basins(args, base) -> int:
     return 0
 
 
+def _limit_cycle_curve(args, base) -> int:
+    from vhop_casadi import vhop_model
+    from vhop_casadi.bifurcation_curve import continue_bifurcation
+    from vhop_casadi.design import PARAM_NAMES
+
+    if not args.at or not args.along:
+        raise ValueError("--curve needs --at NAME=VALUE (where the bifurcation is, in one "
+                         "parameter) and --along NAME=START:STOP:N (the other)")
+    try:
+        name, value = args.at.split("=", 1)
+        value = float(value)
+    except ValueError:
+        raise ValueError(f"--at {args.at!r} must look like NAME=VALUE, e.g. a=190") from None
+    if name not in PARAM_NAMES:
+        raise ValueError(f"--at parameter {name!r} must be one of {', '.join(PARAM_NAMES)}")
+    name2, values2 = parse_sweep(args.along, "--along")
+    if name2 == name:
+        raise ValueError(f"--at and --along must name two parameters, got {name!r} twice")
+
+    def family(a, b):
+        return vhop_model(dataclasses.replace(base, **{name: float(a), name2: float(b)}))
+
+    curve = continue_bifurcation(family, args.curve, (value, getattr(base, name2)), values2,
+                                 periods=args.periods)
+    if args.json:
+        print(json.dumps({"parameters": [name, name2], **curve.to_dict()}))
+    else:
+        print(f"{args.curve} curve: {name} against {name2}")
+        print(f"{name2:>10s}  {name:>12s}  {'multiplier':>22s}  residual")
+        for p in curve.points:
+            print(f"{p.value2:10.5g}  {p.value:12.7g}  {p.multiplier:22.10f}  {p.residual:.1e}")
+        if curve.failed:
+            print(f"not found at {name2} = {', '.join(f'{v:g}' for v in curve.failed)}")
+    if args.plot:
+        import matplotlib
+        matplotlib.use("Agg")
+        from validation.design_plots import plot_curve
+        ax = plot_curve(curve, name, name2)
+        ax.figure.savefig(args.plot, dpi=120, bbox_inches="tight")
+    return 0 if curve.points else 1
+
+
 def cmd_limit_cycle(args) -> int:
     from vhop_casadi.design import design, sweep
     from vhop_casadi.limit_cycle import LimitCycleError
@@ -185,8 +227,10 @@ def cmd_limit_cycle(args) -> int:
     base = _params(args)
     if args.periods < 1:
         raise ValueError(f"--periods {args.periods} must be >= 1")
-    if sum(bool(x) for x in (args.sweep, args.map, args.basins)) > 1:
-        raise ValueError("give one of --sweep, --map and --basins")
+    if sum(bool(x) for x in (args.sweep, args.map, args.basins, args.curve)) > 1:
+        raise ValueError("give one of --sweep, --map, --basins and --curve")
+    if args.curve:
+        return _limit_cycle_curve(args, base)
     if args.map:
         return _limit_cycle_map(args, base)
     if args.basins:
@@ -522,6 +566,12 @@ def build_parser():
     p.add_argument("--basins", nargs=2, metavar=("toe=START:STOP:N", "velocity=START:STOP:N"),
                    help="basin map: what drops from each toe clearance (m, > 0) and velocity (m/s) "
                         "settle on (rest, period P, chaotic by the Lyapunov exponent)")
+    p.add_argument("--curve", choices=["period-doubling", "fold"],
+                   help="a bifurcation curve in two parameters, from --at along --along")
+    p.add_argument("--at", metavar="NAME=VALUE",
+                   help="--curve: the parameter the bifurcation is located in and a value near it")
+    p.add_argument("--along", metavar="NAME=START:STOP:N",
+                   help="--curve: the second parameter, whose values the curve is followed over")
     p.add_argument("--lyapunov", action="store_true",
                    help="also the largest Lyapunov exponent of the motion a 0.1 m drop settles on")
     p.add_argument("--dask", metavar="ADDRESS",

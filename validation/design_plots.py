@@ -108,3 +108,18 @@ def plot_basins(result, ax=None):
 def _label_order(label: str):
     order = ["rest", "period 1", "period 2", "period 3", "period 4", "longer period", "chaotic"]
     return order.index(label) if label in order else len(order)
+
+
+def plot_curve(curve, name: str, name2: str, ax=None):
+    """A bifurcation curve (:func:`vhop_casadi.bifurcation_curve.continue_bifurcation`):
+    the located parameter ``name`` against ``name2``."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 4))
+    ax.plot([p.value2 for p in curve.points], [p.value for p in curve.points], "o-",
+            label=curve.kind)
+    ax.set_xlabel(f"{name2} ({UNITS.get(name2, '-')})")
+    ax.set_ylabel(f"{name} ({UNITS.get(name, '-')})")
+    ax.legend()
+    return ax

@@ -9,10 +9,11 @@ from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle, output_d
 from .stability import Stability, stability
 from .linearize import orbit_linearization
 from .continuation import continue_orbit
+from .bifurcation_curve import continue_bifurcation
 from .grazing import EventMargins, event_margins
 from .design import orbit_report, sweep
 
 __all__ = ["HybridModel", "Mode", "Transition", "symbols", "segment_integrator", "VhopParams",
            "vhop_model", "drop_state", "rest_state", "BallParams", "ball_model", "impact_phase", "Simulator", "Trajectory", "Event",
            "ZenoError", "LimitCycle", "LimitCycleError", "find_limit_cycle", "output_deviation", "Stability",
-           "stability", "orbit_linearization", "continue_orbit", "EventMargins", "event_margins", "orbit_report", "sweep"]
+           "stability", "orbit_linearization", "continue_orbit", "continue_bifurcation", "EventMargins", "event_margins", "orbit_report", "sweep"]
