@@ -212,9 +212,13 @@ def test_limit_cycle_map(tmp_path, capsys):
     # orbit (apexes 0.26496 and 0.35636 m by long simulation, sampled here at 200 per period)
     png = tmp_path / "map.png"
     rc = main(["limit-cycle", "--map", "a=75:200:2", "period=0.33:0.36:2", "--json",
-               "--plot", str(png), "--workers", "1", "--quiet"])
+               "--plot", str(png), "--workers", "1", "--quiet",
+               "--curve", "period-doubling", "--at", "a=190"])
     assert rc == 0 and png.stat().st_size > 10_000
     out = json.loads(capsys.readouterr().out)
+    # the period-doubling curve over the map's periods: 189.96 N at 0.33 s (as --curve gives)
+    curve = {p["value2"]: p["value"] for p in out["curve"]["points"]}
+    assert set(curve) == {0.33, 0.36} and curve[0.33] == pytest.approx(189.9586, abs=5e-3)
     assert out["parameters"] == ["a", "period"] and len(out["points"]) == 4
     at = {(p["a"], p["period"]): p for p in out["points"]}
     p1, p2 = at[(75.0, 0.33)], at[(200.0, 0.33)]

@@ -133,19 +133,61 @@ def _limit_cycle_map(args, base) -> int:
                             progress=progress)
     finally:
         close()
+    curve = None
+    if args.curve:  # the bifurcation curve along the map's second parameter, drawn over it
+        at_name, at_value = _at(args)
+        if at_name != name:
+            raise ValueError(f"--at {args.at} must name the map's first parameter {name!r}")
+        curve = _curve(args.curve, base, name, at_value, name2, values2, args.periods)
     if args.json:
-        print(json.dumps(result.to_dict()))
+        print(json.dumps({**result.to_dict(),
+                          **({"curve": curve.to_dict()} if curve is not None else {})}))
     else:
         counts = np.bincount([map_region(p) for p in result.points], minlength=len(REGIONS))
         for label, n in zip(REGIONS, counts):
             print(f"{label:<30s} {n:4d} points")
+        if curve is not None:
+            print(f"{args.curve} curve: " + ", ".join(
+                f"{name} {p.value:.4g} at {name2} {p.value2:g}" for p in curve.points))
     if args.plot:
         import matplotlib
         matplotlib.use("Agg")
-        from validation.design_plots import plot_map
+        from validation.design_plots import plot_curve, plot_map
         ax = plot_map(result)
+        if curve is not None:
+            plot_curve(curve, name, name2, ax=ax, on_map=True)
         ax.figure.savefig(args.plot, dpi=120, bbox_inches="tight")
     return 0
+
+
+def _at(args) -> tuple:
+    """``--at NAME=VALUE`` as ``(name, value)``."""
+    from vhop_casadi.design import PARAM_NAMES
+
+    try:
+        name, value = args.at.split("=", 1)
+        value = float(value)
+    except (AttributeError, ValueError):
+        raise ValueError(f"--at {args.at!r} must look like NAME=VALUE, e.g. a=190") from None
+    if name not in PARAM_NAMES:
+        raise ValueError(f"--at parameter {name!r} must be one of {', '.join(PARAM_NAMES)}")
+    return name, value
+
+
+def _curve(kind, base, name, value, name2, values2, periods):
+    """The bifurcation ``kind`` of the VHOP located near ``name = value`` and followed over
+    ``name2 = values2`` (from the base's ``name2``, or the first of ``values2`` when that is
+    outside them)."""
+    from vhop_casadi import vhop_model
+    from vhop_casadi.bifurcation_curve import continue_bifurcation
+
+    def family(a, b):
+        return vhop_model(dataclasses.replace(base, **{name: float(a), name2: float(b)}))
+
+    b0 = getattr(base, name2)
+    if not min(values2) <= b0 <= max(values2):
+        b0 = float(values2[0])
+    return continue_bifurcation(family, kind, (value, b0), values2, periods=periods)
 
 
 def _limit_cycle_basins(args, base) -> int:
@@ -179,29 +221,14 @@ def _limit_cycle_basins(args, base) -> int:
 
 
 def _limit_cycle_curve(args, base) -> int:
-    from vhop_casadi import vhop_model
-    from vhop_casadi.bifurcation_curve import continue_bifurcation
-    from vhop_casadi.design import PARAM_NAMES
-
     if not args.at or not args.along:
         raise ValueError("--curve needs --at NAME=VALUE (where the bifurcation is, in one "
                          "parameter) and --along NAME=START:STOP:N (the other)")
-    try:
-        name, value = args.at.split("=", 1)
-        value = float(value)
-    except ValueError:
-        raise ValueError(f"--at {args.at!r} must look like NAME=VALUE, e.g. a=190") from None
-    if name not in PARAM_NAMES:
-        raise ValueError(f"--at parameter {name!r} must be one of {', '.join(PARAM_NAMES)}")
+    name, value = _at(args)
     name2, values2 = parse_sweep(args.along, "--along")
     if name2 == name:
         raise ValueError(f"--at and --along must name two parameters, got {name!r} twice")
-
-    def family(a, b):
-        return vhop_model(dataclasses.replace(base, **{name: float(a), name2: float(b)}))
-
-    curve = continue_bifurcation(family, args.curve, (value, getattr(base, name2)), values2,
-                                 periods=args.periods)
+    curve = _curve(args.curve, base, name, value, name2, values2, args.periods)
     if args.json:
         print(json.dumps({"parameters": [name, name2], **curve.to_dict()}))
     else:
@@ -227,12 +254,13 @@ def cmd_limit_cycle(args) -> int:
     base = _params(args)
     if args.periods < 1:
         raise ValueError(f"--periods {args.periods} must be >= 1")
-    if sum(bool(x) for x in (args.sweep, args.map, args.basins, args.curve)) > 1:
-        raise ValueError("give one of --sweep, --map, --basins and --curve")
-    if args.curve:
-        return _limit_cycle_curve(args, base)
+    if sum(bool(x) for x in (args.sweep, args.map, args.basins, args.curve and not args.map)) > 1:
+        raise ValueError("give one of --sweep, --map, --basins and --curve (--curve with --map "
+                         "draws the curve over the map)")
     if args.map:
         return _limit_cycle_map(args, base)
+    if args.curve:
+        return _limit_cycle_curve(args, base)
     if args.basins:
         return _limit_cycle_basins(args, base)
     if args.sweep:

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from vhop_casadi.design import CHAOS_EXPONENT
+
 
 def plot_sweep(rows, name: str, ax=None, bifurcations=()):
     """Spectral radius against the swept parameter; hopping points filled, bifurcations marked.
@@ -32,7 +34,7 @@ def plot_sweep(rows, name: str, ax=None, bifurcations=()):
 
 
 REGIONS = ("no hopping", "stable period 1", "stable period 1, a drop rests", "period 2",
-           "longer or chaotic")
+           "longer period", "chaotic")
 UNITS = {"M": "kg", "m": "kg", "k": "N/m", "d": "N s/m", "a": "N", "period": "s", "g": "m/s^2",
          "l0": "m"}
 
@@ -42,6 +44,8 @@ def map_region(point) -> int:
     on, and where it comes to rest, whether a stable period-1 hop exists beside the rest state."""
     if point.orbit != "hopping":
         return 2 if point.stable and point.period1_orbit == "hopping" else 0
+    if point.periods is None:
+        return 5 if point.lyapunov is not None and point.lyapunov > CHAOS_EXPONENT else 4
     return {1: 1, 2: 3}.get(point.periods, 4)
 
 
@@ -63,7 +67,7 @@ def plot_map(result, ax=None):
         region[i, j] = map_region(p)
         if region[i, j] in (1, 2) and p.period1_apex_height is not None:
             apex[i, j] = p.period1_apex_height
-    colours = ["0.85", "tab:green", "yellowgreen", "tab:orange", "tab:red"]
+    colours = ["0.85", "tab:green", "yellowgreen", "tab:orange", "tab:blue", "tab:red"]
     ax.pcolormesh(v1, v2, region, cmap=ListedColormap(colours),
                   norm=BoundaryNorm(np.arange(-0.5, len(REGIONS)), len(REGIONS)), shading="nearest")
     if np.isfinite(apex).sum() >= 4:
@@ -110,15 +114,22 @@ def _label_order(label: str):
     return order.index(label) if label in order else len(order)
 
 
-def plot_curve(curve, name: str, name2: str, ax=None):
+def plot_curve(curve, name: str, name2: str, ax=None, on_map: bool = False):
     """A bifurcation curve (:func:`vhop_casadi.bifurcation_curve.continue_bifurcation`):
-    the located parameter ``name`` against ``name2``."""
+    the located parameter ``name`` against ``name2``; ``on_map`` draws it over a design map
+    (:func:`plot_map`: ``name`` across, ``name2`` up)."""
     import matplotlib.pyplot as plt
 
     if ax is None:
         _, ax = plt.subplots(figsize=(6, 4))
-    ax.plot([p.value2 for p in curve.points], [p.value for p in curve.points], "o-",
-            label=curve.kind)
+    x, y = [p.value for p in curve.points], [p.value2 for p in curve.points]
+    if on_map:
+        ax.plot(x, y, "w-", lw=2.5)
+        ax.plot(x, y, "k--", lw=1.2)
+        ax.annotate(f"{curve.kind} curve", (x[-1], y[-1]), fontsize=8, xytext=(4, 4),
+                    textcoords="offset points")
+        return ax
+    ax.plot(y, x, "o-", label=curve.kind)
     ax.set_xlabel(f"{name2} ({UNITS.get(name2, '-')})")
     ax.set_ylabel(f"{name} ({UNITS.get(name, '-')})")
     ax.legend()

@@ -113,6 +113,10 @@ def noise_sweep(base: IdentConfig, cases: dict, seeds, freqs_hz, *,
                        theory_path=theory_path, htf_dir=htf_dir)
 
 
+# 100 periods tell chaos (about 1.8 1/s past the VHOP's cascade) from a long period
+CLASSIFY_LYAPUNOV = dict(n_settle=80, n_periods=100)
+
+
 @dataclass
 class MapPoint:
     """One grid point of a design map.
@@ -124,7 +128,7 @@ class MapPoint:
     orbit : str
         What a drop from 0.1 m settles on: ``"hopping"`` or ``"<mode>-only"``.
     periods : int or None
-        Its period in clock periods (1 .. 4; None: longer or chaotic).
+        Its period in clock periods (1 .. 4; None: longer or chaotic, see ``lyapunov``).
     apex_height : float
         The largest apex of that motion (m).
     stable, spectral_radius, period1_apex_height
@@ -187,7 +191,7 @@ def map_line(task: dict) -> list:
     for v, row in zip(values, line):
         x0 = drop_state(dataclasses.replace(base, **{name: v}))
         settled = settled_motion(family(v), x0, "flight")
-        lyap = (lyapunov_exponent(family(v), x0, "flight").exponent
+        lyap = (lyapunov_exponent(family(v), x0, "flight", **CLASSIFY_LYAPUNOV).exponent
                 if settled.orbit == "hopping" and settled.periods is None else None)
         points.append(MapPoint(v, task["value2"], settled.orbit, settled.periods,
                                max(settled.apex_heights), row.stable, row.spectral_radius,
@@ -256,8 +260,7 @@ def basin_line(task: dict) -> list:
         x0 = drop_state(params, c)
         x0[2:] = task["velocity"]  # body and toe move together, the leg at rest length
         motion = settled_motion(model, x0, "flight")
-        # 100 periods tell chaos (about 1.8 1/s past the VHOP's cascade) from a long period
-        lyap = (lyapunov_exponent(model, x0, "flight", n_settle=80, n_periods=100).exponent
+        lyap = (lyapunov_exponent(model, x0, "flight", **CLASSIFY_LYAPUNOV).exponent
                 if motion.orbit == "hopping" and motion.periods is None else None)
         points.append(BasinPoint(c, task["velocity"], motion.orbit, motion.periods,
                                  motion.apex_heights, lyap, motion_label(motion, lyap)))
