@@ -9,6 +9,8 @@ from AD. Solved by CasADi's ``newton`` rootfinder; the residual is re-checked.
 """
 from __future__ import annotations
 
+import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -23,6 +25,29 @@ from .simulate import Simulator
 ROOTFINDER_OPTIONS = {"newton": ("abstol", "abstolStep", "max_iter"),
                       "fast_newton": ("abstol", "abstolStep", "max_iter"),
                       "kinsol": ("abstol", "max_iter")}
+
+
+@contextmanager
+def casadi_dumps_silenced():
+    """Send the process's C-level stderr to /dev/null for the block.
+
+    When CVODES fails inside a Newton iterate (a trial step with a negative
+    segment), CasADi prints every input of every enclosing Function to
+    stderr before it raises. The error itself still reaches Python (and
+    :class:`LimitCycleError` carries its last line); only the dump is dropped.
+    """
+    try:
+        saved = os.dup(2)
+    except OSError:  # no file descriptor 2 (an embedded interpreter): leave it be
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 class LimitCycleError(RuntimeError):
@@ -236,7 +261,8 @@ class Shooting:
                    if k in accepted}}
         rf = ca.rootfinder("lc", rootfinder, G, {**opts, **(rootfinder_options or {})})
         try:
-            w = np.asarray(rf(w0), dtype=float).ravel()
+            with casadi_dumps_silenced():
+                w = np.asarray(rf(w0), dtype=float).ravel()
         except RuntimeError as err:  # the integrator gave up on a Newton iterate
             first = str(err).strip().splitlines()[-1][:200]
             raise LimitCycleError(f"shooting failed inside CasADi: {first}") from None
