@@ -141,3 +141,22 @@ def test_bifurcation_curves_of_the_ball_against_closed_form_and_impact_map():
         ref = brentq(det_plus_one, 1.01 * a_min, 3 * a_min, args=(p.value2,), xtol=1e-12)
         assert p.value == pytest.approx(ref, rel=1e-4)
         assert p.multiplier.real == pytest.approx(-1, abs=1e-8) and p.residual < 1e-10
+
+
+def test_arclength_round_the_ball_fold_reaches_the_unstable_orbit_of_the_closed_form():
+    # past the fold at A_min (where the impact phase is 0: the fold sits on the clock's cut,
+    # which the branch is re-cut away from) the branch beyond is the orbit with impact
+    # phase -phi, the table falling: wp t_i = 2 pi - phi of impact_phase (measured to 5e-12),
+    # with a real multiplier above 1
+    def family(A):
+        return ball_model(BallParams(A=A))
+
+    lc = find_limit_cycle(family(0.08))
+    out = continue_orbit(family, [0.08, 0.07, 0.06], guess=lc, method="arclength",
+                         report=lambda lc, st: {"impact_s": lc.events[0][1]})
+    beyond = [r for r in out.rows if r.branch == 1]
+    assert [r.value for r in beyond] == [0.07, 0.08]
+    for r in beyond:
+        p = BallParams(A=r.value)
+        assert not r.stable and r.spectral_radius > 1 and r.residual < 1e-10
+        assert p.omega_p * r.report["impact_s"] == pytest.approx(2 * np.pi - impact_phase(p), abs=1e-8)

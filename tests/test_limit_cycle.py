@@ -265,3 +265,23 @@ def test_period_doubling_curve_against_one_parameter_bisection():
         assert p.value == pytest.approx(pd.value, abs=0.05)
     with pytest.raises(ValueError, match="kind='grazing' must be one of"):
         continue_bifurcation(family, "grazing", (190.0, 0.33), [0.33])
+
+
+def test_recut_describes_the_same_orbit(vhop_lc):
+    from vhop_casadi.limit_cycle import Shooting, recut
+
+    lc, T = vhop_lc, vhop_lc.period
+    events = [t for _, t in lc.events]
+    for cut in (0.1, 0.3):  # inside the stance and inside the flight segment
+        modes, states, times = recut(lc.model, lc.modes, lc.segment_states, events, 0.0, cut)
+        assert cut < times.min() and times.max() < cut + T
+        sh = Shooting(lc.model, modes, start=cut)
+        # the integration restarted at the cut: measured 3e-9 (the orbit's own residual 1e-12)
+        assert np.max(np.abs(np.asarray(sh.residual(sh.pack(states, times))))) < 1e-8
+        # and back to phase 0: the orbit's own unknowns (CVODES at 1e-13 through the cut)
+        m0, s0, t0 = recut(lc.model, modes, states, times, cut, T)
+        assert m0 == lc.modes
+        np.testing.assert_allclose(t0 - T, events, atol=1e-12)
+        np.testing.assert_allclose(s0, lc.segment_states, atol=1e-9)
+    with pytest.raises(ValueError, match="gives unknowns, not a LimitCycle"):
+        Shooting(lc.model, lc.modes, start=0.1).solve(lc.segment_states, events)

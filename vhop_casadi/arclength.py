@@ -17,7 +17,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .limit_cycle import LimitCycle, LimitCycleError, Shooting
+from .limit_cycle import LimitCycle, LimitCycleError, Shooting, recut
 
 NEWTON_TOL = 1e-11  # largest shooting residual of a corrected point
 MAX_NEWTON = 12
@@ -28,16 +28,31 @@ def _unknowns(lc: LimitCycle) -> np.ndarray:
 
 
 class _Branch:
-    """The shooting equations of one mode sequence over a family, ``z = (w, lam / scale)``."""
+    """The shooting equations of one mode sequence over a family, ``z = (w, lam / scale)``.
+
+    The cycle is cut in the middle of the longest segment of the first orbit,
+    not at phase 0: an event that crosses phase 0 on the way (the ball's
+    impact at its fold) stays inside the unknowns' range.
+    """
 
     def __init__(self, family, lc: LimitCycle, scale: float):
-        self.family, self.modes, self.periods, self.scale = family, lc.modes, lc.periods, scale
+        self.family, self.periods, self.scale = family, lc.periods, scale
         self.modes_period = lc.model.period  # the clock period: the parameter may not move it
+        b = lc.segment_bounds
+        j = int(np.argmax(b[:, 1] - b[:, 0]))
+        self.start = float(0.5 * (b[j, 0] + b[j, 1]))
+        self.modes = self.cut(lc)[0]
         self._cache = {}
+
+    def cut(self, lc: LimitCycle):
+        """``(modes, z without lam)`` of a standard orbit in this branch's cut."""
+        modes, states, times = recut(lc.model, lc.modes, lc.segment_states,
+                                     [t for _, t in lc.events], 0.0, self.start, lc.periods)
+        return modes, np.concatenate([states.ravel(), times])
 
     def shooting(self, lam: float) -> Shooting:
         if lam not in self._cache:
-            sh = Shooting(self.family(lam), self.modes, periods=self.periods)
+            sh = Shooting(self.family(lam), self.modes, periods=self.periods, start=self.start)
             z = ca.MX.sym("z", sh.n_unknowns)
             jac = ca.Function("J", [z], [ca.jacobian(sh.residual(z), z)])
             self._cache = {lam: (sh, jac)}  # the last one only: each step moves lam
@@ -49,8 +64,8 @@ class _Branch:
         w = z[:-1]
         F = np.asarray(sh.residual(w), dtype=float).ravel()
         h = 1e-7 * self.scale
-        F_h = np.asarray(Shooting(self.family(lam + h), self.modes, periods=self.periods)
-                         .residual(w), dtype=float).ravel()
+        F_h = np.asarray(Shooting(self.family(lam + h), self.modes, periods=self.periods,
+                                  start=self.start).residual(w), dtype=float).ravel()
         J = np.asarray(jac(w), dtype=float)
         return F, np.column_stack([J, (F_h - F) / h * self.scale])
 
@@ -85,11 +100,11 @@ class _Branch:
         return z if np.max(np.abs(F)) < NEWTON_TOL else None
 
     def valid(self, z) -> bool:
-        """Event times increasing inside ``(0, P T)``."""
+        """Event times increasing inside the cycle ``(start, start + P T)``."""
         n_t = len(self.modes) - 1
         times = z[len(z) - 1 - n_t:-1]
-        T = self.periods * self.modes_period if n_t else 1.0
-        return bool(np.all(np.diff(np.concatenate([[0.0], times, [T]])) > 0))
+        end = self.start + self.periods * self.modes_period
+        return bool(np.all(np.diff(np.concatenate([[self.start], times, [end]])) > 0))
 
     def point_at(self, lam: float, z1, t, s_a: float, lam_a: float, s_b: float, z_b):
         """The branch's point at parameter ``lam`` on the step from ``z1`` to ``z_b =
@@ -109,11 +124,15 @@ class _Branch:
         return z
 
     def orbit_at(self, lam: float, z_guess) -> LimitCycle | None:
-        """The orbit at ``lam`` exactly, by natural Newton from the unknowns of ``z_guess``."""
+        """The orbit at ``lam`` exactly, by natural Newton (cut at phase 0 again) from the
+        unknowns of ``z_guess``."""
         sh, _ = self.shooting(lam)
         states, times = sh.unpack(np.asarray(z_guess[:-1], dtype=float))
+        PT = self.periods * self.modes_period
+        modes, states, times = recut(sh.model, self.modes, states, times, self.start, PT,
+                                     self.periods)
         try:
-            return sh.solve(states, times)
+            return Shooting(sh.model, modes, periods=self.periods).solve(states, times - PT)
         except (LimitCycleError, ValueError):
             return None
 
@@ -131,8 +150,8 @@ def round_fold(family, before: LimitCycle, last: LimitCycle, lam_before: float, 
     if no turn was passed.
     """
     br = _Branch(family, last, scale)
-    z0 = np.append(_unknowns(before), lam_before / scale)
-    z1 = np.append(_unknowns(last), lam_last / scale)
+    z0 = np.append(br.cut(before)[1], lam_before / scale)
+    z1 = np.append(br.cut(last)[1], lam_last / scale)
     ds0 = float(np.linalg.norm(z1 - z0))
     ds = ds0
     t = (z1 - z0) / ds0
@@ -177,7 +196,8 @@ def round_fold(family, before: LimitCycle, last: LimitCycle, lam_before: float, 
 
 def _same(a: LimitCycle, b: LimitCycle) -> bool:
     """Whether two orbits of one mode sequence are the same (unknowns to 1e-6)."""
-    return bool(np.max(np.abs(_unknowns(a) - _unknowns(b))) < 1e-6)
+    wa, wb = _unknowns(a), _unknowns(b)
+    return a.modes == b.modes and wa.shape == wb.shape and bool(np.max(np.abs(wa - wb)) < 1e-6)
 
 
 def _turning_point(z0, z1, z2, scale) -> tuple:

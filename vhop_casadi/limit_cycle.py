@@ -203,11 +203,17 @@ class Shooting:
         Further CVODES options (see :func:`~vhop_casadi.integrators.segment_integrator`).
     periods : int
         ``P``: the orbit closes after ``P`` clock periods.
+    start : float
+        Absolute time (s) where the cycle is cut: the unknowns are the states
+        from ``start`` and the event times in ``(start, start + P T)``. Only
+        ``start = 0`` gives a :class:`LimitCycle` (:meth:`solve`); another cut
+        serves continuation past an event crossing phase 0.
     """
 
     def __init__(self, model: HybridModel, modes: list, tol: float = 1e-13,
-                 integrator_options: dict | None = None, periods: int = 1):
+                 integrator_options: dict | None = None, periods: int = 1, start: float = 0.0):
         self.model = model
+        self.start = float(start)
         self.periods = int(periods)
         self.modes = list(modes)
         self.transitions = [model.transition_between(a, b)
@@ -218,7 +224,8 @@ class Shooting:
                             for m in set(self.modes)}
         w = ca.MX.sym("w", self.n_unknowns)
         X = [w[j * n:(j + 1) * n] for j in range(K + 1)]
-        times = [ca.MX(0.0)] + [w[n * (K + 1) + j] for j in range(K)] + [ca.MX(self.periods * model.period)]
+        times = ([ca.MX(self.start)] + [w[n * (K + 1) + j] for j in range(K)]
+                 + [ca.MX(self.start + self.periods * model.period)])
         wp = model.omega_p
         res = []
         ends = []
@@ -252,6 +259,9 @@ class Shooting:
             # CVODES would be asked to integrate backwards (and print its inputs on failure)
             raise LimitCycleError(f"the guess's event times {np.asarray(times).tolist()} are not "
                                   f"in order inside [0, T={T:g}]")
+        if self.start != 0:
+            raise ValueError(f"a shooting cut at start={self.start:g} s gives unknowns, not a "
+                             "LimitCycle: re-cut it at 0 (recut) and solve that")
         w0 = self.pack(states, times)
         z = ca.MX.sym("z", self.n_unknowns)
         G = ca.Function("G", [z], [self.residual(z)])
@@ -276,6 +286,32 @@ class Shooting:
         pre = np.asarray(self.ends(w), dtype=float).T
         return LimitCycle(self.model, states[0].copy(), self.modes, list(zip(kinds, times.tolist())),
                           states, r, pre, self.periods)
+
+
+def recut(model: HybridModel, modes, states, times, start: float, new_start: float,
+          periods: int = 1) -> tuple:
+    """The same periodic orbit cut at ``new_start`` instead of ``start`` (s).
+
+    ``modes``, ``states`` (at each segment's start) and event ``times`` (in
+    ``(start, start + P T)``) describe the orbit from ``start``; returns
+    ``(modes, states, times)`` from ``new_start``, times in
+    ``(new_start, new_start + P T)``. The segment holding the new cut is
+    split there (its state by CVODES); the two at the old cut, one mode, join.
+    """
+    PT = periods * model.period
+    bounds = np.concatenate([[start], np.asarray(times, float), [start + PT]])
+    c = start + np.mod(new_start - start, PT)
+    j = int(np.clip(np.searchsorted(bounds, c, side="right") - 1, 0, len(modes) - 1))
+    x = np.asarray(states[j], dtype=float)
+    if c > bounds[j]:
+        F = segment_integrator(model, modes[j], tol=1e-13)
+        x = np.asarray(F(x0=x, p=[bounds[j], c - bounds[j], 0.0, 0.0])["xf"], dtype=float).ravel()
+    times = list(np.asarray(times, float))
+    new_modes = list(modes[j:]) + list(modes[1:j + 1])
+    new_times = np.array(times[j:] + [t + PT for t in times[:j]]) + (new_start - c)
+    new_states = np.array([x] + [states[i] for i in range(j + 1, len(modes))]
+                          + [states[i] for i in range(1, j + 1)])
+    return new_modes, new_states, new_times
 
 
 def guess_from_simulation(model: HybridModel, x0, mode: str, *, n_periods: int = 100,
