@@ -37,7 +37,6 @@ class _Branch:
 
     def __init__(self, family, lc: LimitCycle, scale: float):
         self.family, self.periods, self.scale = family, lc.periods, scale
-        self.modes_period = lc.model.period  # the clock period: the parameter may not move it
         b = lc.segment_bounds
         j = int(np.argmax(b[:, 1] - b[:, 0]))
         self.start = float(0.5 * (b[j, 0] + b[j, 1]))
@@ -103,7 +102,11 @@ class _Branch:
         """Event times increasing inside the cycle ``(start, start + P T)``."""
         n_t = len(self.modes) - 1
         times = z[len(z) - 1 - n_t:-1]
-        end = self.start + self.periods * self.modes_period
+        try:  # the clock period at this lam (the parameter may be the period itself)
+            T = self.shooting(z[-1] * self.scale)[0].model.period
+        except ValueError:  # lam outside the family
+            return False
+        end = self.start + self.periods * T
         return bool(np.all(np.diff(np.concatenate([[self.start], times, [end]])) > 0))
 
     def point_at(self, lam: float, z1, t, s_a: float, lam_a: float, s_b: float, z_b):
@@ -128,7 +131,7 @@ class _Branch:
         unknowns of ``z_guess``."""
         sh, _ = self.shooting(lam)
         states, times = sh.unpack(np.asarray(z_guess[:-1], dtype=float))
-        PT = self.periods * self.modes_period
+        PT = self.periods * sh.model.period
         modes, states, times = recut(sh.model, self.modes, states, times, self.start, PT,
                                      self.periods)
         try:
