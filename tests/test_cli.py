@@ -293,3 +293,25 @@ def test_limit_cycle_curve(capsys):
         with pytest.raises(SystemExit):
             main(["limit-cycle", *argv])
         assert message in capsys.readouterr().err
+
+
+def test_identify_multisine_rms_shows_distortion_above_noise(tmp_path, capsys):
+    # noise-free and at 0.2 N rms (three times the default) the hopper's odd nonlinear
+    # distortion stands above the block-to-block noise (numerical only) at most lines
+    # (measured: at every line, median 26 times; the limit is truncation at n_h 11)
+    out, rec = tmp_path / "h.npz", tmp_path / "rec.npz"
+    assert main(["identify", "--excitation", "multisine", "--duration-s", "100", "--periods", "2",
+                 "--rms", "0.2", "--n-harmonics", "11", "--out", str(out), "--record-out", str(rec),
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    from estimation import HTF, Record
+    r = Record.load(rec)
+    a, b = r.metadata["steady_windows_s"][0]
+    sel = (r.t >= a) & (r.t < b)
+    assert np.sqrt(np.mean(r.u[sel] ** 2)) == pytest.approx(0.2, rel=1e-9)  # one whole block
+    htf = HTF.load(out)
+    ok = htf.identified & (htf.G_std_noise > 0)
+    assert np.mean(htf.G_std_nonlinear[ok] > htf.G_std_noise[ok]) > 0.8
+    with pytest.raises(SystemExit):
+        main(["identify", "--excitation", "chirp", "--rms", "0.2", "--out", str(out)])
+    assert "--rms apply to --excitation multisine only" in capsys.readouterr().err

@@ -448,8 +448,10 @@ def cmd_identify(args) -> int:
             print("free-response multipliers: " + ", ".join(
                 f"{complex(*m):.5f}" for m in info.floquet_multipliers))
     else:
-        if args.excitation != "multisine" and (args.realisations != 1 or args.periods != 1):
-            raise ValueError("--realisations and --periods apply to --excitation multisine only")
+        if args.excitation != "multisine" and (args.realisations != 1 or args.periods != 1
+                                               or args.rms is not None):
+            raise ValueError("--realisations, --periods and --rms apply to --excitation "
+                             "multisine only")
         f1 = args.chirp_max_hz or (4.5 if args.excitation == "multisine" else 5.0)
         chirp_s = IdentConfig.duration_s
         n_copies = IdentConfig.n_copies
@@ -467,6 +469,7 @@ def cmd_identify(args) -> int:
                           excitation=args.excitation,
                           duration_s_total=args.duration_s or IdentConfig.duration_s_total,
                           multisine_realisations=args.realisations, multisine_periods=args.periods,
+                          multisine_rms=args.rms or IdentConfig.multisine_rms,
                           multipliers_from="data")
         # the estimator of --data: GCV alpha, relative smoothness, peak prior, the
         # multiplier from the record itself
@@ -654,6 +657,8 @@ def build_parser():
                    help="curvature weight (Hz^4) or 'auto' (default: generalised cross-validation)")
     p.add_argument("--realisations", type=_count, default=1, metavar="M",
                    help="multisine: M random-phase realisations (default 1)")
+    p.add_argument("--rms", type=_positive, default=None,
+                   help="multisine: input rms (N; default 0.0707, the 0.1 N chirps' rms)")
     p.add_argument("--periods", type=_count, default=1, metavar="P",
                    help="multisine: P steady-state blocks per realisation (default 1; P >= 2 "
                    "separates noise from nonlinear distortion)")
