@@ -11,8 +11,9 @@ import os
 import matplotlib.pyplot as plt
 import numpy as np
 
-from validation import orbit_title, plot_orbit, plot_sweep
-from vhop_casadi import VhopParams, find_limit_cycle, orbit_report, sweep, vhop_model
+from validation import design_map, orbit_title, plot_curve, plot_map, plot_orbit, plot_sweep
+from vhop_casadi import (VhopParams, continue_bifurcation, find_limit_cycle, orbit_report, sweep,
+                         vhop_model)
 
 QUICK = os.environ.get("VHOP_QUICK") == "1"
 
@@ -50,4 +51,32 @@ for b in result.bifurcations:
     print(f"{b.kind} at a = {b.value:.3f} N, multiplier {b.multiplier:.4f}; "
           f"beyond it: {b.beyond or '-'}")
 plot_sweep(rows, "a (N)", bifurcations=result.bifurcations)
+plt.show()
+
+# %% [markdown]
+# Beyond the fold the sweep goes round it (pseudo-arclength) and follows the
+# unstable orbit back up in `a`: those rows carry `branch` 1 and a real
+# multiplier above 1.
+#
+# Over two parameters, the design map shows what a drop settles on at each
+# point (the non-periodic motions split by their largest Lyapunov exponent
+# into chaotic and longer period), and the period-doubling curve, followed
+# from the doubling at 189.96 N along the period, lies on the boundary of the
+# stable period-1 region (`vhop limit-cycle --map a=150:250:11
+# period=0.30:0.36:7 --curve period-doubling --at a=190 --plot map.png`).
+
+# %%
+for r in rows:
+    if r.branch:
+        print(f"beyond the fold: a = {r.value:5.1f} N, spectral radius {r.spectral_radius:.4f}")
+a_values = [170.0, 230.0] if QUICK else np.linspace(150, 250, 11)
+periods = [0.32, 0.34] if QUICK else np.linspace(0.30, 0.36, 7)
+design = design_map(VhopParams(), "a", a_values, "period", periods)
+curve = continue_bifurcation(lambda a, T: vhop_model(VhopParams(a=a, period=T)),
+                             "period-doubling", (190.0, 0.33), periods)
+for p in curve.points:
+    print(f"period-doubling at T = {p.value2:.3f} s: a = {p.value:.4f} N, multiplier "
+          f"{p.multiplier.real:.10f}")
+ax = plot_map(design)
+plot_curve(curve, "a", "period", ax=ax, on_map=True)
 plt.show()

@@ -82,5 +82,13 @@ def _measured_record_numbers(stdout):
     assert e < 8.0, e
 
 
-NUMBERS = {"02_identification": _identification_numbers, "03_validation": _validation_numbers,
+def _design_numbers(stdout):
+    # the period-doubling curve over the map's periods: a multiplier -1 at each (its
+    # location against one-parameter bisection is in test_limit_cycle)
+    mus = [float(m) for m in re.findall(r"period-doubling at T = [0-9.]+ s: a = [0-9.]+ N, "
+                                         r"multiplier (-[0-9.]+)", stdout)]
+    assert len(mus) == 2 and all(abs(m + 1) < 1e-8 for m in mus), mus
+
+
+NUMBERS = {"01_limit_cycle_design": _design_numbers, "02_identification": _identification_numbers, "03_validation": _validation_numbers,
            "04_your_own_model": _own_model_numbers, "05_measured_record": _measured_record_numbers}
