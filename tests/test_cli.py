@@ -285,6 +285,9 @@ def test_limit_cycle_curve(capsys):
     # at 0.33 s the one-parameter sweep's period-doubling, 189.95 N (to its 1e-4 bisection)
     assert pts[0]["value"] == pytest.approx(189.9586, abs=5e-3)
     assert all(abs(p["multiplier"][0] + 1) < 1e-8 and p["residual"] < 1e-10 for p in pts)
+    # no hopping orbit at 20 N: nothing to locate, exit 2 with the reason
+    assert main(["limit-cycle", "--curve", "fold", "--at", "a=20", "--along", "period=0.33:0.34:2"]) == 2
+    assert "no fold found near a=20 at b=0.33" in capsys.readouterr().err
     for argv, message in ((["--curve", "fold", "--at", "a=40"], "--curve needs --at"),
                           (["--curve", "fold", "--at", "a", "--along", "period=0.3:0.4:2"],
                            "must look like NAME=VALUE"),

@@ -138,7 +138,12 @@ def _limit_cycle_map(args, base) -> int:
         at_name, at_value = _at(args)
         if at_name != name:
             raise ValueError(f"--at {args.at} must name the map's first parameter {name!r}")
-        curve = _curve(args.curve, base, name, at_value, name2, values2, args.periods)
+        from vhop_casadi.limit_cycle import LimitCycleError
+
+        try:
+            curve = _curve(args.curve, base, name, at_value, name2, values2, args.periods)
+        except LimitCycleError as err:  # the map stands without it
+            print(f"warning: no curve drawn: {err}", file=sys.stderr)
     if args.json:
         print(json.dumps({**result.to_dict(),
                           **({"curve": curve.to_dict()} if curve is not None else {})}))
@@ -228,7 +233,13 @@ def _limit_cycle_curve(args, base) -> int:
     name2, values2 = parse_sweep(args.along, "--along")
     if name2 == name:
         raise ValueError(f"--at and --along must name two parameters, got {name!r} twice")
-    curve = _curve(args.curve, base, name, value, name2, values2, args.periods)
+    from vhop_casadi.limit_cycle import LimitCycleError
+
+    try:
+        curve = _curve(args.curve, base, name, value, name2, values2, args.periods)
+    except LimitCycleError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps({"parameters": [name, name2], **curve.to_dict()}))
     else:
