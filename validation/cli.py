@@ -258,6 +258,14 @@ def _limit_cycle_curve(args, base) -> int:
     return 0 if curve.points else 1
 
 
+def _drop_lyapunov(base) -> float:
+    """The largest Lyapunov exponent (1/s) of the motion a 0.1 m drop of ``base`` settles on."""
+    from vhop_casadi import drop_state, vhop_model
+    from vhop_casadi.lyapunov import lyapunov_exponent
+
+    return lyapunov_exponent(vhop_model(base), drop_state(base), "flight").exponent
+
+
 def cmd_limit_cycle(args) -> int:
     from vhop_casadi.design import design, sweep
     from vhop_casadi.limit_cycle import LimitCycleError
@@ -301,22 +309,18 @@ def cmd_limit_cycle(args) -> int:
     except LimitCycleError as err:
         print(f"error: no limit cycle found: {err} (residual {err.residual:.3g})", file=sys.stderr)
         if args.lyapunov:
-            from vhop_casadi import drop_state, vhop_model
-            from vhop_casadi.lyapunov import lyapunov_exponent
+            from vhop_casadi.design import CHAOS_EXPONENT
 
-            lam = lyapunov_exponent(vhop_model(base), drop_state(base), "flight").exponent
+            lam = _drop_lyapunov(base)
             print(f"largest Lyapunov exponent of the motion a 0.1 m drop settles on: {lam:.4f} 1/s"
-                  + (" (chaotic)" if lam > 0.05 else ""))
+                  + (" (chaotic)" if lam > CHAOS_EXPONENT else ""))
         return 2
     from vhop_casadi.design import coexisting_attractors
 
     found = coexisting_attractors(base)
     rep.attractors = found
     if args.lyapunov:
-        from vhop_casadi import drop_state, vhop_model
-        from vhop_casadi.lyapunov import lyapunov_exponent
-
-        rep.lyapunov = lyapunov_exponent(vhop_model(base), drop_state(base), "flight").exponent
+        rep.lyapunov = _drop_lyapunov(base)
     if args.json:
         print(json.dumps(rep.to_dict()))
     else:

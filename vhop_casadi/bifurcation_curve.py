@@ -23,6 +23,7 @@ from typing import Callable
 
 import numpy as np
 
+from .continuation import REAL_TOL
 from .grazing import same_cycle
 from .hybrid import HybridModel
 from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
@@ -30,7 +31,6 @@ from .simulate import ZenoError
 from .stability import stability
 
 CURVE_KINDS = ("period-doubling", "fold")
-REAL_TOL = 1e-6
 
 
 @dataclass

@@ -14,6 +14,7 @@ chaotic motion.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import casadi as ca
@@ -47,8 +48,7 @@ class LyapunovExponent:
     n_events: int
 
     def to_dict(self) -> dict:
-        return {"exponent": self.exponent, "duration_s": self.duration_s,
-                "settle_s": self.settle_s, "n_events": self.n_events}
+        return dataclasses.asdict(self)
 
 
 def lyapunov_exponent(model: HybridModel, x0, mode: str, *, n_settle: int = 100,
@@ -79,11 +79,14 @@ def lyapunov_exponent(model: HybridModel, x0, mode: str, *, n_settle: int = 100,
     phi = {}
     xs, ps = ca.MX.sym("x", model.n_x), ca.MX.sym("p", 4)
 
-    def transition(mode_name, x_a, ta, tb):
+    def step(mode_name, x_a, ta, tb):
+        """``(x(tb), Phi)``: the state and the transition matrix over ``[ta, tb]``, one
+        CVODES call (the Function is built once per mode)."""
         if mode_name not in phi:
             xf = segment_integrator(model, mode_name, tol=1e-11)(x0=xs, p=ps)["xf"]
-            phi[mode_name] = ca.Function("phi", [xs, ps], [ca.jacobian(xf, xs)])
-        return np.asarray(phi[mode_name](x_a, [ta, tb - ta, 0.0, 0.0]), dtype=float)
+            phi[mode_name] = ca.Function("phi", [xs, ps], [xf, ca.jacobian(xf, xs)])
+        xb, P = phi[mode_name](x_a, [ta, tb - ta, 0.0, 0.0])
+        return np.asarray(xb, dtype=float).ravel(), np.asarray(P, dtype=float)
 
     rng = np.random.default_rng(seed)
     v = rng.standard_normal(model.n_x)
@@ -105,10 +108,7 @@ def lyapunov_exponent(model: HybridModel, x0, mode: str, *, n_settle: int = 100,
             if b - a <= 0:
                 continue
             v[list(pinned)] = 0.0
-            P = transition(mode, x, a, b)
-            if b < tb:
-                x = np.asarray(segment_integrator(model, mode, tol=1e-11)(
-                    x0=x, p=[a, b - a, 0.0, 0.0])["xf"], dtype=float).ravel()
+            x, P = step(mode, x, a, b)
             v = P @ v
             norm = np.linalg.norm(v)
             if norm == 0:
