@@ -42,7 +42,7 @@ def main():
     t0 = time.perf_counter()
     theta, _ = prob.solve(1e-7)
     t_sparse = time.perf_counter() - t0
-    G_sparse = prob.to_grid(prob.unknowns(theta))
+    G_sparse = prob.to_grid(prob.values(theta))
     b, bc = prob.rhs(prob.Ys)
     K = (prob.data_normal + 1e-7 * prob.penalty).toarray()
     full = np.block([[K, prob.Kgc], [prob.Kgc.T, prob.Kcc]])
@@ -51,7 +51,7 @@ def main():
     t_dense = time.perf_counter() - t0
     print(f"n_h = 7, 0-2 Hz: {full.shape[0]} real unknowns: sparse {t_sparse:.3f} s, "
           f"dense {t_dense:.2f} s, ratio {t_dense / t_sparse:.0f}")
-    G_dense = prob.to_grid(prob.unknowns(x[:K.shape[0]]))
+    G_dense = prob.to_grid(prob.values(x[:K.shape[0]]))
     print(f"  max |G_dense - G_sparse| / max |G| = "
           f"{np.abs(G_dense - G_sparse).max() / np.abs(G_sparse).max():.1e}")
 

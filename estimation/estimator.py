@@ -61,7 +61,7 @@ from .htf import HTF, check_n_harmonics
 from .lines import line_report
 from .multiplier import AUTO_MU_ALPHA, MU_HARMONICS, estimate_floquet_multiplier
 from .preprocess import check_same_system, detect_band_hz, input_noise_floor
-from .problem import HTFProblem
+from .problem import HTFProblem, check_grid_step, check_wide_band
 from .record import Record, RecordError
 from .regularisation import SMOOTHNESS, Smoothness, regularised_solve
 from .solvers import Solver, check_solver
@@ -83,6 +83,7 @@ class EstimateInfo:
     df_hz: float
     n_unknowns: int
     solver: str
+    grid_step: int = 1
     cv_alphas: list = field(default_factory=list)
     cv_scores: list = field(default_factory=list)
     floquet_multipliers: list = field(default_factory=list)
@@ -139,7 +140,9 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                  transient: bool = True, peak_prior: bool = True,
                  transient_harmonics: int = 5, input_noise: InputNoise = "ignore",
                  smoothness: Smoothness = "relative",
-                 n_probes: int = 32, seed: int = 0, n_harmonics_max: int = N_HARMONICS_MAX):
+                 n_probes: int = 32, seed: int = 0, n_harmonics_max: int = N_HARMONICS_MAX,
+                 wide_band_hz: float | None = None, wide_output_hz: float | None = None,
+                 grid_step: int = 1):
     """Estimate the HTF from one record or several (see the module docstring).
 
     Parameters
@@ -194,6 +197,21 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         The largest ``n_h`` that ``n_harmonics="auto"`` considers (odd;
         for records that are not steady-state multisines at most
         ``N_HARMONICS_MAX_ESTIMATE``, the size of the trial estimate).
+    wide_band_hz, wide_output_hz : float, optional
+        A wide band: besides ``band_hz`` for every harmonic, unknowns at
+        input frequencies up to ``wide_band_hz`` (Hz) whose output frequency
+        is at most ``wide_output_hz`` (Hz; default ``wide_band_hz / 2``).
+        The hops carry high input frequencies down to low outputs through
+        many harmonics; on the VHOP, inputs to 80 Hz through ``|k| <= 20``
+        onto outputs below 40 Hz predict the step to 0.26 %, while the
+        products of those inputs far above the outputs add nothing.
+    grid_step : int
+        Unknowns at every ``grid_step``-th bin of the finest grid (``1 /
+        L_max``), ``Gt = d G`` linear in between (see
+        :class:`~estimation.problem.HTFProblem`); ``G`` is reported on the
+        finest grid. ``Gt`` is smooth on the scale of the peak prior's width,
+        so a step of a few bins costs little accuracy and divides the
+        unknowns by the step.
     n_probes : int
         Random noise vectors for ``G_std`` (its relative error is about
         ``1 / (2 sqrt(n_probes))``).
@@ -209,11 +227,14 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     records = [records] if isinstance(records, Record) else list(records)
     band_hz = check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options,
                               smoothness, input_noise, n_probes)
+    check_grid_step(grid_step)
+    wide_output_hz = check_wide_band(band_hz, wide_band_hz, wide_output_hz)
     options = dict(alpha=alpha, band_hz=band_hz, windows=windows, solver=solver,
                    solver_options=solver_options,
                    alphas=alphas, floquet_multipliers=floquet_multipliers, transient=transient,
                    peak_prior=peak_prior, transient_harmonics=transient_harmonics,
-                   input_noise=input_noise, smoothness=smoothness, n_probes=n_probes, seed=seed)
+                   input_noise=input_noise, smoothness=smoothness, n_probes=n_probes, seed=seed,
+                   wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step)
     if n_harmonics != "auto":
         return _estimate(records, int(n_harmonics), **options)
     if not (isinstance(n_harmonics_max, (int, np.integer)) and n_harmonics_max >= 1
@@ -240,7 +261,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
 
 def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, solver_options, alphas,
               floquet_multipliers, transient, peak_prior, transient_harmonics, input_noise,
-              smoothness, n_probes, seed):
+              smoothness, n_probes, seed, wide_band_hz, wide_output_hz, grid_step):
     """:func:`estimate_htf` with ``n_harmonics`` fixed and the arguments checked."""
     for r in records:
         r.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
@@ -270,7 +291,8 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                                       n_harmonics // 2 + int(np.ceil(band_hz * period)) + 1)
     s_u = float(np.mean([input_noise_floor(r) for r in records])) if input_noise == "correct" else 0.0
     prob = HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior_exp,
-                      input_noise_variance=s_u, solver=solver, solver_options=solver_options)
+                      input_noise_variance=s_u, solver=solver, solver_options=solver_options,
+                      wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step)
     if transient and poles is not None:
         prob.set_poles(poles)
     try:
@@ -284,7 +306,7 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                           "band_hz to where the input stands above its noise, or use "
                           "input_noise='ignore'") from None
     alpha, theta, cr = fit.alpha, fit.theta, fit.cr
-    G = prob.to_grid(prob.unknowns(theta))
+    G = prob.to_grid(prob.values(theta))
     unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed)
     s2 = unc.total_variance[prob.fit_rows] / prob.norm
     lines = (line_report(prob, unc.noise_variance, band_hz=band_hz)
@@ -292,7 +314,7 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
     mus = [] if floquet_multipliers is None else [complex(m) for m in np.atleast_1d(floquet_multipliers)]
     info = EstimateInfo(alpha=alpha, band_hz=band_hz, n_windows=prob.n_windows,
                         window_s=prob.window_s, df_hz=prob.df_hz, n_unknowns=prob.n_unknowns,
-                        solver=solver, cv_alphas=fit.cv_alphas, cv_scores=fit.cv_scores,
+                        solver=solver, grid_step=prob.grid_step, cv_alphas=fit.cv_alphas, cv_scores=fit.cv_scores,
                         floquet_multipliers=[[m.real, m.imag] for m in mus],
                         n_records=len(records), peak_prior=prior_exp is not None,
                         noise_rms_per_bin=float(np.sqrt(np.median(s2))),

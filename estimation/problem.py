@@ -37,12 +37,25 @@ class HTFProblem:
     solver, solver_options
         The linear solver of the normal equations and its options (see
         :func:`~estimation.solvers.linear_solver`).
+    wide_band_hz, wide_output_hz : float, optional
+        Besides ``band_hz`` for every harmonic, unknowns at input
+        frequencies up to ``wide_band_hz`` (Hz) where their output frequency
+        is at most ``wide_output_hz`` (Hz).
+    grid_step : int
+        The unknowns are ``Gt_k`` at every ``grid_step``-th bin of the
+        finest grid (the *nodes*), linearly interpolated in between; ``G =
+        Gt / d`` is reported on the finest grid (see :meth:`to_grid`).
     """
 
     def __init__(self, records, n_harmonics: int, band_hz: float, windows=None, *,
                  peak_exponents=None, input_noise_variance: float = 0.0,
-                 solver: Solver = "banded", solver_options: dict | None = None):
+                 solver: Solver = "banded", solver_options: dict | None = None,
+                 wide_band_hz: float | None = None, wide_output_hz: float | None = None,
+                 grid_step: int = 1):
         self.solver, self.solver_options = solver, check_solver(solver, solver_options)
+        check_grid_step(grid_step)
+        self.grid_step = c = int(grid_step)
+        wide_output_hz = check_wide_band(band_hz, wide_band_hz, wide_output_hz)
         records = list(records)
         rec0 = records[0]
         self.period = rec0.period
@@ -60,13 +73,28 @@ class HTFProblem:
         L_max = max(b - a for _, a, b, _, _ in spans)
         self.df_hz = self.fs / L_max
         f_top = N / self.period + band_hz
+        if wide_band_hz is not None:
+            f_top = max(f_top, min(wide_output_hz, N / self.period + wide_band_hz))
+        self.f_top_hz = f_top
         n_bins = int(np.floor(f_top / self.df_hz)) + 2
         self.omega = 2 * np.pi * self.df_hz * np.arange(n_bins)
-        self.active = np.abs(self.omega[None, :] - self.harmonics[:, None] * wp) <= 2 * np.pi * band_hz
-        self.index = -np.ones(self.active.shape, dtype=np.int64)
-        order = np.argwhere(self.active.T)  # bin-major ordering keeps the normal matrix banded
-        self.index[order[:, 1], order[:, 0]] = np.arange(len(order))
-        self.n_unknowns = len(order)
+        nu = np.abs(self.omega[None, :] - self.harmonics[:, None] * wp)
+        self.active = nu <= 2 * np.pi * band_hz
+        if wide_band_hz is not None:
+            self.active |= (nu <= 2 * np.pi * wide_band_hz) & (self.omega[None, :] <= 2 * np.pi * wide_output_hz)
+        self.fine_index = bin_major_index(self.active)
+        self.n_values = int(self.active.sum())
+        # node q of harmonic k exists when a bin of k lies within c bins of it
+        n_nodes = -(-(n_bins - 1) // c) + 1
+        padded = np.zeros((len(self.harmonics), (n_nodes + 1) * c), bool)
+        padded[:, c - 1:c - 1 + n_bins] = self.active
+        near = np.cumsum(np.pad(padded, ((0, 0), (1, 0))), axis=1)
+        q = np.arange(n_nodes) * c
+        self.node_active = (near[:, q + 2 * c - 1] - near[:, q]) > 0
+        self.node_df_hz = c * self.df_hz
+        self.index = bin_major_index(self.node_active)
+        self.n_unknowns = int(self.node_active.sum())
+        self.interpolation = None if c == 1 else self._interpolation()
         self.windows = []
         self.detection_lines = True
         for rec, a, b, steady, group in spans:
@@ -112,6 +140,9 @@ class HTFProblem:
         self.prior = (np.ones(n_bins, complex) if peak_exponents is None
                       else peak_prior(self.omega, peak_exponents))
         self.A, A_noise = self._design(noise_design=bool(input_noise_variance))
+        if self.interpolation is not None:
+            self.A = (self.A @ self.interpolation).tocsr()
+            A_noise = None if A_noise is None else (A_noise @ self.interpolation).tocsr()
         if self.A.nnz == 0:
             raise RecordError("the input has no energy in the band asked for")
         self.P = self._symmetry_map()
@@ -124,7 +155,7 @@ class HTFProblem:
         self.set_poles(None)
 
     def _design(self, noise_design: bool = False):
-        """Complex sparse ``A`` (window bins x unknowns), scaled by ``sqrt(1/(R s))``.
+        """Complex sparse ``A`` (window bins x grid values), scaled by ``sqrt(1/(R s))``.
 
         With ``noise_design`` also ``A_noise`` (else None): the same with every
         input value replaced by ``sqrt(L)`` (the window's DFT length) and one
@@ -145,7 +176,7 @@ class HTFProblem:
                 if not ok.any():
                     continue
                 for i in range(len(self.harmonics)):
-                    idx = np.where(ok, self.index[i, np.minimum(jj, n_g - 1)], -1)
+                    idx = np.where(ok, self.fine_index[i, np.minimum(jj, n_g - 1)], -1)
                     sel = idx >= 0
                     c = coef[sel] / self.prior[jj[sel]]
                     rows.append(offset + m[sel])
@@ -157,7 +188,7 @@ class HTFProblem:
             offset += len(w.Y)
         rows, cols = np.concatenate(rows), np.concatenate(cols)
         vals, ones = np.concatenate(vals), np.concatenate(ones)
-        shape = (self.n_rows, self.n_unknowns)
+        shape = (self.n_rows, self.n_values)
         scale = float(np.mean(np.abs(np.concatenate(raw)) ** 2))
         if scale == 0:
             raise RecordError("the input has no energy in the band asked for")
@@ -165,7 +196,7 @@ class HTFProblem:
         r = np.sqrt(self.norm)
         A = sp.csr_matrix((vals * r, (rows, cols)), shape=shape)
         A_noise = (sp.csr_matrix((ones, (np.concatenate(noise_rows), cols)),
-                                 shape=(self.n_rows * n_h, self.n_unknowns))
+                                 shape=(self.n_rows * n_h, self.n_values))
                    if noise_design else None)
         return A, A_noise
 
@@ -236,14 +267,14 @@ class HTFProblem:
                              shape=(2 * self.n_unknowns, int(free.sum())))
 
     def set_penalty_weight(self, weight=None):
-        """Weight the curvature penalty per harmonic and bin (``weight`` (n_h, n_bins) > 0)."""
+        """Weight the curvature penalty per harmonic and node (``weight`` (n_h, n_nodes) > 0)."""
         self.penalty = self.P.T @ self._curvature(weight) @ self.P
         self._factors, self._schur = {}, {}
 
     def _curvature(self, weight=None):
         """``D2^T W D2 / df^4`` in real form, stencils crossing w = 0 through the mirror."""
         n_h = len(self.harmonics)
-        n_bins = len(self.omega)
+        n_bins = self.node_active.shape[1]
         rows, cols, vals = [], [], []
         r = 0
         for i in range(n_h):
@@ -264,7 +295,9 @@ class HTFProblem:
                 r += m
         D2 = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                            shape=(r, 2 * self.n_unknowns))
-        return (D2.T @ D2).tocsr() / self.df_hz ** 4
+        # sum |D2 g|^2 / h^4 times h / df: the integral of |Gt''|^2 over df, the same on
+        # any node spacing h
+        return (D2.T @ D2).tocsr() * (self.grid_step / self.node_df_hz ** 4)
 
     def rhs(self, Ys):
         """``(A^H Y, Ac^H Y)`` in the reduced real form, for scaled bin data ``Ys`` (n_rows[, n])."""
@@ -305,15 +338,48 @@ class HTFProblem:
         return zb - Z @ cr, cr
 
     def unknowns(self, theta):
-        """Complex ``Gt`` values (n_unknowns[, n]) from the reduced real ``theta``."""
+        """Complex ``Gt`` at the nodes (n_unknowns[, n]) from the reduced real ``theta``."""
         z = self.P @ theta
         return z[0::2] + 1j * z[1::2]
 
+    def values(self, theta):
+        """Complex ``Gt`` at every bin of the finest grid (n_values[, n]), interpolated."""
+        g = self.unknowns(theta)
+        return g if self.interpolation is None else self.interpolation @ g
+
     def to_grid(self, g):
-        """``G`` on the common grid, shape (n_h, n_bins), from unknowns ``Gt``."""
+        """``G`` on the finest grid, shape (n_h, n_bins), from its ``Gt`` values
+        ``g`` (:meth:`values`)."""
         G = np.zeros(self.active.shape, dtype=complex)
-        G[self.active] = g[self.index[self.active]]
+        G[self.active] = g[self.fine_index[self.active]]
         return G / self.prior[None, :]
+
+    def _interpolation(self):
+        """Sparse (n_values x n_unknowns): ``Gt`` at every bin from the nodes, by cubic
+        (Catmull-Rom) interpolation, quadratic in a harmonic's first and last interval."""
+        c = self.grid_step
+        i, n = np.nonzero(self.active)
+        q, t = n // c, (n % c) / c
+        n_nodes = self.index.shape[1]
+
+        def node(off):
+            qq = q + off
+            ok = (qq >= 0) & (qq < n_nodes)
+            return np.where(ok, self.index[i, np.clip(qq, 0, n_nodes - 1)], -1)
+
+        nodes = np.stack([node(-1), node(0), node(1), node(2)])  # (4, n_values)
+        cubic = np.stack([(-t ** 3 + 2 * t ** 2 - t) / 2, (3 * t ** 3 - 5 * t ** 2 + 2) / 2,
+                          (-3 * t ** 3 + 4 * t ** 2 + t) / 2, (t ** 3 - t ** 2) / 2])
+        first = np.stack([0 * t, (t - 1) * (t - 2) / 2, -t * (t - 2), t * (t - 1) / 2])
+        last = np.stack([-t * (1 - t) / 2, (1 - t) * (1 + t), t * (1 + t) / 2, 0 * t])
+        linear = np.stack([0 * t, 1 - t, t, 0 * t])
+        w = np.where(nodes[0] < 0, np.where(nodes[3] < 0, linear, first),
+                     np.where(nodes[3] < 0, last, cubic))
+        w[:, t == 0] = np.array([0.0, 1.0, 0.0, 0.0])[:, None]
+        rows = np.broadcast_to(self.fine_index[i, n], nodes.shape)
+        keep = w != 0
+        return sp.csr_matrix((w[keep], (rows[keep], nodes[keep])),
+                             shape=(self.n_values, self.n_unknowns))
 
     def fitted(self, theta, cr):
         """Model of the scaled bin data, ``A Gt + Ac c`` (n_rows[, n])."""
@@ -336,6 +402,36 @@ class HTFProblem:
             out[offset:offset + m] = moving_average(x[offset:offset + m], n_s)
             offset += m
         return out
+
+
+def check_grid_step(grid_step):
+    """Refuse a ``grid_step`` that is not an integer >= 1."""
+    if not (isinstance(grid_step, (int, np.integer)) and grid_step >= 1):
+        raise ValueError(f"grid_step={grid_step!r} must be an integer >= 1 (bins between nodes)")
+
+
+def check_wide_band(band_hz, wide_band_hz, wide_output_hz):
+    """Refuse a wide band that is not above ``band_hz``; returns ``wide_output_hz`` (its
+    default ``wide_band_hz / 2``), or None without a wide band."""
+    if wide_band_hz is None:
+        if wide_output_hz is not None:
+            raise ValueError(f"wide_output_hz={wide_output_hz} needs wide_band_hz")
+        return None
+    if not (np.isfinite(wide_band_hz) and wide_band_hz > band_hz):
+        raise ValueError(f"wide_band_hz={wide_band_hz} must be above band_hz={band_hz} (Hz)")
+    wide_output_hz = wide_band_hz / 2 if wide_output_hz is None else wide_output_hz
+    if not (np.isfinite(wide_output_hz) and wide_output_hz > 0):
+        raise ValueError(f"wide_output_hz={wide_output_hz} must be > 0 (Hz)")
+    return float(wide_output_hz)
+
+
+def bin_major_index(active):
+    """Index of each ``True`` of ``active`` (n_h, n_bins), counted bin by bin (-1 elsewhere):
+    bin-major order keeps the normal matrix banded."""
+    index = -np.ones(active.shape, dtype=np.int64)
+    order = np.argwhere(active.T)
+    index[order[:, 1], order[:, 0]] = np.arange(len(order))
+    return index
 
 
 def real_form(Kc):

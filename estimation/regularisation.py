@@ -92,13 +92,13 @@ def relative_weight(prob: HTFProblem, theta, floor: float = 1e-3) -> np.ndarray:
     weight is capped at ``1 / floor^2`` of the largest harmonic and scaled to
     a median of 1 over the unknowns.
     """
-    G = np.zeros(prob.active.shape, complex)
-    G[prob.active] = prob.unknowns(theta)[prob.index[prob.active]]
-    n_s = max(1, int(round(1.0 / prob.df_hz)))
+    G = np.zeros(prob.node_active.shape, complex)
+    G[prob.node_active] = prob.unknowns(theta)[prob.index[prob.node_active]]
+    n_s = max(1, int(round(1.0 / prob.node_df_hz)))
     mag = np.array([moving_average(np.abs(g) ** 2, n_s) for g in G])
     mag = np.maximum(mag, floor ** 2 * mag.max())
     w = 1.0 / mag
-    return w / np.median(w[prob.active])
+    return w / np.median(w[prob.node_active])
 
 
 @dataclass

@@ -231,8 +231,10 @@ class Multisine:
         return int(self.settings["periods"])
 
 
-def multisine_lines(K: int, q_max: int, *, odd: bool = True) -> np.ndarray:
-    """Excited lines ``q <= q_max`` of a block of ``K`` periods, spread evenly.
+def multisine_lines(K: int, q_max: int, *, odd: bool = True, q_dense: int | None = None,
+                    dense_fraction: float = 0.5) -> np.ndarray:
+    """Excited lines ``q <= q_max`` of a block of ``K`` periods, spread evenly
+    (or, with ``q_dense < q_max``, evenly up to ``q_dense`` and log-spaced above).
 
     Harmonic ``k`` carries input line ``q`` to output line ``q + k K`` (and
     ``-q`` to ``-q + k K``), so two lines share an output line exactly when
@@ -241,8 +243,17 @@ def multisine_lines(K: int, q_max: int, *, odd: bool = True) -> np.ndarray:
     the number of harmonics. ``odd`` keeps odd ``q`` only (``K`` a multiple
     of 4), so even-order distortion falls on even output lines, which carry
     no linear response.
+
+    A wide band spends its budget of lines where the HTF has structure:
+    with ``q_dense``, the fraction ``dense_fraction`` of the lines is spread
+    evenly over ``q <= q_dense``, the rest at a constant ratio from one to
+    the next above it, up to ``q_max``.
     """
     _require(int(K) == K and K >= 4, f"K={K!r} periods per block must be an integer >= 4")
+    if q_dense is not None:
+        _require(int(q_dense) == q_dense and 1 <= q_dense <= q_max,
+                 f"q_dense={q_dense!r} must be an integer in 1..q_max={q_max}")
+        _require(0 < dense_fraction <= 1, f"dense_fraction={dense_fraction} must be in (0, 1]")
     if odd:
         _require(K % 4 == 0, f"K={K} must be a multiple of 4 for an odd-line design")
     cand = np.arange(1, q_max + 1)
@@ -256,7 +267,15 @@ def multisine_lines(K: int, q_max: int, *, odd: bool = True) -> np.ndarray:
     used = np.zeros(K, dtype=bool)
     taken = np.zeros(len(cand), dtype=bool)
     out = []
-    for target in (np.arange(n_pairs) + 0.5) * q_max / n_pairs:
+    x = (np.arange(n_pairs) + 0.5) / n_pairs
+    if q_dense is None or q_dense >= q_max:
+        targets = x * q_max
+    else:
+        # x in (0, f] evenly onto (0, q_dense], x in (f, 1] geometrically onto (q_dense, q_max]
+        f = dense_fraction
+        targets = np.where(x <= f, x / f * q_dense,
+                           q_dense * (q_max / q_dense) ** ((x - f) / max(1 - f, 1e-12)))
+    for target in targets:
         for j in np.argsort(np.abs(cand - target), kind="stable"):
             if not taken[j] and not used[pair[j]]:
                 taken[j] = used[pair[j]] = True
@@ -268,7 +287,8 @@ def multisine_lines(K: int, q_max: int, *, odd: bool = True) -> np.ndarray:
 def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5,
               rms: float = 0.1 / np.sqrt(2), fs: float = 1000.0, lead_in_s: float = 20.0,
               odd: bool = True, seed: int = 0, crest_iterations: int = 200,
-              realisations: int = 1, periods: int = 1, detection_every: int = 8) -> Multisine:
+              realisations: int = 1, periods: int = 1, detection_every: int = 8,
+              dense_hz: float | None = None, dense_fraction: float = 0.5) -> Multisine:
     """An odd random-phase multisine in steady-state blocks for LTP identification.
 
     The record is ``realisations`` (``M``) parts, each a lead-in of whole
@@ -303,11 +323,17 @@ def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5
         ``M >= 1`` and ``P >= 1``.
     detection_every : int
         One line in ``detection_every`` is a detection line (>= 2, or 0 for none).
+    dense_hz, dense_fraction : float
+        A wide band: ``dense_fraction`` of the lines evenly below ``dense_hz``
+        (Hz), the others log-spaced up to ``f_max_hz`` (see
+        :func:`multisine_lines`). None: all evenly.
     """
     for name, value in (("period", period), ("duration_s", duration_s), ("f_max_hz", f_max_hz),
                         ("rms", rms), ("fs", fs), ("lead_in_s", lead_in_s)):
         _require(np.isfinite(value) and value > 0, f"{name}={value} must be a finite number > 0")
     _require(f_max_hz < fs / 2, f"f_max_hz={f_max_hz} must be below the Nyquist frequency {fs / 2}")
+    _require(dense_hz is None or (np.isfinite(dense_hz) and 0 < dense_hz <= f_max_hz),
+             f"dense_hz={dense_hz} must be None or in (0, f_max_hz={f_max_hz}] (Hz)")
     for name, value in (("realisations", realisations), ("periods", periods)):
         _require(int(value) == value and value >= 1, f"{name}={value!r} must be an integer >= 1")
     _require(int(detection_every) == detection_every and (detection_every == 0 or detection_every >= 2),
@@ -324,7 +350,9 @@ def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5
     _require(K >= 4, f"duration_s={duration_s} leaves {K} periods per block after {M} lead-in(s) of "
              f"{n_lead} periods and {M} x {P} blocks: at least 4 are needed")
     block_s = K * period
-    every = multisine_lines(K, int(np.floor(f_max_hz * block_s + 1e-9)), odd=odd)
+    q_max = int(np.floor(f_max_hz * block_s + 1e-9))
+    q_dense = None if dense_hz is None else max(1, int(np.floor(dense_hz * block_s + 1e-9)))
+    every = multisine_lines(K, q_max, odd=odd, q_dense=q_dense, dense_fraction=dense_fraction)
     if detection_every:
         detect = np.zeros(len(every), bool)
         detect[detection_every - 1::detection_every] = True
@@ -369,6 +397,8 @@ def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5
                     rms=float(rms), fs=float(fs), lead_in_s=lead_s, odd=bool(odd), seed=int(seed),
                     periods_per_block=K, n_lines=int(len(lines)), crest_factor=max(crest),
                     peak=float(np.max(np.abs(u))), realisations=M, periods=P,
-                    detection_every=int(detection_every), n_detection_lines=int(len(detection)))
+                    detection_every=int(detection_every), n_detection_lines=int(len(detection)),
+                    dense_hz=None if dense_hz is None else float(dense_hz),
+                    dense_fraction=float(dense_fraction))
     return Multisine(t, u, lines, K, block_s, lead_s, windows, max(crest), settings,
                      detection, owners)

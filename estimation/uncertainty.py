@@ -129,7 +129,7 @@ def _shared_probes(prob: HTFProblem, n: int, seed: int):
 def _propagate(prob, alpha, z):
     """Variance of ``G`` on the grid from bin perturbations ``z`` (n_rows, n) pushed through."""
     th, _ = prob.solve(alpha, prob.rhs(z))
-    var = np.mean(np.abs(prob.unknowns(th)) ** 2, axis=1)
+    var = np.mean(np.abs(prob.values(th)) ** 2, axis=1)
     return grid_variance(prob, var), var
 
 
@@ -171,7 +171,7 @@ def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32
         separation = ("steady blocks with P >= 2 per realisation: noise from block-to-block "
                       "differences, odd distortion from the detection lines less the noise")
     # plug-in size of the penalty's bias: alpha K^-1 D^T D theta
-    bias = prob.unknowns(alpha * prob.factor(alpha)(prob.penalty @ theta))
+    bias = prob.values(alpha * prob.factor(alpha)(prob.penalty @ theta))
     ok = var > 0
     bias_over_std = float(np.median(np.abs(bias[ok]) / np.sqrt(var[ok]))) if ok.any() else float("nan")
     return Uncertainty(G_std, G_noise, G_nl, s2, s2_noise, tr, bias_over_std, separation)
@@ -180,5 +180,5 @@ def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32
 def grid_variance(prob, var):
     """Variance of ``G = Gt / d`` on the grid from the variance of ``Gt``."""
     V = np.zeros(prob.active.shape)
-    V[prob.active] = var[prob.index[prob.active]]
+    V[prob.active] = var[prob.fine_index[prob.active]]
     return V / np.abs(prob.prior[None, :]) ** 2

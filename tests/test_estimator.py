@@ -73,7 +73,36 @@ def test_auto_alpha_reports_choice(ltp_record):
     assert htf.metadata["estimate"]["alpha"] == info.alpha
 
 
+def test_grid_step_interpolates_between_nodes(ltp_record):
+    # Gt = d G is smooth on the peak prior's scale (0.5 Hz): cubic interpolation between
+    # nodes 4 bins (0.01 Hz) apart moves the error against the harmonic balance by less
+    # than 5e-4 of the peak (measured 3e-4; the issue-3 bound is 2e-2)
+    kw = dict(alpha=1e-6, band_hz=10.0, floquet_multipliers=[MU])
+    fine, info1 = estimate_htf(ltp_record, 5, **kw)
+    coarse, info4 = estimate_htf(ltp_record, 5, grid_step=4, **kw)
+    assert info4.grid_step == 4 and info4.n_unknowns < info1.n_unknowns / 3.5
+    # the HTF is still reported on the finest grid
+    assert coarse.G.shape == fine.G.shape
+    e1, e4 = _errors(fine), _errors(coarse)
+    assert max(e4.values()) < 0.02, e4
+    assert all(abs(e4[k] - e1[k]) < 5e-4 for k in e1), (e1, e4)
+
+
+def test_wide_band_adds_unknowns_only_below_its_output_band(ltp_record):
+    prob_kw = dict(alpha=1e-6, band_hz=3.0, floquet_multipliers=[MU])
+    narrow, _ = estimate_htf(ltp_record, 5, **prob_kw)
+    wide, _ = estimate_htf(ltp_record, 5, wide_band_hz=6.0, wide_output_hz=4.0, **prob_kw)
+    f_out = np.abs(wide.omega) / (2 * np.pi)
+    nu = np.abs(wide.omega[None, :] - wide.harmonics[:, None] * wide.omega_p) / (2 * np.pi)
+    extra = wide.identified & ~narrow.identified
+    assert extra.any() and np.all(nu[extra] <= 6.0) and np.all(f_out[None, :].repeat(5, 0)[extra] <= 4.0)
+    assert np.array_equal(wide.identified[nu <= 3.0 - 1e-3], narrow.identified[nu <= 3.0 - 1e-3])
+
+
 @pytest.mark.parametrize("kw, msg", [
+    (dict(n_harmonics=5, grid_step=0), "grid_step=0"),
+    (dict(n_harmonics=5, wide_band_hz=2.0), "wide_band_hz=2.0 must be above band_hz=8.0"),
+    (dict(n_harmonics=5, wide_output_hz=3.0), "needs wide_band_hz"),
     (dict(n_harmonics=4), "odd integer"), (dict(n_harmonics=5, alpha=-1.0), "alpha=-1.0"),
     (dict(n_harmonics=5, alpha="gcv"), "alpha='gcv'"), (dict(n_harmonics=5, band_hz=-2.0), "band_hz"),
     (dict(n_harmonics=5, floquet_multipliers=[1.2]), "0 < |mu| < 1"),

@@ -100,7 +100,29 @@ def test_multisine_puts_each_output_line_on_one_input_line():
     assert np.max(np.abs(ms.u)) <= 0.2
 
 
+def test_wide_multisine_is_even_below_dense_hz_and_log_spaced_above():
+    from estimation import multisine
+
+    ms = multisine(period=0.33, duration_s=440.0, f_max_hz=80.0, dense_hz=5.0, dense_fraction=0.5)
+    K = ms.periods_per_block
+    every = np.sort(np.concatenate([ms.lines, ms.detection_lines]))
+    f = every / ms.block_s
+    # the budget is the same K / 4 lines, half of them below 5 Hz
+    assert len(every) == K // 4 and f.max() <= 80.0 and f.max() > 75.0
+    assert abs(np.sum(f <= 5.0) - K // 8) <= 1
+    # above: a constant ratio from line to line, (80 / 5)^(1 / (K / 8)), to within the
+    # line grid's rounding (one bin, 1 / 420 Hz) and the odd-line, distinct-residue choice
+    hi = f[f > 5.0]
+    ratio = (80.0 / 5.0) ** (1.0 / (K // 8))
+    assert np.median(hi[1:] / hi[:-1]) == pytest.approx(ratio, rel=2e-3)
+    # still one input line per output line for |k| <= 40
+    k = np.arange(-40, 41)
+    out = np.concatenate([(every[:, None] + k * K).ravel(), (-every[:, None] + k * K).ravel()])
+    assert len(np.unique(out)) == len(out)
+
+
 @pytest.mark.parametrize("kw, msg", [(dict(duration_s=10.0), "at least 4 are needed"),
+                                     (dict(dense_hz=6.0), "dense_hz=6.0 must be None or in"),
                                      (dict(fs=1001.0), "must be whole"),
                                      (dict(rms=-1.0), "rms=-1.0")])
 def test_multisine_bad_arguments(kw, msg):
