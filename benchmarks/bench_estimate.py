@@ -44,7 +44,7 @@ def main():
     t_sparse = time.perf_counter() - t0
     G_sparse = prob.to_grid(prob.values(theta))
     b, bc = prob.rhs(prob.Ys)
-    K = (prob.data_normal + 1e-7 * prob.penalty).toarray()
+    K = prob.normal_matrix(1e-7).toarray()
     full = np.block([[K, prob.Kgc], [prob.Kgc.T, prob.Kcc]])
     t0 = time.perf_counter()
     x = np.linalg.solve(full, np.concatenate([b, bc]))

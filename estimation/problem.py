@@ -5,6 +5,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
+from .band import add_sparse, band_to_sparse, band_width, complex_gram_band, folded_real_band
 from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
@@ -14,6 +15,7 @@ from .spectra import (DC, DETECTION, EVEN, FIT, TRUNCATED, UNREACHED, Window, li
                       record_windows)
 
 NOISE_SMOOTH_HZ = 0.5  # smoothing of the residual power for the noise level
+RIDGE = 1e-10  # of the largest data weight on the diagonal
 
 
 class HTFProblem:
@@ -146,11 +148,20 @@ class HTFProblem:
         if self.A.nnz == 0:
             raise RecordError("the input has no energy in the band asked for")
         self.P = self._symmetry_map()
-        self.set_penalty_weight(None)
-        Kc = (self.A.conj().T @ self.A).tocsr()
+        self.penalty = self._reduced_curvature(None)
+        Bc = complex_gram_band(self.A)
         if input_noise_variance:
-            Kc = Kc - input_noise_variance * self.norm * (A_noise.conj().T @ A_noise).tocsr()
-        self.data_normal = (self.P.T @ real_form(Kc) @ self.P).tocsc()
+            add_sparse(Bc, (A_noise.conj().T @ A_noise).tocsr(), -input_noise_variance * self.norm)
+        # the symmetry map folds the unknowns of bin 0, the first n0 in bin-major order;
+        # the band is wide enough for the penalty too (its pattern is the weights')
+        n0 = 2 * int(np.sum(self.index[:, 0] >= 0))
+        self.data_band = folded_real_band(Bc, self.P, n0, band_width(self.penalty))
+        del Bc
+        # where the normal matrix is singular (unknowns that the lines leave free and the
+        # penalty too: a linear trend over fewer than two lines), a ridge of 1e-10 of the
+        # largest data weight sends them to 0
+        self.ridge = RIDGE * float(np.max(self.data_band[-1]))
+        self.set_penalty_weight(None)
         self.Ys = np.concatenate([w.Y for w in self.windows]) * np.sqrt(self.norm)
         self.set_poles(None)
 
@@ -268,8 +279,25 @@ class HTFProblem:
 
     def set_penalty_weight(self, weight=None):
         """Weight the curvature penalty per harmonic and node (``weight`` (n_h, n_nodes) > 0)."""
-        self.penalty = self.P.T @ self._curvature(weight) @ self.P
+        self.penalty = self._reduced_curvature(weight)
+        c = sp.triu(self.penalty).tocoo()
+        c.sum_duplicates()
+        self._penalty_at = (self.data_band.shape[0] - 1 + c.row - c.col, c.col, c.data)
         self._factors, self._schur = {}, {}
+
+    def _reduced_curvature(self, weight):
+        return (self.P.T @ self._curvature(weight) @ self.P).tocsr()
+
+    def normal_band(self, alpha: float) -> np.ndarray:
+        """``K = A^H A + alpha D^T D`` (reduced real form) in upper band storage, a new array."""
+        B = self.data_band.copy(order="F")
+        r, j, v = self._penalty_at
+        B[r, j] += alpha * v
+        return B
+
+    def normal_matrix(self, alpha: float):
+        """``K`` of :meth:`normal_band` as a sparse matrix."""
+        return band_to_sparse(self.normal_band(alpha))
 
     def _curvature(self, weight=None):
         """``D2^T W D2 / df^4`` in real form, stencils crossing w = 0 through the mirror."""
@@ -313,8 +341,9 @@ class HTFProblem:
         """A solve function for ``K = A^H A + alpha D^T D`` (cached for the last alpha)."""
         key = float(alpha)
         if key not in self._factors:
-            K = (self.data_normal + alpha * self.penalty).tocsc()
-            self._factors = {key: linear_solver(K, self.solver, self.solver_options)}
+            self._factors = {}  # the old factor's memory goes before the new one is made
+            self._factors = {key: linear_solver(lambda: self.normal_band(key), self.solver,
+                                                self.solver_options, ridge=self.ridge)}
             self._schur = {}
         return self._factors[key]
 
@@ -432,16 +461,6 @@ def bin_major_index(active):
     order = np.argwhere(active.T)
     index[order[:, 1], order[:, 0]] = np.arange(len(order))
     return index
-
-
-def real_form(Kc):
-    """Complex sparse ``M`` as the real interleaved ``[[Re, -Im], [Im, Re]]`` per entry."""
-    c = Kc.tocoo()
-    r, k = c.row, c.col
-    rows = np.concatenate([2 * r, 2 * r, 2 * r + 1, 2 * r + 1])
-    cols = np.concatenate([2 * k, 2 * k + 1, 2 * k, 2 * k + 1])
-    vals = np.concatenate([c.data.real, -c.data.imag, c.data.imag, c.data.real])
-    return sp.csr_matrix((vals, (rows, cols)), shape=(2 * Kc.shape[0], 2 * Kc.shape[1]))
 
 
 def real_form_dense(M):

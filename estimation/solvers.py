@@ -5,31 +5,87 @@ from typing import Literal, get_args
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+
+from .band import band_to_sparse
 
 Solver = Literal["banded", "casadi"]
 SOLVERS = get_args(Solver)
 
 
-def banded_cholesky(K):
-    """A solve function for the symmetric positive definite, banded ``K``.
+def banded_cholesky(normal_band, ridge: float = 0.0):
+    """A solve function for the symmetric positive definite matrix whose upper band
+    (LAPACK storage, see :mod:`estimation.band`) ``normal_band()`` returns afresh.
 
-    In bin-major order the bandwidth is about two bins of unknowns, so a
-    banded Cholesky (LAPACK pbtrf) beats a general sparse LU by several
-    times; SuperLU is the fallback when ``K`` is only semi-definite.
+    In bin-major order the bandwidth is a few bins of unknowns, so a banded
+    Cholesky (LAPACK pbtrf, in place) beats a general sparse LU by several
+    times. A matrix that is singular to working precision is factored again
+    with ``ridge`` added to its diagonal; SuperLU is the last resort.
     """
-    coo = sp.triu(K).tocoo()
-    u = int(np.max(coo.col - coo.row)) if coo.nnz else 0
-    if u > 400:
-        return spla.splu(K).solve
-    ab = np.zeros((u + 1, K.shape[0]), order="F")  # Fortran order: factored in place
-    ab[u + coo.row - coo.col, coo.col] = coo.data
-    try:
-        cb = scipy.linalg.cholesky_banded(ab, lower=False, overwrite_ab=True, check_finite=False)
-    except np.linalg.LinAlgError:
-        return spla.splu(K).solve
-    return lambda rhs: scipy.linalg.cho_solve_banded((cb, False), rhs, check_finite=False)
+    for add in (0.0, ridge) if ridge > 0 else (0.0,):
+        ab = normal_band()
+        ab[-1] += add
+        try:
+            cb = scipy.linalg.cholesky_banded(ab, lower=False, overwrite_ab=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            continue
+        cb = np.asfortranarray(cb)
+        return lambda rhs: cholesky_banded_solve(cb, rhs)
+    return spla.splu(band_to_sparse(normal_band())).solve
+
+
+PANEL = 4096  # band columns solved at a time: the panel's band stays in cache
+
+
+def cholesky_banded_solve(cb, rhs):
+    """``x`` with ``U^T U x = rhs`` for the upper banded Cholesky factor ``cb``.
+
+    LAPACK's pbtrs streams the whole band from memory once per right-hand
+    side and per triangle; here the band is cut into panels of ``PANEL``
+    columns, each solved for all right-hand sides at once (tbtrs) while it
+    is in cache, the coupling to the previous panel taken off by one small
+    product. Same arithmetic, about 2.3 times faster on 520k unknowns.
+    """
+    u, n = cb.shape[0] - 1, cb.shape[1]
+    one = np.ndim(rhs) == 1
+    x = np.array(rhs, dtype=float, order="F", ndmin=2).reshape(n, -1, order="F")
+    if u == 0:
+        x /= (cb[0] ** 2)[:, None]
+        return x[:, 0] if one else x
+    panel = max(PANEL, 4 * u)
+    starts = range(0, n, panel)
+    for s in starts:  # U^T y = rhs, panel by panel
+        e = min(s + panel, n)
+        if s:
+            m = min(u, e - s)
+            x[s:s + m] -= coupling_block(cb, s, m).T @ x[s - u:s]
+        x[s:e] = _triangular(cb[:, s:e], x[s:e], "T")
+    for s in reversed(starts):  # U x = y
+        e = min(s + panel, n)
+        if e < n:
+            m = min(u, n - e)
+            x[e - u:e] -= coupling_block(cb, e, m) @ x[e:e + m]
+        x[s:e] = _triangular(cb[:, s:e], x[s:e], "N")
+    return x[:, 0] if one else x
+
+
+def coupling_block(cb, s: int, m: int):
+    """``U[s-u:s, s:s+m]`` (``m <= u``, lower triangular) of the upper band ``cb``
+    (F-contiguous), dense."""
+    u = cb.shape[0] - 1
+    flat = cb.reshape(-1, order="F")[s * (u + 1):]
+    # U[s-u+p, s+q] = cb[p - q, s + q]: element p + q u of the flat band from column s
+    # on; the entries above the diagonal (p < q) are other columns' and are cut off
+    step = flat.strides[0]
+    view = np.lib.stride_tricks.as_strided(flat, shape=(u, m), strides=(step, step * u), writeable=False)
+    return np.tril(view)
+
+
+def _triangular(ab, b, trans):
+    x, info = scipy.linalg.lapack.dtbtrs(ab, b, uplo="U", trans=trans)
+    if info:
+        raise np.linalg.LinAlgError(f"singular banded factor (LAPACK dtbtrs info {info})")
+    return x
 
 
 def casadi_solver(K, plugin: str = "csparse", options: dict | None = None):
@@ -50,13 +106,12 @@ def casadi_solver(K, plugin: str = "csparse", options: dict | None = None):
     return solve
 
 
-SOLVER_FACTORIES = {"banded": banded_cholesky, "casadi": casadi_solver}
 SOLVER_OPTIONS = {"banded": (), "casadi": ("plugin", "options")}
 
 
 def check_solver(solver, solver_options) -> dict:
     """``solver_options`` as a dict, or ValueError naming what ``solver`` takes."""
-    if solver not in SOLVER_FACTORIES:
+    if solver not in SOLVER_OPTIONS:
         raise ValueError(f"solver={solver!r} must be one of {SOLVERS}")
     options = dict(solver_options or {})
     unknown = set(options) - set(SOLVER_OPTIONS[solver])
@@ -67,8 +122,13 @@ def check_solver(solver, solver_options) -> dict:
     return options
 
 
-def linear_solver(K, solver: Solver = "banded", solver_options: dict | None = None):
-    """A solve function for the symmetric positive definite ``K`` by the solver named
-    ``solver``, with its ``solver_options`` (``casadi``: ``plugin``, e.g. "csparse" or
-    "ma27", and the plugin's ``options``)."""
-    return SOLVER_FACTORIES[solver](K, **check_solver(solver, solver_options))
+def linear_solver(normal_band, solver: Solver = "banded", solver_options: dict | None = None,
+                  ridge: float = 0.0):
+    """A solve function for the symmetric positive definite matrix whose upper band
+    ``normal_band()`` returns (a fresh array each call) by the solver named ``solver``,
+    with its ``solver_options`` (``casadi``: ``plugin``, e.g. "csparse" or "ma27", and the
+    plugin's ``options``); ``ridge``: see :func:`banded_cholesky`."""
+    options = check_solver(solver, solver_options)
+    if solver == "banded":
+        return banded_cholesky(normal_band, ridge)
+    return casadi_solver(band_to_sparse(normal_band()), **options)

@@ -1,0 +1,79 @@
+"""Banded normal matrices and their solves against dense references."""
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+
+from estimation import solvers
+from estimation.band import add_sparse, band_to_sparse, complex_gram_band, folded_real_band
+
+
+def _banded_complex(rng, n_rows, n, width):
+    """A complex sparse matrix whose rows hold ``width`` consecutive columns, rows in
+    random order (as several windows' rows are)."""
+    starts = rng.integers(0, n - width + 1, n_rows)
+    rows = np.repeat(np.arange(n_rows), width)
+    cols = (starts[:, None] + np.arange(width)).ravel()
+    vals = rng.standard_normal(len(rows)) + 1j * rng.standard_normal(len(rows))
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n_rows, n))
+
+
+def _dense(B, complex_=False):
+    u, n = B.shape[0] - 1, B.shape[1]
+    M = np.zeros((n, n), complex if complex_ else float)
+    for d in range(u + 1):
+        j = np.arange(d, n)
+        M[j - d, j] = B[u - d, j]
+    upper = np.triu(M, 1)
+    return np.triu(M) + (upper.conj().T if complex_ else upper.T)
+
+
+def _real_form(M):
+    out = np.empty((2 * M.shape[0], 2 * M.shape[1]))
+    out[0::2, 0::2], out[0::2, 1::2] = M.real, -M.imag
+    out[1::2, 0::2], out[1::2, 1::2] = M.imag, M.real
+    return out
+
+
+def test_gram_band_is_a_h_a():
+    rng = np.random.default_rng(0)
+    for width in (1, 3, 7):
+        A = _banded_complex(rng, 200, 60, width)
+        B = complex_gram_band(A)
+        np.testing.assert_allclose(_dense(B, True), (A.conj().T @ A).toarray(), atol=1e-12)
+
+
+def test_folded_band_is_p_t_real_form_p():
+    # P as the estimator's symmetry map makes it: among the first n0 = 4 real unknowns
+    # one is dropped (Im G_0(0)) and one pair is the mirror of another (with sign)
+    rng = np.random.default_rng(1)
+    n = 30
+    A = _banded_complex(rng, 120, n, 4)
+    Bc = complex_gram_band(A)
+    add_sparse(Bc, sp.csr_matrix(np.diag(np.full(n, 0.5 + 0j))))
+    K = _real_form(_dense(Bc, True))
+    n_z = 2 * n
+    free = np.ones(n_z, bool)
+    free[[1, 2, 3]] = False  # Im of unknown 0 dropped; unknown 1 mirrors unknown 2
+    theta_of = -np.ones(n_z, int)
+    theta_of[free] = np.arange(free.sum())
+    P = np.zeros((n_z, free.sum()))
+    P[np.flatnonzero(free), theta_of[free]] = 1.0
+    P[2, theta_of[4]], P[3, theta_of[5]] = 1.0, -1.0
+    for u_min in (0, 12):
+        F = folded_real_band(Bc, sp.csr_matrix(P), 4, u_min)
+        assert F.shape[0] - 1 >= u_min
+        np.testing.assert_allclose(_dense(F), P.T @ K @ P, atol=1e-12)
+        np.testing.assert_allclose(band_to_sparse(F).toarray(), P.T @ K @ P, atol=1e-12)
+
+
+def test_panel_solve_equals_lapack_pbtrs(monkeypatch):
+    rng = np.random.default_rng(2)
+    monkeypatch.setattr(solvers, "PANEL", 8)  # many panels, and one shorter than the band
+    for n, u in ((100, 3), (1001, 20), (83, 20), (5, 0)):
+        ab = np.asfortranarray(rng.standard_normal((u + 1, n)) * 0.1)
+        ab[u] = u + 2.0
+        cb = np.asfortranarray(scipy.linalg.cholesky_banded(ab))
+        for b in (rng.standard_normal(n), rng.standard_normal((n, 3))):
+            ref = scipy.linalg.cho_solve_banded((cb, False), b)
+            np.testing.assert_allclose(solvers.cholesky_banded_solve(cb, b), ref, rtol=0,
+                                       atol=1e-13 * np.abs(ref).max())
