@@ -59,14 +59,15 @@ from .floquet import floquet_poles
 from .harmonics import N_HARMONICS_MAX, estimate_significance, line_significance, max_harmonics
 from .htf import HTF, check_n_harmonics
 from .lines import line_report
-from .multiplier import AUTO_MU_ALPHA, MU_HARMONICS, estimate_floquet_multiplier
-from .preprocess import check_same_system, detect_band_hz, input_noise_floor
+from .multiplier import AUTO_MU_ALPHA, MU_HARMONICS, MU_HARMONICS_WIDE, estimate_floquet_multiplier
+from .preprocess import check_same_system, detect_band_hz, input_noise_floor, wide_band
 from .problem import HTFProblem, check_grid_step, check_wide_band
 from .record import Record, RecordError
 from .regularisation import SMOOTHNESS, Smoothness, regularised_solve
 from .solvers import Solver, check_solver
 from .uncertainty import uncertainty
 
+WIDE_GRID_STEP = 8  # grid_step "auto" with a wide band: nodes 8 bins apart (0.019 Hz at 420 s)
 N_HARMONICS_MAX_ESTIMATE = 41  # the largest model auto fits to test a transient record's harmonics
 InputNoise = Literal["ignore", "correct"]
 INPUT_NOISE = get_args(InputNoise)
@@ -142,7 +143,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                  smoothness: Smoothness = "relative",
                  n_probes: int = 32, seed: int = 0, n_harmonics_max: int = N_HARMONICS_MAX,
                  wide_band_hz: float | None = None, wide_output_hz: float | None = None,
-                 grid_step: int = 1):
+                 grid_step: int | str = "auto"):
     """Estimate the HTF from one record or several (see the module docstring).
 
     Parameters
@@ -161,7 +162,9 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         generalised cross-validation: it moves with the noise.
     band_hz : float, optional
         Input band (Hz) on which ``G_k`` is identified, margin included.
-        Default: :func:`detect_band_hz` of the first record.
+        Default: :func:`detect_band_hz` of the first record; for a record of a
+        wide multisine design, its dense band, with the wide band and its
+        outputs from the design (:func:`~estimation.preprocess.wide_band`).
     windows : None, int or list of (start_s, stop_s)
         For every record. None: the record's ``steady_windows_s`` if its
         metadata has them (a periodic experiment in steady state), else the
@@ -205,13 +208,17 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         many harmonics; on the VHOP, inputs to 80 Hz through ``|k| <= 20``
         onto outputs below 40 Hz predict the step to 0.26 %, while the
         products of those inputs far above the outputs add nothing.
-    grid_step : int
+    grid_step : int or "auto"
         Unknowns at every ``grid_step``-th bin of the finest grid (``1 /
         L_max``), ``Gt = d G`` linear in between (see
         :class:`~estimation.problem.HTFProblem`); ``G`` is reported on the
         finest grid. ``Gt`` is smooth on the scale of the peak prior's width,
         so a step of a few bins costs little accuracy and divides the
-        unknowns by the step.
+        unknowns by the step (on the 440 s, 4.5 Hz multisine, n_h 81, alpha
+        1e-7: E_rms at 0.2 / 0.5 / 1 Hz 0.0022 / 0.0074 / 0.0147 % with step
+        1, 0.0024 / 0.0067 / 0.0148 % with step 8). ``"auto"``: 1, or
+        ``WIDE_GRID_STEP`` (8) with a wide band, whose step 1 would not fit
+        in memory.
     n_probes : int
         Random noise vectors for ``G_std`` (its relative error is about
         ``1 / (2 sqrt(n_probes))``).
@@ -225,6 +232,11 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     info : EstimateInfo
     """
     records = [records] if isinstance(records, Record) else list(records)
+    wide = wide_band(records[0]) if records and isinstance(records[0], Record) else None
+    if band_hz is None and wide_band_hz is None and wide is not None:
+        band_hz, wide_band_hz, wide_output_hz = wide[0], wide[1], wide_output_hz or wide[2]
+    if grid_step == "auto":
+        grid_step = WIDE_GRID_STEP if wide_band_hz is not None else 1
     band_hz = check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options,
                               smoothness, input_noise, n_probes)
     check_grid_step(grid_step)
@@ -278,10 +290,17 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                  Record(r.t, r.u, r.y, r.period,
                         {k: v for k, v in r.metadata.items() if k != "steady_windows_s"})
                  for r in records]
+        # a wide band's lines reach the low outputs through many harmonics: left out of
+        # the model they are residual spikes that pull the multiplier to the unit circle
+        # (|mu| 0.99 with 11 harmonics on the 80 Hz VHOP design, 0.843 with 41; truth 0.848)
+        n_mu = MU_HARMONICS if wide_band_hz is None else MU_HARMONICS_WIDE
+        bands = {} if wide_band_hz is None else dict(wide_band_hz=wide_band_hz,
+                                                     wide_output_hz=wide_output_hz,
+                                                     grid_step=grid_step)
         floquet_multipliers = [estimate_floquet_multiplier(
-            whole, min(n_harmonics, MU_HARMONICS), band_hz=band_hz, alpha=a0,
+            whole, min(n_harmonics, n_mu), band_hz=band_hz, alpha=a0,
             transient_harmonics=transient_harmonics, windows=windows, solver=solver,
-            solver_options=solver_options)]
+            solver_options=solver_options, **bands)]
     period = records[0].period
     poles = prior_exp = None
     if floquet_multipliers is not None:

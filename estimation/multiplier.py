@@ -13,6 +13,7 @@ from .smoothing import moving_average
 from .solvers import Solver
 
 MU_HARMONICS = 11  # harmonics of the estimate that finds the slow multiplier
+MU_HARMONICS_WIDE = 41  # the same with a wide band (its lines reach low outputs through |k| <= 20)
 AUTO_MU_ALPHA = 1e-7  # alpha (Hz^4) used to estimate the multiplier when alpha is "auto"
 
 
@@ -20,7 +21,7 @@ def estimate_floquet_multiplier(record: Record | Sequence[Record], n_harmonics: 
                                 band_hz: float, alpha: float = AUTO_MU_ALPHA,
                                 transient_harmonics: int = 5, windows=None,
                                 solver: Solver = "banded",
-                                solver_options: dict | None = None) -> complex:
+                                solver_options: dict | None = None, **bands) -> complex:
     """The slow Floquet multiplier, from the records' own free response.
 
     Without a free-response term, the residual spectrum of the estimate peaks
@@ -28,10 +29,12 @@ def estimate_floquet_multiplier(record: Record | Sequence[Record], n_harmonics: 
     half-width ``-Re(lambda)`` (a Lorentzian): that gives a first guess,
     refined by minimising the in-sample residual with the term (Nelder-Mead
     over ``log|mu|`` and ``arg mu``; the factorisation is shared).
+    ``bands``: ``wide_band_hz``, ``wide_output_hz`` and ``grid_step`` of
+    :class:`~estimation.problem.HTFProblem`.
     """
     records = [record] if isinstance(record, Record) else list(record)
     prob = HTFProblem(records, n_harmonics, band_hz, windows, solver=solver,
-                      solver_options=solver_options)
+                      solver_options=solver_options, **bands)
     T = prob.period
     theta, cr = prob.solve(alpha)
     R = np.abs(prob.Ys - prob.fitted(theta, cr)) ** 2

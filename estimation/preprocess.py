@@ -27,6 +27,16 @@ def detect_band_hz(record: Record, energy_fraction: float = 1 - 1e-4) -> float:
     return float(f[np.searchsorted(c, energy_fraction * c[-1])])
 
 
+def wide_band(record: Record):
+    """``(band_hz, wide_band_hz, wide_output_hz)`` of a record made under a wide multisine
+    design (its metadata's ``dense_hz``), or None: every harmonic to the dense band (plus
+    0.1 Hz), the wide band to the design's top (plus 0.1 Hz) onto outputs below half of it."""
+    s = record.metadata.get("multisine") or {}
+    if s.get("dense_hz") is None or "steady_windows_s" not in record.metadata:
+        return None
+    return float(s["dense_hz"]) + 0.1, float(s["f_max_hz"]) + 0.1, float(s["f_max_hz"]) / 2
+
+
 def input_noise_floor(record: Record) -> float:
     """Variance (per sample, u's units squared) of white noise on ``u``, from the upper
     half band of its spectrum.

@@ -16,6 +16,7 @@ from .spectra import (DC, DETECTION, EVEN, FIT, TRUNCATED, UNREACHED, Window, li
 
 NOISE_SMOOTH_HZ = 0.5  # smoothing of the residual power for the noise level
 RIDGE = 1e-10  # of the largest data weight on the diagonal
+MIN_SEGMENT_LINES = 4  # lines a stretch of unknowns needs in a steady-state design
 
 
 class HTFProblem:
@@ -84,19 +85,6 @@ class HTFProblem:
         self.active = nu <= 2 * np.pi * band_hz
         if wide_band_hz is not None:
             self.active |= (nu <= 2 * np.pi * wide_band_hz) & (self.omega[None, :] <= 2 * np.pi * wide_output_hz)
-        self.fine_index = bin_major_index(self.active)
-        self.n_values = int(self.active.sum())
-        # node q of harmonic k exists when a bin of k lies within c bins of it
-        n_nodes = -(-(n_bins - 1) // c) + 1
-        padded = np.zeros((len(self.harmonics), (n_nodes + 1) * c), bool)
-        padded[:, c - 1:c - 1 + n_bins] = self.active
-        near = np.cumsum(np.pad(padded, ((0, 0), (1, 0))), axis=1)
-        q = np.arange(n_nodes) * c
-        self.node_active = (near[:, q + 2 * c - 1] - near[:, q]) > 0
-        self.node_df_hz = c * self.df_hz
-        self.index = bin_major_index(self.node_active)
-        self.n_unknowns = int(self.node_active.sum())
-        self.interpolation = None if c == 1 else self._interpolation()
         self.windows = []
         self.detection_lines = True
         for rec, a, b, steady, group in spans:
@@ -133,6 +121,20 @@ class HTFProblem:
                     noise_rows[0] = False
             self.windows.append(Window(U, Yw[:m], j, frac, L, steady, excited, noise_rows,
                                        kind, reach, group))
+        self._drop_unmeasured_segments()
+        self.fine_index = bin_major_index(self.active)
+        self.n_values = int(self.active.sum())
+        # node q of harmonic k exists when a bin of k lies within c bins of it
+        n_nodes = -(-(n_bins - 1) // c) + 1
+        padded = np.zeros((len(self.harmonics), (n_nodes + 1) * c), bool)
+        padded[:, c - 1:c - 1 + n_bins] = self.active
+        near = np.cumsum(np.pad(padded, ((0, 0), (1, 0))), axis=1)
+        q = np.arange(n_nodes) * c
+        self.node_active = (near[:, q + 2 * c - 1] - near[:, q]) > 0
+        self.node_df_hz = c * self.df_hz
+        self.index = bin_major_index(self.node_active)
+        self.n_unknowns = int(self.node_active.sum())
+        self.interpolation = None if c == 1 else self._interpolation()
         self.n_windows = len(self.windows)
         self.window_s = L_max / self.fs
         self.n_rows = sum(len(w.Y) for w in self.windows)
@@ -164,6 +166,23 @@ class HTFProblem:
         self.set_penalty_weight(None)
         self.Ys = np.concatenate([w.Y for w in self.windows]) * np.sqrt(self.norm)
         self.set_poles(None)
+
+    def _drop_unmeasured_segments(self):
+        """Leave out the stretches of a harmonic's unknowns that fewer than
+        ``MIN_SEGMENT_LINES`` lines of a steady-state design reach (the wide band's ends):
+        the penalty alone cannot place them."""
+        if not self.windows or not all(w.steady for w in self.windows):
+            return
+        measured = np.zeros(self.active.shape, bool)
+        for w in self.windows:
+            P = np.abs(w.U) ** 2
+            has = P > 1e-10 * P.max()
+            measured[:, w.j[w.j < measured.shape[1]]] |= has[:, w.j < measured.shape[1]]
+        for i in range(len(self.harmonics)):
+            edges = np.diff(np.concatenate([[0], self.active[i].astype(np.int8), [0]]))
+            for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+                if measured[i, a:b].sum() < MIN_SEGMENT_LINES:
+                    self.active[i, a:b] = False
 
     def _design(self, noise_design: bool = False):
         """Complex sparse ``A`` (window bins x grid values), scaled by ``sqrt(1/(R s))``.
@@ -436,7 +455,8 @@ class HTFProblem:
 def check_grid_step(grid_step):
     """Refuse a ``grid_step`` that is not an integer >= 1."""
     if not (isinstance(grid_step, (int, np.integer)) and grid_step >= 1):
-        raise ValueError(f"grid_step={grid_step!r} must be an integer >= 1 (bins between nodes)")
+        raise ValueError(f"grid_step={grid_step!r} must be an integer >= 1 (bins between nodes) "
+                         "or 'auto'")
 
 
 def check_wide_band(band_hz, wide_band_hz, wide_output_hz):

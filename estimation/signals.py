@@ -231,6 +231,11 @@ class Multisine:
         return int(self.settings["periods"])
 
 
+WIDE_ABOVE_HZ = 10.0  # a band past it is a wide design: dense lines below WIDE_DENSE_HZ
+WIDE_DENSE_HZ = 5.0
+WIDE_DENSE_FRACTION = 0.7  # of the lines below WIDE_DENSE_HZ in a wide design
+
+
 def multisine_lines(K: int, q_max: int, *, odd: bool = True, q_dense: int | None = None,
                     dense_fraction: float = 0.5) -> np.ndarray:
     """Excited lines ``q <= q_max`` of a block of ``K`` periods, spread evenly

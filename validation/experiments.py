@@ -21,7 +21,8 @@ from estimation import HTF, Record, chirp_train, e_rms, estimate_htf
 from estimation.atomic import atomic_write
 from estimation.estimator import INPUT_NOISE, InputNoise
 from estimation.regularisation import SMOOTHNESS, Smoothness
-from estimation.signals import LAYOUTS, Layout, multisine, sinusoid, step
+from estimation.signals import (LAYOUTS, WIDE_ABOVE_HZ, WIDE_DENSE_FRACTION, WIDE_DENSE_HZ, Layout,
+                               multisine, sinusoid, step)
 from vhop_casadi import VhopParams
 
 from .vhop_data import hopping_orbit, vhop_record, vhop_response
@@ -105,6 +106,11 @@ class IdentConfig:
             return self.f1_hz + 0.1
         return self.f1_hz + (1.0 if self.input_snr is not None else 10.0)
 
+    @property
+    def wide(self) -> bool:
+        """A multisine past ``WIDE_ABOVE_HZ``: lines dense below 5 Hz, log-spaced above."""
+        return self.excitation == "multisine" and self.f1_hz > WIDE_ABOVE_HZ
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
@@ -154,7 +160,9 @@ def _clean_record(cfg: IdentConfig, params: VhopParams) -> Record:
     if cfg.excitation == "multisine":
         ms = multisine(period=params.period, duration_s=cfg.duration_s_total, f_max_hz=cfg.f1_hz,
                        rms=cfg.multisine_rms, fs=cfg.fs, seed=cfg.design_seed,
-                       realisations=cfg.multisine_realisations, periods=cfg.multisine_periods)
+                       realisations=cfg.multisine_realisations, periods=cfg.multisine_periods,
+                       dense_hz=WIDE_DENSE_HZ if cfg.wide else None,
+                       dense_fraction=WIDE_DENSE_FRACTION)
         rec = vhop_record(ms.u, fs=cfg.fs, params=params,
                           metadata={"multisine": ms.settings,
                                     "steady_windows_s": ms.steady_windows_s,
@@ -192,7 +200,9 @@ def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record 
         _, lc = hopping_orbit(params)
         m = stability(lc).multipliers
         mu = m[np.abs(m) > 1e-9]
-    htf, info = estimate_htf(rec, cfg.n_harmonics, alpha=cfg.alpha, band_hz=cfg.band,
+    # a wide design's bands come from its record (estimate_htf reads them)
+    htf, info = estimate_htf(rec, cfg.n_harmonics, alpha=cfg.alpha,
+                             band_hz=None if cfg.wide and cfg.band_hz is None else cfg.band,
                              floquet_multipliers=mu, windows=cfg.windows, transient=cfg.transient,
                              smoothness=cfg.smoothness, peak_prior=cfg.peak_prior,
                              input_noise=cfg.input_noise, seed=cfg.seed)
