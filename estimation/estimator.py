@@ -62,11 +62,15 @@ from .lines import line_report
 from .multiplier import AUTO_MU_ALPHA, MU_HARMONICS, MU_HARMONICS_WIDE, estimate_floquet_multiplier
 from .preprocess import check_same_system, detect_band_hz, input_noise_floor, wide_band
 from .problem import HTFProblem, check_grid_step, check_wide_band
+from .signals import WIDE_DENSE_HZ
 from .record import Record, RecordError
 from .regularisation import SMOOTHNESS, Smoothness, regularised_solve
 from .solvers import Solver, check_solver
 from .uncertainty import uncertainty
 
+# a transient record's band past it is estimated as a wide one (a 0-10 Hz chirp keeps every
+# harmonic over its whole band; at 20 Hz and n_h 41 that is already 680k unknowns)
+TRANSIENT_WIDE_ABOVE_HZ = 20.0
 WIDE_GRID_STEP = 8  # grid_step "auto" with a wide band: nodes 8 bins apart (0.019 Hz at 420 s)
 N_HARMONICS_MAX_ESTIMATE = 41  # the largest model auto fits to test a transient record's harmonics
 InputNoise = Literal["ignore", "correct"]
@@ -164,7 +168,9 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         Input band (Hz) on which ``G_k`` is identified, margin included.
         Default: :func:`detect_band_hz` of the first record; for a record of a
         wide multisine design, its dense band, with the wide band and its
-        outputs from the design (:func:`~estimation.preprocess.wide_band`).
+        outputs from the design (:func:`~estimation.preprocess.wide_band`);
+        for a transient record whose band is past ``TRANSIENT_WIDE_ABOVE_HZ``
+        (20 Hz), 5.1 Hz with that band as the wide band.
     windows : None, int or list of (start_s, stop_s)
         For every record. None: the record's ``steady_windows_s`` if its
         metadata has them (a periodic experiment in steady state), else the
@@ -233,6 +239,12 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     """
     records = [records] if isinstance(records, Record) else list(records)
     wide = wide_band(records[0]) if records and isinstance(records[0], Record) else None
+    if band_hz is None and wide_band_hz is None and wide is None and records \
+            and all(isinstance(r, Record) and "steady_windows_s" not in r.metadata for r in records):
+        detected = detect_band_hz(records[0])
+        if detected > TRANSIENT_WIDE_ABOVE_HZ:
+            # a wide input without its design: the same bands as a wide design's
+            wide = (WIDE_DENSE_HZ + 0.1, detected, detected / 2)
     if band_hz is None and wide_band_hz is None and wide is not None:
         band_hz, wide_band_hz, wide_output_hz = wide[0], wide[1], wide_output_hz or wide[2]
     if grid_step == "auto":

@@ -126,10 +126,16 @@ def _shared_probes(prob: HTFProblem, n: int, seed: int):
     return z
 
 
+PROBE_CHUNK = 8  # probes pushed through at a time: their solutions are n_unknowns long
+
+
 def _propagate(prob, alpha, z):
     """Variance of ``G`` on the grid from bin perturbations ``z`` (n_rows, n) pushed through."""
-    th, _ = prob.solve(alpha, prob.rhs(z))
-    var = np.mean(np.abs(prob.values(th)) ** 2, axis=1)
+    total = 0.0
+    for a in range(0, z.shape[1], PROBE_CHUNK):
+        th, _ = prob.solve(alpha, prob.rhs(z[:, a:a + PROBE_CHUNK]))
+        total = total + np.sum(np.abs(prob.values(th)) ** 2, axis=1)
+    var = total / z.shape[1]
     return grid_variance(prob, var), var
 
 
