@@ -46,7 +46,7 @@ class HTFProblem:
         is at most ``wide_output_hz`` (Hz).
     grid_step : int
         The unknowns are ``Gt_k`` at every ``grid_step``-th bin of the
-        finest grid (the *nodes*), linearly interpolated in between; ``G =
+        finest grid (the *nodes*), cubic between them (:meth:`values`); ``G =
         Gt / d`` is reported on the finest grid (see :meth:`to_grid`).
     """
 
