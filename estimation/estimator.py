@@ -216,7 +216,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         products of those inputs far above the outputs add nothing.
     grid_step : int or "auto"
         Unknowns at every ``grid_step``-th bin of the finest grid (``1 /
-        L_max``), ``Gt = d G`` linear in between (see
+        L_max``), ``Gt = d G`` cubic in between (see
         :class:`~estimation.problem.HTFProblem`); ``G`` is reported on the
         finest grid. ``Gt`` is smooth on the scale of the peak prior's width,
         so a step of a few bins costs little accuracy and divides the
