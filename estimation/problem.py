@@ -149,6 +149,7 @@ class HTFProblem:
             A_noise = None if A_noise is None else (A_noise @ self.interpolation).tocsr()
         if self.A.nnz == 0:
             raise RecordError("the input has no energy in the band asked for")
+        self.AH = self.A.conj().T.tocsr()  # A^H, kept: every right-hand side needs it
         self.P = self._symmetry_map()
         self.penalty = self._reduced_curvature(None)
         Bc = complex_gram_band(self.A)
@@ -262,7 +263,7 @@ class HTFProblem:
             self.Ac = sp.csr_matrix((np.concatenate(vals) * np.sqrt(self.norm),
                                      (np.concatenate(rows), np.concatenate(cols))),
                                     shape=(self.n_rows, col))
-            Kgc = (self.A.conj().T @ self.Ac).toarray()
+            Kgc = (self.AH @ self.Ac).toarray()
             self.Kgc = np.asarray(self.P.T @ real_form_dense(Kgc))
             Kcc = (self.Ac.conj().T @ self.Ac).toarray()
             self.Kcc = real_form_dense(Kcc)
@@ -348,7 +349,7 @@ class HTFProblem:
 
     def rhs(self, Ys):
         """``(A^H Y, Ac^H Y)`` in the reduced real form, for scaled bin data ``Ys`` (n_rows[, n])."""
-        b = self.A.conj().T @ Ys
+        b = self.AH @ Ys
         br = np.empty((2 * b.shape[0],) + b.shape[1:])
         br[0::2], br[1::2] = b.real, b.imag
         bc = self.Ac.conj().T @ Ys
