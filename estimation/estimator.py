@@ -60,17 +60,13 @@ from .harmonics import N_HARMONICS_MAX, estimate_significance, line_significance
 from .htf import HTF, check_n_harmonics
 from .lines import line_report
 from .multiplier import AUTO_MU_ALPHA, MU_HARMONICS, MU_HARMONICS_WIDE, estimate_floquet_multiplier
-from .preprocess import check_same_system, detect_band_hz, input_noise_floor, wide_band
+from .preprocess import check_same_system, default_bands, detect_band_hz, input_noise_floor
 from .problem import HTFProblem, check_grid_step, check_wide_band
-from .signals import WIDE_DENSE_HZ
 from .record import Record, RecordError
 from .regularisation import SMOOTHNESS, Smoothness, regularised_solve
 from .solvers import Solver, check_solver
 from .uncertainty import uncertainty
 
-# a transient record's band past it is estimated as a wide one (a 0-10 Hz chirp keeps every
-# harmonic over its whole band; at 20 Hz and n_h 41 that is already 680k unknowns)
-TRANSIENT_WIDE_ABOVE_HZ = 20.0
 WIDE_GRID_STEP = 8  # grid_step "auto" with a wide band: nodes 8 bins apart (0.019 Hz at 420 s)
 N_HARMONICS_MAX_ESTIMATE = 41  # the largest model auto fits to test a transient record's harmonics
 InputNoise = Literal["ignore", "correct"]
@@ -108,8 +104,10 @@ class EstimateInfo:
 
 
 def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options, smoothness,
-                    input_noise, n_probes) -> float:
-    """Refuse bad arguments of :func:`estimate_htf`; returns the band (Hz) to use."""
+                    input_noise, n_probes, wide_band_hz=None, wide_output_hz=None,
+                    grid_step="auto") -> tuple:
+    """Refuse bad arguments of :func:`estimate_htf`; returns the bands (Hz) and grid step
+    to use, ``(band_hz, wide_band_hz, wide_output_hz, grid_step)``."""
     if not records or not all(isinstance(r, Record) for r in records):
         raise ValueError("records must be a Record or a non-empty list of Records")
     if isinstance(n_harmonics, str):
@@ -129,13 +127,20 @@ def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options
     if not (isinstance(n_probes, (int, np.integer)) and n_probes >= 4):
         raise ValueError(f"n_probes={n_probes} must be an integer >= 4")
     check_same_system(records)
-    if band_hz is None:
+    if band_hz is None and wide_band_hz is None:
+        band_hz, wide_band_hz, found_output_hz = default_bands(records[0])
+        wide_output_hz = found_output_hz if wide_output_hz is None else wide_output_hz
+    elif band_hz is None:
         band_hz = detect_band_hz(records[0])
     if not (np.isfinite(band_hz) and band_hz > 0):
         raise ValueError(f"band_hz={band_hz} must be > 0 (Hz)")
+    if grid_step == "auto":
+        grid_step = WIDE_GRID_STEP if wide_band_hz is not None else 1
+    check_grid_step(grid_step)
+    wide_output_hz = check_wide_band(band_hz, wide_band_hz, wide_output_hz)
     for r in records:
         r.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
-    return float(band_hz)
+    return float(band_hz), wide_band_hz, wide_output_hz, grid_step
 
 
 def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
@@ -168,9 +173,9 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         Input band (Hz) on which ``G_k`` is identified, margin included.
         Default: :func:`detect_band_hz` of the first record; for a record of a
         wide multisine design, its dense band, with the wide band and its
-        outputs from the design (:func:`~estimation.preprocess.wide_band`);
-        for a transient record whose band is past ``TRANSIENT_WIDE_ABOVE_HZ``
-        (20 Hz), 5.1 Hz with that band as the wide band.
+        outputs from the design; for a transient record whose band is past
+        20 Hz, 5.1 Hz with that band as the wide band (see
+        :func:`~estimation.preprocess.default_bands`).
     windows : None, int or list of (start_s, stop_s)
         For every record. None: the record's ``steady_windows_s`` if its
         metadata has them (a periodic experiment in steady state), else the
@@ -238,21 +243,9 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     info : EstimateInfo
     """
     records = [records] if isinstance(records, Record) else list(records)
-    wide = wide_band(records[0]) if records and isinstance(records[0], Record) else None
-    if band_hz is None and wide_band_hz is None and wide is None and records \
-            and all(isinstance(r, Record) and "steady_windows_s" not in r.metadata for r in records):
-        detected = detect_band_hz(records[0])
-        if detected > TRANSIENT_WIDE_ABOVE_HZ:
-            # a wide input without its design: the same bands as a wide design's
-            wide = (WIDE_DENSE_HZ + 0.1, detected, detected / 2)
-    if band_hz is None and wide_band_hz is None and wide is not None:
-        band_hz, wide_band_hz, wide_output_hz = wide[0], wide[1], wide_output_hz or wide[2]
-    if grid_step == "auto":
-        grid_step = WIDE_GRID_STEP if wide_band_hz is not None else 1
-    band_hz = check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options,
-                              smoothness, input_noise, n_probes)
-    check_grid_step(grid_step)
-    wide_output_hz = check_wide_band(band_hz, wide_band_hz, wide_output_hz)
+    band_hz, wide_band_hz, wide_output_hz, grid_step = check_arguments(
+        records, n_harmonics, alpha, band_hz, solver, solver_options, smoothness, input_noise,
+        n_probes, wide_band_hz, wide_output_hz, grid_step)
     options = dict(alpha=alpha, band_hz=band_hz, windows=windows, solver=solver,
                    solver_options=solver_options,
                    alphas=alphas, floquet_multipliers=floquet_multipliers, transient=transient,

@@ -21,7 +21,7 @@ import numpy as np
 
 from .atomic import atomic_write
 from .record import Record, RecordError
-from .signals import WIDE_ABOVE_HZ, WIDE_DENSE_FRACTION, WIDE_DENSE_HZ, chirp_train, multisine
+from .signals import WIDE_DENSE_FRACTION, chirp_train, multisine
 
 ExcitationKind = Literal["multisine", "chirp"]
 EXCITATIONS = get_args(ExcitationKind)
@@ -79,9 +79,9 @@ def make_excitation(kind: ExcitationKind, *, period: float, fs: float, duration_
 
     ``"multisine"``: :func:`~estimation.signals.multisine` over ``duration_s``
     (lead-ins included) to ``f_max_hz`` (default 4.5 Hz) at ``rms`` (default
-    0.0707); ``realisations`` and ``periods`` as there. A band past
-    ``WIDE_ABOVE_HZ`` (10 Hz) is a wide design: 70 % of the lines evenly
-    below 5 Hz, the rest log-spaced above. ``"chirp"``: the
+    0.0707); ``realisations`` and ``periods`` as there (a band past 10 Hz
+    is a wide design: 70 % of the lines evenly below 5 Hz, the rest
+    log-spaced above). ``"chirp"``: the
     jump-free chirp train of 20 s copies, as many as ``duration_s`` holds
     (at least 2), to ``f_max_hz`` (default 5 Hz) at amplitude ``sqrt(2) rms``
     (default 0.1). Bad values are refused with the reason (a period that is
@@ -98,12 +98,9 @@ def make_excitation(kind: ExcitationKind, *, period: float, fs: float, duration_
                          "whole number (choose fs so that T fs is an integer)")
     design = {"kind": kind, "period": float(period), "fs": float(fs), "version": package_version()}
     if kind == "multisine":
-        f_max = f_max_hz or 4.5
-        wide = f_max > WIDE_ABOVE_HZ
-        ms = multisine(period=period, duration_s=duration_s, f_max_hz=f_max,
+        ms = multisine(period=period, duration_s=duration_s, f_max_hz=f_max_hz or 4.5,
                        rms=rms if rms is not None else 0.1 / np.sqrt(2), fs=fs, seed=seed,
-                       realisations=realisations, periods=periods,
-                       dense_hz=WIDE_DENSE_HZ if wide else None, dense_fraction=WIDE_DENSE_FRACTION)
+                       realisations=realisations, periods=periods)
         design.update(settings=ms.settings, lines=ms.lines.tolist(),
                       detection_lines=ms.detection_lines.tolist(), block_s=ms.block_s,
                       lead_in_s=ms.lead_in_s, steady_windows_s=[list(w) for w in ms.steady_windows_s],
@@ -145,7 +142,7 @@ def design_input(design: dict) -> np.ndarray:
                       rms=s["rms"], fs=s["fs"], lead_in_s=s["lead_in_s"], odd=s["odd"],
                       seed=s["seed"], realisations=s["realisations"], periods=s["periods"],
                       detection_every=s["detection_every"], dense_hz=s.get("dense_hz"),
-                      dense_fraction=s.get("dense_fraction", 0.5)).u
+                      dense_fraction=s.get("dense_fraction", WIDE_DENSE_FRACTION)).u
     else:
         u = chirp_train(period=s["period"], f1_hz=s["f1_hz"], fs=s["fs"], amplitude=s["amplitude"],
                         duration_s=s["duration_s"], n_copies=s["n_copies"], layout=s["layout"],

@@ -6,7 +6,12 @@ from typing import Sequence
 import numpy as np
 
 from .record import Record, RecordError
+from .signals import WIDE_DENSE_HZ
 from .smoothing import moving_average
+
+# a transient record's band past it is estimated as a wide one (a 0-10 Hz chirp keeps every
+# harmonic over its whole band; at 20 Hz and n_h 41 that is already 680k unknowns)
+TRANSIENT_WIDE_ABOVE_HZ = 20.0
 
 
 def detect_band_hz(record: Record, energy_fraction: float = 1 - 1e-4) -> float:
@@ -27,14 +32,23 @@ def detect_band_hz(record: Record, energy_fraction: float = 1 - 1e-4) -> float:
     return float(f[np.searchsorted(c, energy_fraction * c[-1])])
 
 
-def wide_band(record: Record):
-    """``(band_hz, wide_band_hz, wide_output_hz)`` of a record made under a wide multisine
-    design (its metadata's ``dense_hz``), or None: every harmonic to the dense band (plus
-    0.1 Hz), the wide band to the design's top (plus 0.1 Hz) onto outputs below half of it."""
+def default_bands(record: Record):
+    """``(band_hz, wide_band_hz, wide_output_hz)`` for an estimate not given its band.
+
+    A record of a wide multisine design (its metadata's ``dense_hz``): every
+    harmonic to the dense band plus 0.1 Hz, the wide band to the design's top
+    plus 0.1 Hz onto outputs below half of it. A transient record whose
+    :func:`detect_band_hz` is past ``TRANSIENT_WIDE_ABOVE_HZ``: the same with
+    the band found. Else the band found, and no wide band (None, None).
+    """
     s = record.metadata.get("multisine") or {}
-    if s.get("dense_hz") is None or "steady_windows_s" not in record.metadata:
-        return None
-    return float(s["dense_hz"]) + 0.1, float(s["f_max_hz"]) + 0.1, float(s["f_max_hz"]) / 2
+    steady = "steady_windows_s" in record.metadata
+    if steady and s.get("dense_hz") is not None:
+        return float(s["dense_hz"]) + 0.1, float(s["f_max_hz"]) + 0.1, float(s["f_max_hz"]) / 2
+    detected = detect_band_hz(record)
+    if not steady and detected > TRANSIENT_WIDE_ABOVE_HZ:
+        return WIDE_DENSE_HZ + 0.1, detected, detected / 2
+    return detected, None, None
 
 
 def input_noise_floor(record: Record) -> float:

@@ -78,7 +78,6 @@ class HTFProblem:
         f_top = N / self.period + band_hz
         if wide_band_hz is not None:
             f_top = max(f_top, min(wide_output_hz, N / self.period + wide_band_hz))
-        self.f_top_hz = f_top
         n_bins = int(np.floor(f_top / self.df_hz)) + 2
         self.omega = 2 * np.pi * self.df_hz * np.arange(n_bins)
         nu = np.abs(self.omega[None, :] - self.harmonics[:, None] * wp)

@@ -293,7 +293,8 @@ def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5
               rms: float = 0.1 / np.sqrt(2), fs: float = 1000.0, lead_in_s: float = 20.0,
               odd: bool = True, seed: int = 0, crest_iterations: int = 200,
               realisations: int = 1, periods: int = 1, detection_every: int = 8,
-              dense_hz: float | None = None, dense_fraction: float = 0.5) -> Multisine:
+              dense_hz: float | str | None = "auto",
+              dense_fraction: float = WIDE_DENSE_FRACTION) -> Multisine:
     """An odd random-phase multisine in steady-state blocks for LTP identification.
 
     The record is ``realisations`` (``M``) parts, each a lead-in of whole
@@ -331,12 +332,16 @@ def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5
     dense_hz, dense_fraction : float
         A wide band: ``dense_fraction`` of the lines evenly below ``dense_hz``
         (Hz), the others log-spaced up to ``f_max_hz`` (see
-        :func:`multisine_lines`). None: all evenly.
+        :func:`multisine_lines`). None: all evenly. ``"auto"``: a band past
+        ``WIDE_ABOVE_HZ`` (10 Hz) is a wide design with ``dense_hz``
+        ``WIDE_DENSE_HZ`` (5 Hz), a narrower one all even.
     """
     for name, value in (("period", period), ("duration_s", duration_s), ("f_max_hz", f_max_hz),
                         ("rms", rms), ("fs", fs), ("lead_in_s", lead_in_s)):
         _require(np.isfinite(value) and value > 0, f"{name}={value} must be a finite number > 0")
     _require(f_max_hz < fs / 2, f"f_max_hz={f_max_hz} must be below the Nyquist frequency {fs / 2}")
+    if dense_hz == "auto":
+        dense_hz = WIDE_DENSE_HZ if f_max_hz > WIDE_ABOVE_HZ else None
     _require(dense_hz is None or (np.isfinite(dense_hz) and 0 < dense_hz <= f_max_hz),
              f"dense_hz={dense_hz} must be None or in (0, f_max_hz={f_max_hz}] (Hz)")
     for name, value in (("realisations", realisations), ("periods", periods)):

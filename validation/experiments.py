@@ -21,8 +21,7 @@ from estimation import HTF, Record, chirp_train, e_rms, estimate_htf
 from estimation.atomic import atomic_write
 from estimation.estimator import INPUT_NOISE, InputNoise
 from estimation.regularisation import SMOOTHNESS, Smoothness
-from estimation.signals import (LAYOUTS, WIDE_ABOVE_HZ, WIDE_DENSE_FRACTION, WIDE_DENSE_HZ, Layout,
-                               multisine, sinusoid, step)
+from estimation.signals import LAYOUTS, WIDE_ABOVE_HZ, Layout, multisine, sinusoid, step
 from vhop_casadi import VhopParams
 
 from .vhop_data import hopping_orbit, vhop_record, vhop_response
@@ -160,9 +159,7 @@ def _clean_record(cfg: IdentConfig, params: VhopParams) -> Record:
     if cfg.excitation == "multisine":
         ms = multisine(period=params.period, duration_s=cfg.duration_s_total, f_max_hz=cfg.f1_hz,
                        rms=cfg.multisine_rms, fs=cfg.fs, seed=cfg.design_seed,
-                       realisations=cfg.multisine_realisations, periods=cfg.multisine_periods,
-                       dense_hz=WIDE_DENSE_HZ if cfg.wide else None,
-                       dense_fraction=WIDE_DENSE_FRACTION)
+                       realisations=cfg.multisine_realisations, periods=cfg.multisine_periods)
         rec = vhop_record(ms.u, fs=cfg.fs, params=params,
                           metadata={"multisine": ms.settings,
                                     "steady_windows_s": ms.steady_windows_s,
