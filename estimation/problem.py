@@ -10,9 +10,8 @@ from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
 from .solvers import Solver, check_solver, linear_solver
-from .spectra import (DC, DETECTION, EVEN, FIT, TRUNCATED, UNREACHED, Window, line_reach,
-                      modulated_spectra,
-                      record_windows)
+from .spectra import (DC, DETECTION, EVEN, FIT, OUT_OF_BAND, TRUNCATED, UNREACHED, Window,
+                      line_reach, modulated_spectra, record_windows)
 
 NOISE_SMOOTH_HZ = 0.5  # smoothing of the residual power for the noise level
 RIDGE = 1e-10  # of the largest data weight on the diagonal
@@ -121,6 +120,7 @@ class HTFProblem:
             self.windows.append(Window(U, Yw[:m], j, frac, L, steady, excited, noise_rows,
                                        kind, reach, group))
         self._drop_unmeasured_segments()
+        self._unfit_out_of_band_lines()
         self.fine_index = bin_major_index(self.active)
         self.n_values = int(self.active.sum())
         # node q of harmonic k exists when a bin of k lies within c bins of it
@@ -183,6 +183,26 @@ class HTFProblem:
             for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
                 if measured[i, a:b].sum() < MIN_SEGMENT_LINES:
                     self.active[i, a:b] = False
+
+    def _unfit_out_of_band_lines(self):
+        """Lines of a steady window that the model's harmonics reach only through
+        unknowns outside the band (a wide band's dropped ends) are not fitted: the model
+        predicts 0 there, so their output is a residual no ``alpha`` can fit, which
+        generalised cross-validation would take for noise (on the 80 Hz VHOP design, 3875
+        such lines held 97 % of the residual and GCV smoothed 10^5 times too much)."""
+        n_g = self.active.shape[1]
+        for w in self.windows:
+            if not w.steady:
+                continue
+            P = np.abs(w.U) ** 2
+            on = np.zeros(P.shape, bool)
+            for a, coef in ((0, 1 - w.frac), (1, w.frac)):
+                jj = w.j + a
+                ok = (coef > 0) & (jj < n_g)
+                on[:, ok] |= self.active[:, jj[ok]]
+            out = w.excited & ~np.any(on & (P > 1e-10 * P.max()), axis=0)
+            w.excited[out] = False
+            w.kind[out] = OUT_OF_BAND
 
     def _design(self, noise_design: bool = False):
         """Complex sparse ``A`` (window bins x grid values), scaled by ``sqrt(1/(R s))``.

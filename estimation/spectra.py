@@ -60,8 +60,9 @@ def record_windows(record: Record, windows):
     return out, steady
 
 
-# kinds of the output lines of a steady-state window (Window.kind)
-FIT, TRUNCATED, DETECTION, EVEN, DC = 0, 1, 2, 3, 4
+# kinds of the output lines of a steady-state window (Window.kind); OUT_OF_BAND: reached by
+# the model's harmonics, but only through unknowns outside its band (not fitted)
+FIT, TRUNCATED, DETECTION, EVEN, DC, OUT_OF_BAND = 0, 1, 2, 3, 4, 5
 UNREACHED = np.iinfo(np.int64).min  # Window.reach of a line no input line reaches
 
 
@@ -96,6 +97,6 @@ class Window:
     steady: bool
     excited: np.ndarray  # (m,) bool: rows that are fitted
     noise_rows: np.ndarray  # (m,) bool: unexcited lines that measure the noise (steady only)
-    kind: np.ndarray = None  # (m,) int: FIT, TRUNCATED, DETECTION, EVEN or DC (steady only)
+    kind: np.ndarray = None  # (m,) int: FIT, TRUNCATED, DETECTION, EVEN, DC or OUT_OF_BAND (steady only)
     reach: np.ndarray = None  # (m,) int: the harmonic that reaches each line (steady only)
     group: tuple = (0, 0)  # (record, realisation): windows of one group repeat one input

@@ -17,10 +17,11 @@ def test_wide_multisine_predicts_the_step():
     # Issue 18: the 80 Hz design (70 % of the lines below 5 Hz, the rest log-spaced), n_h 81,
     # every harmonic to 5.1 Hz and the wide band onto outputs below 40 Hz: the paper's step
     # within 2 % and the 1 Hz and 0.2 Hz sinusoids within 0.05 % (the 4.5 Hz design
-    # predicts the step to 11 %; the model-based HTF to 0.6 % with the same unknowns)
+    # predicts the step to 11 %; the model-based HTF to 0.6 % with the same unknowns), with
+    # alpha by GCV (0.2 Hz 0.29 % when the lines reached only outside the band were fitted)
     from validation.experiments import step_test
 
-    cfg = IdentConfig(excitation="multisine", f1_hz=80.0, n_harmonics=81, alpha=1e-7,
+    cfg = IdentConfig(excitation="multisine", f1_hz=80.0, n_harmonics=81, alpha="auto",
                       smoothness="relative", peak_prior=True)
     htf, info, rec = identify(cfg)
     assert info.grid_step == 8 and info.band_hz == 5.1
