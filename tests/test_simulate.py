@@ -66,9 +66,36 @@ def _bouncing_ball(restitution=0.5):
                        output=ca.Function("y", [x], [x[0]]), period=1.0)
 
 
-def test_zeno_stops_with_clear_error():
+def test_compiled_loop_equals_python_loop(vhop, vhop_lc):
+    # Issue 20: the C event loop against the Python loop it replaces, on 30 s of the
+    # paper's chirps (180 events): the same events, states within 1e-9 (both locate events
+    # to ~1e-15 s; what is left is the rounding of 30 000 steps)
+    from estimation.signals import chirp_train
+
+    u = chirp_train(period=vhop.period, f1_hz=5.0, layout="paper").u[:30001]
+    runs = {loop: Simulator(vhop, 1000.0, loop=loop).simulate(vhop_lc.state0, "stance", len(u), u)
+            for loop in ("compiled", "python")}
+    a, b = runs["compiled"], runs["python"]
+    assert len(a.events) == len(b.events) > 150
+    assert [e.kind for e in a.events] == [e.kind for e in b.events]
+    assert np.max(np.abs(a.event_times() - b.event_times())) < 1e-12
+    assert np.max(np.abs(a.x - b.x)) < 1e-9
+    assert np.array_equal(a.mode, b.mode) and a.final_mode == b.final_mode
+    for ea, eb in zip(a.events, b.events):
+        np.testing.assert_allclose(ea.state_after, eb.state_after, rtol=0, atol=1e-9)
+
+
+def test_compiled_loop_refuses_what_it_cannot_run(vhop):
+    with pytest.raises(ValueError, match="loop='compiled' is not available: a mode is not affine"):
+        Simulator(vhop, 1000.0, method="integrator", loop="compiled")
+    with pytest.raises(ValueError, match="loop='fortran' must be one of"):
+        Simulator(vhop, 1000.0, loop="fortran")
+
+
+@pytest.mark.parametrize("loop", ["compiled", "python"])
+def test_zeno_stops_with_clear_error(loop):
     ball = _bouncing_ball()
-    sim = Simulator(ball, 100.0, max_events_per_period=8)
+    sim = Simulator(ball, 100.0, max_events_per_period=8, loop=loop)
     with pytest.raises(ZenoError, match="events within one period") as err:
         sim.simulate([1.0, 0.0], "air", 1000)
     # The bounces before the error are kept: first impact at sqrt(2/g) s.

@@ -10,6 +10,10 @@ exactly: the state, the clock and the interpolated input form one linear
 system whose matrix exponential gives each step, and a chunk of steps runs as
 one compiled CasADi ``mapaccum``. Other modes fall back to a CasADi CVODES
 integrator, one call per sample interval (slower, same interface).
+
+When every mode, guard and reset is affine, the whole event loop runs in C
+(:mod:`vhop_casadi.compiled`, built once per machine; the Python loop where
+no C compiler is found, with a warning).
 """
 from __future__ import annotations
 
@@ -22,11 +26,14 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
+from .compiled import NA_MAX, ZENO, CompiledLoop, affine_reset, event_loop
 from .hybrid import HybridModel, affine_guard, affine_mode
 from .integrators import segment_integrator
 
 Method = Literal["auto", "exact", "integrator"]
 METHODS = get_args(Method)
+Loop = Literal["auto", "compiled", "python"]
+LOOPS = get_args(Loop)
 
 InputLike = Union[None, Callable, np.ndarray]
 
@@ -257,15 +264,21 @@ class Simulator:
     integrator_options : dict, optional
         CVODES options for the modes that are integrated (``abstol``,
         ``reltol`` default 1e-11; see :func:`~vhop_casadi.integrators.segment_integrator`).
+    loop : {"auto", "compiled", "python"}
+        The event loop: ``"compiled"`` needs every mode, guard and reset
+        affine and a C compiler; ``"auto"`` uses it where it can, else the
+        Python loop (the reference it is tested against).
     """
 
     def __init__(self, model: HybridModel, fs: float = 1000.0, *, method: Method = "auto",
                  max_events_per_period: int = 8, chunk: int | None = None,
-                 integrator_options: dict | None = None):
+                 integrator_options: dict | None = None, loop: Loop = "auto"):
         if not (np.isfinite(fs) and fs > 0):
             raise ValueError(f"fs={fs} must be > 0 (Hz)")
         if method not in METHODS:
             raise ValueError(f"method={method!r} must be one of {METHODS}")
+        if loop not in LOOPS:
+            raise ValueError(f"loop={loop!r} must be one of {LOOPS}")
         if max_events_per_period < 1:
             raise ValueError(f"max_events_per_period={max_events_per_period} must be >= 1")
         self.model = model
@@ -284,6 +297,35 @@ class Simulator:
                 self.props[m.name] = _IntegratorPropagator(model, m.name, self.h,
                                                             options=integrator_options)
         self.chunk = chunk
+        self.loop = loop
+        self._compiled = None  # built at the first simulate (many simulators never run)
+        if loop == "compiled":
+            self.compiled_loop()
+
+    def compiled_loop(self):
+        """The C event loop for this model, or None where the Python loop runs (refused
+        with the reason when ``loop="compiled"``)."""
+        if self.loop == "python":
+            return None
+        if self._compiled is not None:
+            return self._compiled or None
+        why = None
+        resets = {tr.kind: affine_reset(tr.reset, self.model.n_x) for tr in self.model.transitions}
+        if not all(isinstance(p, _AffinePropagator) for p in self.props.values()):
+            why = "a mode is not affine (or method='integrator')"
+        elif any(r is None for r in resets.values()):
+            why = "a reset is not affine"
+        elif self.model.n_x + 5 > NA_MAX:
+            why = f"n_x={self.model.n_x} is above the C loop's {NA_MAX - 5}"
+        elif event_loop() is None:
+            why = "no C compiler could build it"
+        if why is not None:
+            if self.loop == "compiled":
+                raise ValueError(f"loop='compiled' is not available: {why}")
+            self._compiled = False
+            return None
+        self._compiled = CompiledLoop(self.model, self.props, resets)
+        return self._compiled
 
     @staticmethod
     def _probe(prop, kind, x, ta, ua, sigma, dt, n_probe: int = 16):
@@ -382,6 +424,8 @@ class Simulator:
             raise ValueError(f"n_samples={n_samples} must be >= 1")
         t = t0 + np.arange(n_samples) * self.h
         u = _sample_input(uc, t)
+        if self.compiled_loop() is not None:
+            return self._simulate_compiled(x, mode, t, u)
         X = np.empty((n_samples, model.n_x))
         modes = np.empty(n_samples, dtype=np.int8)
         X[0] = x
@@ -415,3 +459,20 @@ class Simulator:
             X[k] = x
             modes[k] = model.mode_index(mode)
         return Trajectory(t, X, modes, u, events, model.mode_names, model.state_names, mode)
+
+    def _simulate_compiled(self, x, mode, t, u):
+        model = self.model
+        status, X, modes, evs, k = self._compiled.run(x, model.mode_index(mode), u, self.h,
+                                                     float(t[0]), self.max_events_per_period)
+        events = [Event(kind, te, xm, xp) for kind, te, xm, xp in evs]
+        final = model.mode_names[modes[k]]
+        if status == ZENO:
+            te = events[-1].time
+            recent = sum(e.time >= te - model.period for e in events)
+            raise ZenoError(
+                f"{recent} events within one period ending at t={te:.6f} s "
+                f"(max_events_per_period={self.max_events_per_period}): chattering "
+                f"or Zeno behaviour; the trajectory up to t={t[k]:.6f} s is in .partial",
+                Trajectory(t[:k + 1], X[:k + 1], modes[:k + 1], u[:k + 1], events,
+                           model.mode_names, model.state_names, final))
+        return Trajectory(t, X, modes, u, events, model.mode_names, model.state_names, final)

@@ -1,0 +1,158 @@
+"""The simulator's event loop in C, for models whose modes, guards and resets are affine.
+
+``event_loop.c`` is compiled once per machine with the C compiler (``$CC``,
+else ``cc``) into a cache directory (``$VHOP_CACHE_DIR``, else
+``$XDG_CACHE_HOME/vhop-htf`` or ``~/.cache/vhop-htf``) and called through
+``ctypes``. Without a compiler :func:`event_loop` returns None and the
+simulator keeps its Python loop (same results, about 10 times slower).
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+SOURCE = Path(__file__).with_name("event_loop.c")
+FLAGS = ("-O2", "-shared", "-fPIC")
+OK, ZENO, EVENTS_FULL, BAD_SIZE = 0, 1, 2, 3
+NA_MAX = 64  # state size limit of event_loop.c (n_x + 5)
+
+_LOADED: dict = {}
+
+
+def cache_dir() -> Path:
+    """Where the compiled library is kept."""
+    if os.environ.get("VHOP_CACHE_DIR"):
+        return Path(os.environ["VHOP_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "vhop-htf"
+
+
+def _compile(target: Path, cc: str) -> None:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
+    os.close(fd)
+    try:
+        subprocess.run([cc, *FLAGS, "-o", tmp, str(SOURCE), "-lm"], check=True,
+                       capture_output=True, text=True)
+        os.replace(tmp, target)  # atomic: parallel test workers may compile at once
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def event_loop():
+    """The compiled ``event_loop`` (a ctypes function), or None where it cannot be built
+    (warned once, with the compiler's reason)."""
+    if "fn" in _LOADED:
+        return _LOADED["fn"]
+    cc = os.environ.get("CC", "cc")
+    key = hashlib.sha256(SOURCE.read_bytes() + " ".join((cc,) + FLAGS).encode()).hexdigest()[:16]
+    fn = None
+    try:
+        target = cache_dir() / f"event_loop-{key}.so"
+        if not target.exists():
+            try:
+                _compile(target, cc)
+            except PermissionError:
+                target = Path(tempfile.gettempdir()) / "vhop-htf" / target.name
+                if not target.exists():
+                    _compile(target, cc)
+        fn = ctypes.CDLL(str(target)).event_loop
+    except (OSError, subprocess.CalledProcessError) as err:
+        detail = getattr(err, "stderr", "") or str(err)
+        warnings.warn(f"the simulator's compiled event loop could not be built with {cc!r} "
+                      f"({detail.strip()[:200]}); the Python loop is used (same results, slower)",
+                      RuntimeWarning, stacklevel=3)
+    if fn is not None:
+        d, i = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+        fn.restype = ctypes.c_int
+        fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, d, d, d, d, i, i, d, d, d, d,
+                       ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double,
+                       ctypes.c_double, ctypes.c_int, d, ctypes.POINTER(ctypes.c_byte),
+                       ctypes.c_int, d, i, d, d, i, i]
+    _LOADED["fn"] = fn
+    return fn
+
+
+def affine_reset(reset: ca.Function, n_x: int):
+    """``(R, r)`` with ``reset(x) = R x + r``, or None when the reset is not affine."""
+    x = ca.SX.sym("x", n_x)
+    expr = reset(x)
+    J = ca.jacobian(expr, x)
+    if ca.depends_on(J, x):
+        return None
+    r = ca.substitute(expr, x, ca.DM.zeros(n_x))
+    return np.asarray(ca.evalf(J), dtype=float), np.asarray(ca.evalf(r), dtype=float).ravel()
+
+
+def _ptr(a, ctype=ctypes.c_double):
+    return a.ctypes.data_as(ctypes.POINTER(ctype))
+
+
+class CompiledLoop:
+    """A model's matrices laid out for ``event_loop.c``.
+
+    ``props``: the simulator's exact propagators (by mode name), each with
+    ``E = expm(Abar h)``, ``Abar`` and its guard rows; ``resets``: ``(R, r)``
+    of each transition's affine reset, by kind.
+    """
+
+    def __init__(self, model, props, resets):
+        names = model.mode_names
+        n = model.n_x
+        self.model = model
+        self.n = n
+        self.E = np.ascontiguousarray([props[m].E for m in names], dtype=float)
+        # Abar = D B D^-1 with B balanced: its Taylor series converges in a few terms
+        balanced = [scipy.linalg.matrix_balance(props[m].Abar, permute=False, separate=True)
+                    for m in names]
+        self.B = np.ascontiguousarray([b for b, _ in balanced], dtype=float)
+        self.scale = np.ascontiguousarray([sc for _, (sc, _) in balanced], dtype=float)
+        self.norm = np.ascontiguousarray([np.max(np.sum(np.abs(b), axis=1)) for b in self.B])
+        trs = list(model.transitions)
+        self.kinds = [tr.kind for tr in trs]
+        self.src = np.array([names.index(tr.source) for tr in trs], dtype=np.int32)
+        self.dst = np.array([names.index(tr.target) for tr in trs], dtype=np.int32)
+        self.L = np.ascontiguousarray([props[tr.source].guards[tr.kind] for tr in trs], dtype=float)
+        self.R = np.ascontiguousarray([resets[tr.kind][0] for tr in trs], dtype=float)
+        self.r = np.ascontiguousarray([resets[tr.kind][1] for tr in trs], dtype=float)
+
+    def run(self, x0, mode_index: int, u, h: float, t0: float, max_events_per_period: int):
+        """``(status, X, modes, events, k_stop)``: ``events`` a list of ``(kind, time,
+        x_minus, x_plus)``; with status ZENO the samples up to ``k_stop`` are valid."""
+        fn = event_loop()
+        n_samples, n = len(u), self.n
+        u = np.ascontiguousarray(u, dtype=float)
+        X = np.empty((n_samples, n))
+        X[0] = x0
+        modes = np.empty(n_samples, dtype=np.int8)
+        modes[0] = mode_index
+        period = float(self.model.period)
+        n_periods = (n_samples - 1) * h / period
+        max_events = int(max_events_per_period * (np.ceil(n_periods) + 2))
+        ev_t = np.empty(max_events)
+        ev_q = np.empty(max_events, dtype=np.int32)
+        ev_xm = np.empty((max_events, n))
+        ev_xp = np.empty((max_events, n))
+        n_ev, k_stop = ctypes.c_int(0), ctypes.c_int(0)
+        status = fn(n, len(self.E), len(self.kinds), _ptr(self.E), _ptr(self.B),
+                    _ptr(self.scale), _ptr(self.norm), _ptr(self.src, ctypes.c_int), _ptr(self.dst, ctypes.c_int),
+                    _ptr(self.L), _ptr(self.R), _ptr(self.r), _ptr(u), n_samples, h, t0,
+                    float(self.model.omega_p), period, int(max_events_per_period), _ptr(X),
+                    _ptr(modes, ctypes.c_byte), max_events, _ptr(ev_t),
+                    _ptr(ev_q, ctypes.c_int), _ptr(ev_xm), _ptr(ev_xp), ctypes.byref(n_ev),
+                    ctypes.byref(k_stop))
+        if status in (EVENTS_FULL, BAD_SIZE):
+            raise RuntimeError(f"event_loop.c returned status {status}")
+        events = [(self.kinds[ev_q[e]], float(ev_t[e]), ev_xm[e].copy(), ev_xp[e].copy())
+                  for e in range(n_ev.value)]
+        return status, X, modes, events, k_stop.value
