@@ -59,7 +59,8 @@ from .floquet import floquet_poles
 from .harmonics import N_HARMONICS_MAX, estimate_significance, line_significance, max_harmonics
 from .htf import HTF, check_n_harmonics
 from .lines import line_report
-from .multiplier import AUTO_MU_ALPHA, MU_HARMONICS, MU_HARMONICS_WIDE, estimate_floquet_multiplier
+from .multiplier import (AUTO_MU_ALPHA, MU_HARMONICS, MU_HARMONICS_WIDE,
+                         estimate_floquet_multiplier, multiplier_from_peaks)
 from .preprocess import check_same_system, default_bands, detect_band_hz, input_noise_floor
 from .problem import HTFProblem, check_grid_step, check_wide_band
 from .record import Record, RecordError
@@ -190,8 +191,10 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         (the plugin's own, passed to CasADi unchanged). ``"banded"`` takes none.
     floquet_multipliers : array_like of complex, "auto" or None
         Non-zero Floquet multipliers of the orbit (``0 < |mu| < 1``), or
-        ``"auto"`` to estimate the slow one from the records
-        (:func:`estimate_floquet_multiplier`). They give the free-response
+        ``"auto"`` to estimate the slow one from the records (from the peaks of
+        a pilot estimate on steady windows, :func:`multiplier_from_peaks`; else,
+        or where no peak is found, from the free response,
+        :func:`estimate_floquet_multiplier`). They give the free-response
         term of every window that is not steady-state (with ``transient``)
         and the peak prior (with ``peak_prior``).
     transient, peak_prior : bool
@@ -287,25 +290,31 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
             raise ValueError(f"floquet_multipliers={floquet_multipliers!r} must be 'auto', "
                              "None or a list of complex multipliers")
         a0 = AUTO_MU_ALPHA if isinstance(alpha, str) else float(alpha)
-        # the free response's peaks are as clear with 11 harmonics as with more, at a fraction
-        # of the cost
-        # a steady-state record has no free response in its steady windows, but its start
-        # (the lead-in) has one: the multiplier is found on the whole record
-        whole = [r if windows is not None else
-                 Record(r.t, r.u, r.y, r.period,
-                        {k: v for k, v in r.metadata.items() if k != "steady_windows_s"})
-                 for r in records]
         # a wide band's lines reach the low outputs through many harmonics: left out of
-        # the model they are residual spikes that pull the multiplier to the unit circle
-        # (|mu| 0.99 with 11 harmonics on the 80 Hz VHOP design, 0.843 with 41; truth 0.848)
-        n_mu = MU_HARMONICS if wide_band_hz is None else MU_HARMONICS_WIDE
-        bands = {} if wide_band_hz is None else dict(wide_band_hz=wide_band_hz,
-                                                     wide_output_hz=wide_output_hz,
-                                                     grid_step=grid_step)
-        floquet_multipliers = [estimate_floquet_multiplier(
-            whole, min(n_harmonics, n_mu), band_hz=band_hz, alpha=a0,
-            transient_harmonics=transient_harmonics, windows=windows, solver=solver,
-            solver_options=solver_options, **bands)]
+        # the model they bias either method (80 Hz VHOP design: |mu| 0.99 from the residual
+        # with 11 harmonics, 0.843 with 41, truth 0.848; |mu - true| from the peaks 0.03
+        # with 21, 0.001 with 41)
+        n_mu = min(n_harmonics, MU_HARMONICS if wide_band_hz is None else MU_HARMONICS_WIDE)
+        mu = None
+        if windows is None and all("steady_windows_s" in r.metadata for r in records):
+            # steady windows show the pole in every G_k, free of any transient (440 s VHOP
+            # multisine at SNR 12.5: |mu - true| 0.0008 against 0.11-0.15 from the residual)
+            mu = multiplier_from_peaks(records, n_mu, band_hz=band_hz, solver=solver,
+                                       solver_options=solver_options)
+        if mu is None:
+            # the free response is found on the whole record (a steady design's lead-in
+            # has one too)
+            whole = [r if windows is not None else
+                     Record(r.t, r.u, r.y, r.period,
+                            {k: v for k, v in r.metadata.items() if k != "steady_windows_s"})
+                     for r in records]
+            bands = {} if wide_band_hz is None else dict(wide_band_hz=wide_band_hz,
+                                                         wide_output_hz=wide_output_hz,
+                                                         grid_step=grid_step)
+            mu = estimate_floquet_multiplier(
+                whole, n_mu, band_hz=band_hz, alpha=a0, transient_harmonics=transient_harmonics,
+                windows=windows, solver=solver, solver_options=solver_options, **bands)
+        floquet_multipliers = [mu]
     period = records[0].period
     poles = prior_exp = None
     if floquet_multipliers is not None:

@@ -1,4 +1,5 @@
-"""The slow Floquet multiplier estimated from a record's own free response."""
+"""The slow Floquet multiplier estimated from a record: from the peaks every ``G_k`` shares,
+or from the record's own free response."""
 from __future__ import annotations
 
 from typing import Sequence
@@ -9,12 +10,111 @@ import scipy.optimize
 from .floquet import floquet_poles
 from .problem import HTFProblem
 from .record import Record
+from .regularisation import choose_alpha
 from .smoothing import moving_average
 from .solvers import Solver
 
 MU_HARMONICS = 11  # harmonics of the estimate that finds the slow multiplier
+PEAK_HARMONICS = 2  # the G_k, |k| <= 2, whose peaks locate the pole
+PEAK_WINDOW_HZ = 0.4  # half-width of the output-frequency window fitted around each peak
+PEAK_LINES = 2  # input lines a peak's half-width must hold for the peaks to be believed
 MU_HARMONICS_WIDE = 41  # the same with a wide band (its lines reach low outputs through |k| <= 20)
 AUTO_MU_ALPHA = 1e-7  # alpha (Hz^4) used to estimate the multiplier when alpha is "auto"
+
+
+def pole_from_peaks(omega, G, identified, harmonics, period: float):
+    """The slow Floquet exponent ``lambda`` (rad/s) from an HTF estimate, or None.
+
+    Every ``G_k`` has poles at the output frequencies ``lambda + j m wp``
+    (SPEC 11). Around each of them that lies inside the band of a ``G_k``,
+    ``|k| <= PEAK_HARMONICS``, ``G_k`` is fitted by one pole with its own
+    residue plus a straight background over ``+-PEAK_WINDOW_HZ``; the
+    residues and backgrounds are linear (solved for each trial), and the
+    shared ``lambda`` minimises the total misfit (Nelder-Mead from the
+    largest peak of ``G_-1, G_0, G_1``, folded into ``(0, wp / 2)``). On the
+    VHOP's 440 s multisine with output noise at SNR 12.5 this finds ``|mu|``
+    0.847 against 0.848 (the free-response residual gives 0.93-0.97).
+    None when no peak stands in the band or the fit leaves ``Re lambda < 0``.
+    """
+    wp = 2 * np.pi / period
+    harmonics = list(harmonics)
+    top = (0.0, None)
+    for k in (-1, 0, 1):
+        if k not in harmonics:
+            continue
+        i = harmonics.index(k)
+        sel = identified[i] & (omega > 0)
+        if sel.any():
+            j = int(np.argmax(np.abs(G[i, sel])))
+            if abs(G[i, sel][j]) > top[0]:
+                top = (abs(G[i, sel][j]), omega[sel][j])
+    if top[1] is None:
+        return None
+    f0 = np.mod(top[1] / wp, 1.0)
+    lam0 = np.array([-2 * np.pi * 0.1, min(f0, 1 - f0) * wp])
+    half = 2 * np.pi * PEAK_WINDOW_HZ
+    windows = []
+    for i, k in enumerate(harmonics):
+        if abs(k) > PEAK_HARMONICS:
+            continue
+        for m in range(-PEAK_HARMONICS - 2, PEAK_HARMONICS + 3):
+            for sign in (1, -1):
+                sel = identified[i] & (np.abs(omega - sign * lam0[1] - m * wp) <= half) & (omega > 0)
+                if sel.sum() >= 20:
+                    windows.append((i, sign, m, np.flatnonzero(sel)))
+    if not windows:
+        return None
+
+    def misfit(x):
+        if x[0] >= 0 or not 0 < x[1] < wp / 2:
+            return np.inf
+        total = 0.0
+        for i, sign, m, idx in windows:
+            w = omega[idx] - sign * x[1] - m * wp
+            A = np.column_stack([1.0 / (1j * w - x[0]), np.ones(len(w)), w])
+            c, *_ = np.linalg.lstsq(A, G[i, idx], rcond=None)
+            r = G[i, idx] - A @ c
+            total += float(np.vdot(r, r).real)
+        return total
+
+    res = scipy.optimize.minimize(misfit, lam0, method="Nelder-Mead",
+                                  options={"xatol": 1e-4, "fatol": 0.0, "maxfev": 400})
+    if not np.isfinite(res.fun):
+        return None
+    return complex(res.x[0], res.x[1])
+
+
+def multiplier_from_peaks(records: Sequence[Record], n_harmonics: int, *, band_hz: float,
+                          windows=None, solver: Solver = "banded",
+                          solver_options: dict | None = None, **bands):
+    """The slow multiplier ``exp(lambda T)`` from the peaks of a pilot estimate (no prior, no
+    free-response term, ``alpha`` by GCV) by :func:`pole_from_peaks`, or None.
+
+    None too where the input's lines are too sparse to draw the peak: fewer
+    than ``PEAK_LINES`` within its half-width ``-Re lambda``. Between lines
+    the pilot is the penalty's interpolation, not a measured peak (60 s VHOP
+    multisine, a line every 0.17 Hz against 0.08 Hz: |mu - true| 0.12 from the
+    peaks, 0.06 from the residual; 440 s, every 0.016 Hz: 0.0008 and 0.11).
+    """
+    prob = HTFProblem(list(records), n_harmonics, band_hz, windows, solver=solver,
+                      solver_options=solver_options, **bands)
+    alpha = choose_alpha(prob, None)[0]
+    theta, _ = prob.solve(alpha)
+    G = prob.to_grid(prob.values(theta))
+    lam = pole_from_peaks(prob.omega, G, prob.active, prob.harmonics, prob.period)
+    if lam is None:
+        return None
+    i0 = list(prob.harmonics).index(0)
+    spacing = []
+    for w in prob.windows:
+        P = np.abs(w.U[i0]) ** 2
+        f = np.flatnonzero(P > 1e-10 * P.max()) * prob.fs / w.L
+        f = f[f <= band_hz]
+        if len(f) >= 2:
+            spacing.append(float(np.median(np.diff(f))))
+    if not spacing or max(spacing) * PEAK_LINES > -lam.real / (2 * np.pi):
+        return None
+    return complex(np.exp(lam * prob.period))
 
 
 def estimate_floquet_multiplier(record: Record | Sequence[Record], n_harmonics: int, *,

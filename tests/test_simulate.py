@@ -114,3 +114,26 @@ def test_bad_input_is_refused(vhop, vhop_lc):
         Simulator(vhop, -1.0)
     with pytest.raises(KeyError):
         sim.simulate(vhop_lc.state0, "swim", 3)
+
+
+def test_without_a_compiler_the_python_loop_runs(tmp_path):
+    # README: where no C compiler exists the simulator warns once and keeps the Python loop
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys, warnings\n"
+            "sys.path.insert(0, 'tests')\n"
+            "from vhop_casadi import Simulator\n"
+            "from test_simulate import _bouncing_ball\n"
+            "with warnings.catch_warnings(record=True) as w:\n"
+            "    warnings.simplefilter('always')\n"
+            "    sim = Simulator(_bouncing_ball(0.9), 100.0)\n"
+            "    tr = sim.simulate([1.0, 0.0], 'air', 50)\n"
+            "print(sim.compiled_loop() is None, len(tr.events), "
+            "sum('could not be built' in str(x.message) for x in w))\n")
+    env = dict(os.environ, CC="no-such-compiler", VHOP_CACHE_DIR=str(tmp_path))
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out == ["True", "1", "1"]  # first impact at 0.45 s, within the 0.5 s simulated

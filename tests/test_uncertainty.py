@@ -182,3 +182,56 @@ def test_complex_floquet_multiplier_from_data(clean_record, vhop_lc):
     # measured |mu - true| = 0.021 on this 110 s record (the peak width is
     # resolved to about 1 / 110 s); twice that
     assert abs(mu - true) < 0.042, mu
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_multiplier_from_the_peaks_of_a_noisy_multisine(vhop_lc, seed):
+    # Issue 16: on steady windows the pole every G_k shares is fitted to the peaks of a
+    # pilot estimate. At output SNR 12.5 on the 440 s multisine it lands within 0.001 of
+    # the monodromy's multiplier (measured 0.0007 and 0.0005), where the free-response
+    # residual gives 0.015 on the same records; 0.005 allows for the seed
+    from estimation.multiplier import multiplier_from_peaks
+    from vhop_casadi.stability import stability
+
+    cfg = IdentConfig(excitation="multisine")
+    rec = identification_record(cfg)
+    sigma = np.sqrt(np.mean(rec.y ** 2) / SNR)
+    y = rec.y + np.random.default_rng(seed).normal(0, sigma, rec.y.shape)
+    mu = multiplier_from_peaks([Record(rec.t, rec.u, y, rec.period, rec.metadata)], 11,
+                               band_hz=cfg.band)
+    true = stability(vhop_lc).multipliers[0]
+    true = true if true.imag * mu.imag > 0 else np.conj(true)
+    assert abs(mu - true) < 0.005, mu
+
+
+def test_peaks_too_sparse_for_their_width_are_not_believed():
+    # 60 s: a line every 0.17 Hz against the peak's 0.08 Hz half-width; the estimator
+    # then falls back to the free-response residual
+    from estimation.multiplier import multiplier_from_peaks
+
+    cfg = IdentConfig(excitation="multisine", duration_s_total=60.0)
+    assert multiplier_from_peaks([identification_record(cfg)], 11, band_hz=cfg.band) is None
+
+
+def test_pole_from_peaks_recovers_an_analytic_pole():
+    # G_k = sum over m of a residue per (k, m) on the poles lambda + j m wp and their mirror
+    # images, plus a straight background, with 1 % noise: lambda comes back to 0.2 %
+    from estimation.multiplier import pole_from_peaks
+
+    T, rng = 0.33, np.random.default_rng(0)
+    wp = 2 * np.pi / T
+    lam = -0.5 + 2j * np.pi * 0.6658
+    omega = 2 * np.pi * np.arange(0, 2500) * 0.0024
+    harmonics = np.arange(-3, 4)
+    G = np.zeros((len(harmonics), len(omega)), complex)
+    for i, k in enumerate(harmonics):
+        for m in range(-4, 5):
+            for pole in (lam + 1j * m * wp, np.conj(lam) + 1j * m * wp):
+                r = rng.normal() + 1j * rng.normal()
+                G[i] += r / (1j * omega - pole)
+        G[i] += rng.normal() + 1e-3 * omega
+    scale = np.median(np.abs(G))
+    G += 0.01 * scale * (rng.standard_normal(G.shape) + 1j * rng.standard_normal(G.shape))
+    identified = np.abs(omega[None, :] - harmonics[:, None] * wp) <= 2 * np.pi * 5.1
+    found = pole_from_peaks(omega, G, identified, harmonics, T)
+    assert abs(found - lam) < 2e-3 * abs(lam), found
