@@ -5,10 +5,11 @@ On a steady-state odd multisine every output line is one of (see
 response of a harmonic ``|k| <= N``, plus noise and odd distortion), a line
 only harmonics beyond the model reach (truncation), a detection line (odd,
 no input reaches it: noise and odd-order distortion), or an even line
-(noise and even-order distortion). Their levels per frequency band say
-what limits an estimate (SPEC 11): noise (average more, raise the
-amplitude), nonlinear distortion (lower the amplitude, add realisations) or
-truncation (more harmonics).
+(noise and even-order distortion); lines reached only through unknowns
+outside the band (a wide band's ends) are in none of these. Their levels
+per frequency band say what limits an estimate (SPEC 11): noise (average
+more, raise the amplitude), nonlinear distortion (lower the amplitude, add
+realisations) or truncation (more harmonics).
 """
 from __future__ import annotations
 
