@@ -145,7 +145,8 @@ class CompiledLoop:
         ev_xp = np.empty((max_events, n))
         n_ev, k_stop = ctypes.c_int(0), ctypes.c_int(0)
         status = fn(n, len(self.E), len(self.kinds), _ptr(self.E), _ptr(self.B),
-                    _ptr(self.scale), _ptr(self.norm), _ptr(self.src, ctypes.c_int), _ptr(self.dst, ctypes.c_int),
+                    _ptr(self.scale), _ptr(self.norm), _ptr(self.src, ctypes.c_int),
+                    _ptr(self.dst, ctypes.c_int),
                     _ptr(self.L), _ptr(self.R), _ptr(self.r), _ptr(u), n_samples, h, t0,
                     float(self.model.omega_p), period, int(max_events_per_period), _ptr(X),
                     _ptr(modes, ctypes.c_byte), max_events, _ptr(ev_t),

@@ -21,7 +21,7 @@ enum { OK = 0, ZENO = 1, EVENTS_FULL = 2, BAD_SIZE = 3 };
 
 typedef struct {
     int n, na, n_modes, n_tr;
-    const double *E, *Abar, *scale, *norm, *L, *R, *r;
+    const double *E, *B, *scale, *norm, *L, *R, *r;
     const int *src, *dst;
     double wp;
 } Model;
@@ -30,7 +30,7 @@ typedef struct {
  * the spectral radius: the VHOP's toe rows are 1e5 in the raw matrix, 400 balanced) */
 static void partial(const Model *M, int m, const double *z, double tau, double *out) {
     int na = M->na, nsub, i, j, p;
-    const double *B = M->Abar + (size_t)m * na * na, *D = M->scale + (size_t)m * na;
+    const double *B = M->B + (size_t)m * na * na, *D = M->scale + (size_t)m * na;
     double w[NA_MAX], term[NA_MAX], nxt[NA_MAX], dt;
     if (tau <= 0.0) {
         memcpy(out, z, sizeof(double) * na);
@@ -90,7 +90,6 @@ static double guard_after(const Model *M, int m, int q, const double *z, double 
 static double locate(const Model *M, int m, int q, const double *z, double lo, double hi) {
     double glo = guard_after(M, m, q, z, lo), ghi = guard_after(M, m, q, z, hi);
     int side = 0;
-    if (lo == 0.0 && glo <= 0.0) glo = 0.0;
     for (int it = 0; it < 200 && hi - lo > 1e-15; it++) {
         double mid = (glo - ghi) != 0.0 ? hi - ghi * (hi - lo) / (ghi - glo) : 0.5 * (lo + hi);
         if (!(mid > lo && mid < hi)) mid = 0.5 * (lo + hi);
@@ -113,13 +112,14 @@ static double locate(const Model *M, int m, int q, const double *z, double lo, d
 /* Simulate n_samples samples. X (n_samples x n) holds x0 in its first row, modes[0] the
  * first mode. Events are written to ev_* (at most max_events). Returns OK, ZENO (k_stop:
  * the sample interval where it happened, events so far written) or EVENTS_FULL. */
-int event_loop(int n, int n_modes, int n_tr, const double *E, const double *Abar,
-               const double *scale, const double *norm, const int *src, const int *dst, const double *L,
-               const double *R, const double *r, const double *u, int n_samples, double h,
+int event_loop(int n, int n_modes, int n_tr, const double *E, const double *B,
+               const double *scale, const double *norm, const int *src, const int *dst,
+               const double *L, const double *R, const double *r, const double *u, int n_samples,
+               double h,
                double t0, double wp, double period, int max_events_per_period, double *X,
                signed char *modes, int max_events, double *ev_t, int *ev_q, double *ev_xm,
                double *ev_xp, int *n_events, int *k_stop) {
-    Model M = {n, n + 5, n_modes, n_tr, E, Abar, scale, norm, L, R, r, src, dst, wp};
+    Model M = {n, n + 5, n_modes, n_tr, E, B, scale, norm, L, R, r, src, dst, wp};
     int na = n + 5, mode = modes[0], ne = 0;
     double z[NA_MAX], ze[NA_MAX], x[NA_MAX], xm[NA_MAX];
     if (na > NA_MAX) return BAD_SIZE;
