@@ -15,10 +15,10 @@ from .smoothing import moving_average
 from .solvers import Solver
 
 MU_HARMONICS = 11  # harmonics of the estimate that finds the slow multiplier
+MU_HARMONICS_WIDE = 41  # the same with a wide band (its lines reach low outputs through |k| <= 20)
 PEAK_HARMONICS = 2  # the G_k, |k| <= 2, whose peaks locate the pole
 PEAK_WINDOW_HZ = 0.4  # half-width of the output-frequency window fitted around each peak
 PEAK_LINES = 2  # input lines a peak's half-width must hold for the peaks to be believed
-MU_HARMONICS_WIDE = 41  # the same with a wide band (its lines reach low outputs through |k| <= 20)
 AUTO_MU_ALPHA = 1e-7  # alpha (Hz^4) used to estimate the multiplier when alpha is "auto"
 
 
@@ -34,7 +34,7 @@ def pole_from_peaks(omega, G, identified, harmonics, period: float):
     largest peak of ``G_-1, G_0, G_1``, folded into ``(0, wp / 2)``). On the
     VHOP's 440 s multisine with output noise at SNR 12.5 this finds ``|mu|``
     0.847 against 0.848 (the free-response residual gives 0.93-0.97).
-    None when no peak stands in the band or the fit leaves ``Re lambda < 0``.
+    None when no peak stands in the band or the fit finds no stable pole.
     """
     wp = 2 * np.pi / period
     harmonics = list(harmonics)
@@ -85,10 +85,11 @@ def pole_from_peaks(omega, G, identified, harmonics, period: float):
 
 
 def multiplier_from_peaks(records: Sequence[Record], n_harmonics: int, *, band_hz: float,
-                          windows=None, solver: Solver = "banded",
-                          solver_options: dict | None = None, **bands):
+                          solver: Solver = "banded", solver_options: dict | None = None):
     """The slow multiplier ``exp(lambda T)`` from the peaks of a pilot estimate (no prior, no
-    free-response term, ``alpha`` by GCV) by :func:`pole_from_peaks`, or None.
+    free-response term, ``alpha`` by GCV, the records' own windows and no wide band: without
+    the peak prior a wide band's coarse nodes cannot draw the peak) by
+    :func:`pole_from_peaks`, or None.
 
     None too where the input's lines are too sparse to draw the peak: fewer
     than ``PEAK_LINES`` within its half-width ``-Re lambda``. Between lines
@@ -96,8 +97,8 @@ def multiplier_from_peaks(records: Sequence[Record], n_harmonics: int, *, band_h
     multisine, a line every 0.17 Hz against 0.08 Hz: |mu - true| 0.12 from the
     peaks, 0.06 from the residual; 440 s, every 0.016 Hz: 0.0008 and 0.11).
     """
-    prob = HTFProblem(list(records), n_harmonics, band_hz, windows, solver=solver,
-                      solver_options=solver_options, **bands)
+    prob = HTFProblem(list(records), n_harmonics, band_hz, solver=solver,
+                      solver_options=solver_options)
     alpha = choose_alpha(prob, None)[0]
     theta, _ = prob.solve(alpha)
     G = prob.to_grid(prob.values(theta))

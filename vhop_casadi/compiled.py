@@ -22,7 +22,7 @@ import scipy.linalg
 
 SOURCE = Path(__file__).with_name("event_loop.c")
 FLAGS = ("-O2", "-shared", "-fPIC")
-OK, ZENO, EVENTS_FULL, BAD_SIZE = 0, 1, 2, 3
+ZENO, EVENTS_FULL, BAD_SIZE = 1, 2, 3  # event_loop.c's statuses (0: done)
 NA_MAX = 64  # state size limit of event_loop.c (n_x + 5)
 
 _LOADED: dict = {}
