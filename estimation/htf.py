@@ -242,12 +242,20 @@ class HTF:
             raise ValueError(f"f_hz={f_hz} must be > 0 (Hz)")
         t = np.asarray(t, dtype=float)
         w = 2 * np.pi * f_hz
-        y = np.zeros(t.shape, dtype=complex)
-        for k in self.harmonics:
+        # sum_k g_k e^{j k wp t} by Horner's rule in z = e^{j wp t} (|z| = 1: the rounding
+        # grows as n_h eps), 3 exponentials over t instead of 2 n_h
+        z = np.exp(1j * self.omega_p * t)
+        s_plus = np.zeros(t.shape, dtype=complex)
+        s_minus = np.zeros(t.shape, dtype=complex)
+        for k in self.harmonics[::-1]:
             wk = k * self.omega_p
-            gp = complex(self.evaluate(int(k), np.array([w + wk]))[0])
-            gm = complex(self.evaluate(int(k), np.array([-w + wk]))[0])
-            y += gp * np.exp(1j * ((w + wk) * t - w * t_start)) - gm * np.exp(1j * ((wk - w) * t + w * t_start))
+            g_plus, g_minus = self.evaluate(int(k), np.array([w + wk, -w + wk]))
+            s_plus *= z
+            s_plus += g_plus
+            s_minus *= z
+            s_minus += g_minus
+        carrier = np.exp(1j * w * (t - t_start))
+        y = (carrier * s_plus - np.conj(carrier) * s_minus) * np.exp(1j * self.harmonics[0] * self.omega_p * t)
         return (amplitude / 2j * y).real
 
     def save(self, path) -> Path:

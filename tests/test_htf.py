@@ -55,6 +55,21 @@ def test_steady_sinusoid_is_exact_against_a_long_simulation(balance_htf):
         balance_htf.steady_sinusoid(-1.0, t)
 
 
+def test_steady_sinusoid_equals_the_sum_of_its_lines(balance_htf):
+    # SPEC 11's formula term by term, 2 n_h exponentials, against the Horner evaluation
+    h, f, A, ts = balance_htf, 0.83, 0.1, 0.37
+    t = np.arange(0.0, 7.0, 1e-3)
+    w = 2 * np.pi * f
+    y = np.zeros(t.shape, complex)
+    for k in h.harmonics:
+        wk = k * h.omega_p
+        y += (h.evaluate(int(k), np.array([w + wk]))[0] * np.exp(1j * ((w + wk) * t - w * ts))
+              - h.evaluate(int(k), np.array([-w + wk]))[0] * np.exp(1j * ((wk - w) * t + w * ts)))
+    direct = (A / 2j * y).real
+    # rounding: n_h = 9 multiply-adds on |z| = 1 against exponentials of arguments up to 1e3 rad
+    assert np.max(np.abs(h.steady_sinusoid(f, t, amplitude=A, t_start=ts) - direct)) < 1e-12 * np.max(np.abs(direct))
+
+
 def test_real_symmetry_and_evaluate(balance_htf):
     w = 2 * np.pi * np.array([0.7, 3.1])
     for k in (-2, 1, 3):

@@ -8,7 +8,7 @@ import pytest
 from estimation.signals import step
 from estimation import e_rms
 from validation.experiments import steady_window_periods
-from validation.sweeps import sinusoid_sweep
+from validation.sweeps import merge_same_identifications, rows_of, sinusoid_sweep
 from validation.theory_htf import TheoryHTF
 from validation.vhop_data import vhop_response
 from vhop_casadi.linearize import orbit_linearization
@@ -164,3 +164,16 @@ def test_case_store_keeps_finished_cases_when_one_fails(tmp_path):
     values = again.run_cases({k: (_double, a) for k, (_, a) in tasks.items()},
                              progress=lambda i, n: ran.append(n))
     assert values == {"c1": 2, "c2": 4, "c3": 6} and ran == [1]
+
+
+def test_same_identifications_run_once():
+    # the reproduction's noise group and multisine group share their chirp identifications
+    a = {"case": "output", "config": {"seed": 0, "output_snr": 12.5}, "freqs_hz": [0.1, 0.5]}
+    b = {"case": "chirp, SNR 12.5", "config": {"output_snr": 12.5, "seed": 0}, "freqs_hz": [0.5, 2.0]}
+    c = {"case": "output", "config": {"seed": 1, "output_snr": 12.5}, "freqs_hz": [0.1]}
+    unique, source = merge_same_identifications({"a": a, "b": b, "c": c})
+    assert list(unique) == ["a", "c"] and source == {"a": "a", "b": "a", "c": "c"}
+    assert unique["a"]["freqs_hz"] == [0.1, 0.5, 2.0] and a["freqs_hz"] == [0.1, 0.5]
+    rows = [{"case": "output", "f_hz": f, "e_rms_percent": e} for f, e in ((0.1, 1.0), (0.5, 2.0), (2.0, 3.0))]
+    assert rows_of(b, rows) == [{"case": "chirp, SNR 12.5", "f_hz": 0.5, "e_rms_percent": 2.0},
+                                {"case": "chirp, SNR 12.5", "f_hz": 2.0, "e_rms_percent": 3.0}]

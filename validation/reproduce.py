@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -20,7 +21,8 @@ from vhop_casadi import VhopParams
 
 from .experiments import IdentConfig, identify, sinusoid_test, step_test, training_fit
 from .executors import completed
-from .sweeps import ident_rows, ident_tasks, noise_configs, sinusoid_sweep, sweep_key
+from .sweeps import (ident_rows, ident_tasks, merge_same_identifications, noise_configs, rows_of,
+                     sinusoid_sweep, sweep_key)
 
 PAPER = {"sinusoid_1hz_percent": 3.3, "step_percent": 68.0}
 
@@ -311,14 +313,22 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
     }
     keyed = {f"{group}_{sweep_key(t['case'], t['config']['seed'])}": t
              for group, ts in groups.items() for t in ts}
-    tasks.update({k: (ident_rows, (t,)) for k, t in keyed.items()})
+    # the noise group's output-noise and noise-free chirps are the multisine group's chirps:
+    # each identification runs once
+    unique, source = merge_same_identifications(keyed)
+    tasks.update({k: (ident_rows, (t,)) for k, t in unique.items()})
     # every identification at once, the longest first (the multiplier searches, the noise
     # runs' GCV, the layouts' whole records), so that no long case starts last and runs alone
     tasks = dict(sorted(tasks.items(), key=lambda kv: ("data-multiplier" not in kv[0],
                                                         not kv[0].startswith(("noise", "multisine")),
                                                         "layout" not in kv[0])))
     done = store.run_cases(tasks, executor, bar("cases"))
-    noise_rows, multisine_rows = ([row for k in keyed if k.startswith(group + "_") for row in done[k]]
+    for key, task in keyed.items():
+        made = unique[source[key]]["htf_path"]
+        if task["htf_path"] and task["htf_path"] != made:
+            shutil.copyfile(made, task["htf_path"])
+    noise_rows, multisine_rows = ([row for k in keyed if k.startswith(group + "_")
+                                   for row in rows_of(keyed[k], done[source[k]])]
                                   for group in ("noise", "multisine"))
 
     htf_paths = {k: store.htf_path(k) for k in paper}

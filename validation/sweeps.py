@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 from dataclasses import dataclass, field
 from concurrent.futures import Executor
@@ -80,6 +81,35 @@ def ident_tasks(configs: dict, freqs_hz, *, theory_path=None, htf_dir=None) -> l
              "theory": None if theory_path is None else str(theory_path),
              "htf_path": None if htf_dir is None else str(sweep_htf_path(htf_dir, name, cfg.seed))}
             for name, cfgs in configs.items() for cfg in cfgs]
+
+
+def merge_same_identifications(tasks: dict) -> tuple[dict, dict]:
+    """Tasks of :func:`ident_tasks` (key -> task) that identify with the same config, merged.
+
+    Returns ``(unique, source)``: ``unique`` holds one task per config, over
+    the union of its tasks' frequencies; ``source`` maps every key to the key
+    in ``unique`` that computes its identification (take its rows with
+    :func:`rows_of`). Identification is deterministic, so the merged task
+    gives every row the value its own task would.
+    """
+    unique, source, first = {}, {}, {}
+    for key, task in tasks.items():
+        config = json.dumps(task["config"], sort_keys=True)
+        if config not in first:
+            first[config] = key
+            unique[key] = dict(task)
+        else:
+            merged = unique[first[config]]
+            merged["freqs_hz"] = sorted(set(merged["freqs_hz"]) | set(task["freqs_hz"]))
+        source[key] = first[config]
+    return unique, source
+
+
+def rows_of(task: dict, rows: list) -> list:
+    """The rows of ``task`` (its case, its frequencies) out of ``rows``, those of the merged
+    task that made its identification (:func:`merge_same_identifications`)."""
+    freqs = set(task["freqs_hz"])
+    return [{**row, "case": task["case"]} for row in rows if row["f_hz"] in freqs]
 
 
 def ident_sweep(configs: dict, freqs_hz, *, executor: Executor | None = None, progress=None,
