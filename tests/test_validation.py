@@ -177,3 +177,5 @@ def test_same_identifications_run_once():
     rows = [{"case": "output", "f_hz": f, "e_rms_percent": e} for f, e in ((0.1, 1.0), (0.5, 2.0), (2.0, 3.0))]
     assert rows_of(b, rows) == [{"case": "chirp, SNR 12.5", "f_hz": 0.5, "e_rms_percent": 2.0},
                                 {"case": "chirp, SNR 12.5", "f_hz": 2.0, "e_rms_percent": 3.0}]
+    with pytest.raises(ValueError, match=r"no E_rms at \[2.0\] Hz"):
+        rows_of(b, rows[:2])

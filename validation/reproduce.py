@@ -325,7 +325,7 @@ def reproduce(out, *, settings: Settings | None = None, executor=None, resume: b
     done = store.run_cases(tasks, executor, bar("cases"))
     for key, task in keyed.items():
         made = unique[source[key]]["htf_path"]
-        if task["htf_path"] and task["htf_path"] != made:
+        if made and task["htf_path"] and task["htf_path"] != made:
             shutil.copyfile(made, task["htf_path"])
     noise_rows, multisine_rows = ([row for k in keyed if k.startswith(group + "_")
                                    for row in rows_of(keyed[k], done[source[k]])]

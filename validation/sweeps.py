@@ -89,12 +89,13 @@ def merge_same_identifications(tasks: dict) -> tuple[dict, dict]:
     Returns ``(unique, source)``: ``unique`` holds one task per config, over
     the union of its tasks' frequencies; ``source`` maps every key to the key
     in ``unique`` that computes its identification (take its rows with
-    :func:`rows_of`). Identification is deterministic, so the merged task
+    :func:`rows_of`). Tasks merge when their configs and model-based HTFs are
+    the same. Identification is deterministic, so the merged task
     gives every row the value its own task would.
     """
     unique, source, first = {}, {}, {}
     for key, task in tasks.items():
-        config = json.dumps(task["config"], sort_keys=True)
+        config = json.dumps([task["config"], task.get("theory")], sort_keys=True)
         if config not in first:
             first[config] = key
             unique[key] = dict(task)
@@ -109,6 +110,10 @@ def rows_of(task: dict, rows: list) -> list:
     """The rows of ``task`` (its case, its frequencies) out of ``rows``, those of the merged
     task that made its identification (:func:`merge_same_identifications`)."""
     freqs = set(task["freqs_hz"])
+    missing = freqs - {row["f_hz"] for row in rows}
+    if missing:
+        raise ValueError(f"the rows hold no E_rms at {sorted(missing)} Hz for case {task['case']!r} "
+                         "(saved by an older version? run it again without resuming)")
     return [{**row, "case": task["case"]} for row in rows if row["f_hz"] in freqs]
 
 
