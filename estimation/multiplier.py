@@ -13,6 +13,7 @@ from .record import Record
 from .regularisation import choose_alpha
 from .smoothing import moving_average
 from .solvers import Solver
+from .spectra import LINE_FLOOR
 
 MU_HARMONICS = 11  # harmonics of the estimate that finds the slow multiplier
 MU_HARMONICS_WIDE = 41  # the same with a wide band (its lines reach low outputs through |k| <= 20)
@@ -108,8 +109,8 @@ def multiplier_from_peaks(records: Sequence[Record], n_harmonics: int, *, band_h
     i0 = list(prob.harmonics).index(0)
     spacing = []
     for w in prob.windows:
-        P = np.abs(w.U[i0]) ** 2
-        f = np.flatnonzero(P > 1e-10 * P.max()) * prob.fs / w.L
+        P = np.abs(w.U[i0]) ** 2  # steady windows: 0 off the input's lines
+        f = np.flatnonzero(P > LINE_FLOOR * P.max()) * prob.fs / w.L
         f = f[f <= band_hz]
         if len(f) >= 2:
             spacing.append(float(np.median(np.diff(f))))

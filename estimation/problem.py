@@ -10,8 +10,8 @@ from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
 from .solvers import Solver, check_solver, linear_solver
-from .spectra import (DC, DETECTION, EVEN, FIT, OUT_OF_BAND, TRUNCATED, UNREACHED, Window,
-                      line_reach, modulated_spectra, record_windows)
+from .spectra import (DC, DETECTION, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
+                      Window, input_lines, line_reach, modulated_spectra, record_windows)
 
 NOISE_SMOOTH_HZ = 0.5  # smoothing of the residual power for the noise level
 RIDGE = 1e-10  # of the largest data weight on the diagonal
@@ -101,7 +101,7 @@ class HTFProblem:
                 # periodic input in steady state: only lines that carry input through some
                 # harmonic are fitted; the others measure noise and distortion
                 P = np.abs(U) ** 2
-                excited = np.any(P > 1e-10 * P.max() + 100 * np.median(P), axis=0)
+                excited = np.any(input_lines(P), axis=0)
                 U[:, ~excited] = 0
                 odd = np.arange(m) % 2 == 1
                 odd_design = not np.any(excited & ~odd)
@@ -176,7 +176,7 @@ class HTFProblem:
         measured = np.zeros(self.active.shape, bool)
         for w in self.windows:
             P = np.abs(w.U) ** 2
-            has = P > 1e-10 * P.max()
+            has = P > LINE_FLOOR * P.max()  # U is 0 off the lines: no median needed
             measured[:, w.j[w.j < measured.shape[1]]] |= has[:, w.j < measured.shape[1]]
         for i in range(len(self.harmonics)):
             edges = np.diff(np.concatenate([[0], self.active[i].astype(np.int8), [0]]))
@@ -200,7 +200,7 @@ class HTFProblem:
                 jj = w.j + a
                 ok = (coef > 0) & (jj < n_g)
                 on[:, ok] |= self.active[:, jj[ok]]
-            out = w.excited & ~np.any(on & (P > 1e-10 * P.max()), axis=0)
+            out = w.excited & ~np.any(on & (P > LINE_FLOOR * P.max()), axis=0)
             w.excited[out] = False
             w.kind[out] = OUT_OF_BAND
 

@@ -60,6 +60,17 @@ def record_windows(record: Record, windows):
     return out, steady
 
 
+LINE_FLOOR = 1e-10  # of the largest input power, below which a bin carries no input line
+# (spectra masked to their lines compare with it alone)
+
+
+def input_lines(P) -> np.ndarray:
+    """The bins of the input power ``P`` (any shape) that carry an input line of a periodic
+    input: above ``LINE_FLOOR`` of the largest and 100 times the median (the leakage and
+    noise between lines)."""
+    return P > LINE_FLOOR * P.max() + 100 * np.median(P)
+
+
 # kinds of the output lines of a steady-state window (Window.kind); OUT_OF_BAND: reached by
 # the model's harmonics, but only through unknowns outside its band (not fitted)
 FIT, TRUNCATED, DETECTION, EVEN, DC, OUT_OF_BAND = 0, 1, 2, 3, 4, 5
@@ -70,11 +81,10 @@ def line_reach(u, periods_in_window: int, m: int) -> np.ndarray:
     """For each output line ``l < m`` of a steady window, the harmonic ``k`` that carries an
     excited input line to it (``l = +-q + k K``), or ``UNREACHED``.
 
-    The excited lines ``q`` are read off the input's own DFT (power above
-    1e-10 of the largest and 100 times the median), so no design file is needed.
+    The excited lines ``q`` are read off the input's own DFT
+    (:func:`input_lines`), so no design file is needed.
     """
-    P = np.abs(np.fft.rfft(u)) ** 2
-    q = np.flatnonzero(P > 1e-10 * P.max() + 100 * np.median(P))
+    q = np.flatnonzero(input_lines(np.abs(np.fft.rfft(u)) ** 2))
     K = int(periods_in_window)
     reach = np.full(m, UNREACHED, dtype=np.int64)
     ks = np.arange(-(m // K) - 2, m // K + 3)

@@ -16,7 +16,6 @@ import tempfile
 import warnings
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 import scipy.linalg
 
@@ -81,17 +80,6 @@ def event_loop():
                        ctypes.c_int, d, i, d, d, i, i]
     _LOADED["fn"] = fn
     return fn
-
-
-def affine_reset(reset: ca.Function, n_x: int):
-    """``(R, r)`` with ``reset(x) = R x + r``, or None when the reset is not affine."""
-    x = ca.SX.sym("x", n_x)
-    expr = reset(x)
-    J = ca.jacobian(expr, x)
-    if ca.depends_on(J, x):
-        return None
-    r = ca.substitute(expr, x, ca.DM.zeros(n_x))
-    return np.asarray(ca.evalf(J), dtype=float), np.asarray(ca.evalf(r), dtype=float).ravel()
 
 
 def _ptr(a, ctype=ctypes.c_double):

@@ -228,14 +228,19 @@ def affine_structure(fn: ca.Function, n_x: int):
         None when ``fn`` is not affine in ``(x, uc, c)``.
     """
     x, uc, c = symbols(n_x)
-    expr = fn(x, uc, c)
-    syms = (x, uc, c)
+    return _affine_parts(fn(x, uc, c), (x, uc, c))
+
+
+def _affine_parts(expr, syms):
+    """``(J_1, ..., J_n, f0)``, numeric, with ``expr = sum_i J_i s_i + f0``, or None when
+    ``expr`` is not affine in the symbols ``syms``."""
     jacs = [ca.jacobian(expr, s) for s in syms]
     if not all(_constant(J, syms) for J in jacs):
         return None
-    f0 = ca.substitute(expr, ca.vertcat(x, uc, c), ca.DM.zeros(n_x + 3))
-    num = [np.asarray(ca.evalf(J), dtype=float) for J in jacs]
-    return num[0], num[1], num[2], np.asarray(ca.evalf(f0), dtype=float).ravel()
+    zero = ca.DM.zeros(sum(s.numel() for s in syms))
+    f0 = ca.substitute(expr, ca.vertcat(*syms), zero)
+    return (*(np.asarray(ca.evalf(J), dtype=float) for J in jacs),
+            np.asarray(ca.evalf(f0), dtype=float).ravel())
 
 
 def affine_mode(mode: Mode, n_x: int):
@@ -245,6 +250,12 @@ def affine_mode(mode: Mode, n_x: int):
         return None
     J_x, J_u, J_c, f0 = parts
     return AffineMode(A=J_x, b_u=J_u.ravel(), B_c=J_c, f0=f0)
+
+
+def affine_reset(tr: Transition, n_x: int):
+    """``(R, r)`` with ``tr.reset(x) = R x + r``, or None when the reset is not affine."""
+    x = ca.SX.sym("x", n_x)
+    return _affine_parts(tr.reset(x), (x,))
 
 
 def affine_guard(tr: Transition, n_x: int):

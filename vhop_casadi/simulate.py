@@ -26,8 +26,8 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from .compiled import NA_MAX, ZENO, CompiledLoop, affine_reset, event_loop
-from .hybrid import HybridModel, affine_guard, affine_mode
+from .compiled import NA_MAX, ZENO, CompiledLoop, event_loop
+from .hybrid import HybridModel, affine_guard, affine_mode, affine_reset
 from .integrators import segment_integrator
 
 Method = Literal["auto", "exact", "integrator"]
@@ -97,6 +97,15 @@ class ZenoError(RuntimeError):
     def __init__(self, message, partial=None):
         super().__init__(message)
         self.partial = partial
+
+    @classmethod
+    def after(cls, n_recent: int, te: float, max_events_per_period: int, t_done: float, partial):
+        """The error for ``n_recent`` events within the period ending at ``te`` (s), the
+        trajectory ``partial`` valid up to ``t_done`` (s)."""
+        return cls(f"{n_recent} events within one period ending at t={te:.6f} s "
+                   f"(max_events_per_period={max_events_per_period}): chattering "
+                   f"or Zeno behaviour; the trajectory up to t={t_done:.6f} s is in .partial",
+                   partial)
 
 
 class _AffinePropagator:
@@ -310,7 +319,7 @@ class Simulator:
         if self._compiled is not None:
             return self._compiled or None
         why = None
-        resets = {tr.kind: affine_reset(tr.reset, self.model.n_x) for tr in self.model.transitions}
+        resets = {tr.kind: affine_reset(tr, self.model.n_x) for tr in self.model.transitions}
         if not all(isinstance(p, _AffinePropagator) for p in self.props.values()):
             why = "a mode is not affine (or method='integrator')"
         elif any(r is None for r in resets.values()):
@@ -388,11 +397,8 @@ class Simulator:
             while recent and recent[0] < te - model.period:
                 recent.popleft()
             if len(recent) > self.max_events_per_period:
-                raise ZenoError(
-                    f"{len(recent)} events within one period ending at t={te:.6f} s "
-                    f"(max_events_per_period={self.max_events_per_period}): chattering "
-                    f"or Zeno behaviour; the trajectory up to t={t_start:.6f} s is in .partial",
-                    partial_traj())
+                raise ZenoError.after(len(recent), te, self.max_events_per_period, t_start,
+                                      partial_traj())
             mode = tr.target
             x = x_plus
             ua = ua + sigma * tau
@@ -469,10 +475,7 @@ class Simulator:
         if status == ZENO:
             te = events[-1].time
             recent = sum(e.time >= te - model.period for e in events)
-            raise ZenoError(
-                f"{recent} events within one period ending at t={te:.6f} s "
-                f"(max_events_per_period={self.max_events_per_period}): chattering "
-                f"or Zeno behaviour; the trajectory up to t={t[k]:.6f} s is in .partial",
-                Trajectory(t[:k + 1], X[:k + 1], modes[:k + 1], u[:k + 1], events,
-                           model.mode_names, model.state_names, final))
+            raise ZenoError.after(recent, te, self.max_events_per_period, t[k],
+                                  Trajectory(t[:k + 1], X[:k + 1], modes[:k + 1], u[:k + 1],
+                                             events, model.mode_names, model.state_names, final))
         return Trajectory(t, X, modes, u, events, model.mode_names, model.state_names, final)
