@@ -150,20 +150,21 @@ class HTFProblem:
             raise RecordError("the input has no energy in the band asked for")
         self.AH = self.A.conj().T.tocsr()  # A^H, kept: every right-hand side needs it
         self.P = self._symmetry_map()
-        self.penalty = self._reduced_curvature(None)
+        self._stencil, self._stencil_node = self._stencils()
+        penalty = self._curvature(None)
         Bc = complex_gram_band(self.A)
         if input_noise_variance:
             add_sparse(Bc, (A_noise.conj().T @ A_noise).tocsr(), -input_noise_variance * self.norm)
         # the symmetry map folds the unknowns of bin 0, the first n0 in bin-major order;
         # the band is wide enough for the penalty too (its pattern is the weights')
         n0 = 2 * int(np.sum(self.index[:, 0] >= 0))
-        self.data_band = folded_real_band(Bc, self.P, n0, band_width(self.penalty))
+        self.data_band = folded_real_band(Bc, self.P, n0, band_width(penalty))
         del Bc
         # where the normal matrix is singular (unknowns that the lines leave free and the
         # penalty too: a linear trend over fewer than two lines), a ridge of 1e-10 of the
         # largest data weight sends them to 0
         self.ridge = RIDGE * float(np.max(self.data_band[-1]))
-        self.set_penalty_weight(None)
+        self._set_penalty(penalty)
         self.Ys = np.concatenate([w.Y for w in self.windows]) * np.sqrt(self.norm)
         self.set_poles(None)
 
@@ -318,14 +319,14 @@ class HTFProblem:
 
     def set_penalty_weight(self, weight=None):
         """Weight the curvature penalty per harmonic and node (``weight`` (n_h, n_nodes) > 0)."""
-        self.penalty = self._reduced_curvature(weight)
-        c = sp.triu(self.penalty).tocoo()
+        self._set_penalty(self._curvature(weight))
+
+    def _set_penalty(self, penalty):
+        self.penalty = penalty
+        c = sp.triu(penalty).tocoo()
         c.sum_duplicates()
         self._penalty_at = (self.data_band.shape[0] - 1 + c.row - c.col, c.col, c.data)
         self._factors, self._schur = {}, {}
-
-    def _reduced_curvature(self, weight):
-        return (self.P.T @ self._curvature(weight) @ self.P).tocsr()
 
     def normal_band(self, alpha: float) -> np.ndarray:
         """``K = A^H A + alpha D^T D`` (reduced real form) in upper band storage, a new array."""
@@ -338,11 +339,13 @@ class HTFProblem:
         """``K`` of :meth:`normal_band` as a sparse matrix."""
         return band_to_sparse(self.normal_band(alpha))
 
-    def _curvature(self, weight=None):
-        """``D2^T W D2 / df^4`` in real form, stencils crossing w = 0 through the mirror."""
+    def _stencils(self):
+        """``(S, node)``: the second differences ``D2 P`` of the reduced real unknowns, one
+        row per harmonic, stencil and part (Re, Im), stencils crossing w = 0 through the
+        mirror; ``node`` the flat (harmonic, node) index of each row's weight."""
         n_h = len(self.harmonics)
         n_bins = self.node_active.shape[1]
-        rows, cols, vals = [], [], []
+        rows, cols, vals, nodes = [], [], [], []
         r = 0
         for i in range(n_h):
             # value of harmonic i at bin m < 0 is conj of harmonic n_h-1-i at -m
@@ -351,20 +354,28 @@ class HTFProblem:
             ok = (ext[:-2] >= 0) & (ext[1:-1] >= 0) & (ext[2:] >= 0)
             n = np.flatnonzero(ok)
             m = len(n)
-            # the stencil centred on bin n - 1 (bin 0 for the one centred on the mirror)
-            sq = np.ones(m) if weight is None else np.sqrt(weight[i, np.maximum(n - 1, 0)])
             for part in (0, 1):
                 rr = r + np.arange(m)
                 for off, coef in ((0, 1.0), (1, -2.0), (2, 1.0)):
                     rows.append(rr)
                     cols.append(2 * ext[n + off] + part)
-                    vals.append(sq * coef * (sgn[n + off] if part else np.ones(m)))
+                    vals.append(coef * (sgn[n + off] if part else np.ones(m)))
+                # the stencil centred on bin n - 1 (bin 0 for the one centred on the mirror)
+                nodes.append(i * n_bins + np.maximum(n - 1, 0))
                 r += m
         D2 = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                            shape=(r, 2 * self.n_unknowns))
+        return (D2 @ self.P).tocsr(), np.concatenate(nodes)
+
+    def _curvature(self, weight=None):
+        """``P^T D2^T W D2 P / df^4``: the reduced real penalty, ``W`` the weights (n_h,
+        n_nodes) of :meth:`set_penalty_weight` (None: 1)."""
+        S = self._stencil
+        if weight is not None:
+            S = sp.diags(np.sqrt(np.ravel(weight)[self._stencil_node])) @ S
         # sum |D2 g|^2 / h^4 times h / df: the integral of |Gt''|^2 over df, the same on
         # any node spacing h
-        return (D2.T @ D2).tocsr() * (self.grid_step / self.node_df_hz ** 4)
+        return (S.T @ S).tocsr() * (self.grid_step / self.node_df_hz ** 4)
 
     def rhs(self, Ys):
         """``(A^H Y, Ac^H Y)`` in the reduced real form, for scaled bin data ``Ys`` (n_rows[, n])."""
@@ -377,7 +388,8 @@ class HTFProblem:
         return self.P.T @ br, bcr
 
     def factor(self, alpha: float):
-        """A solve function for ``K = A^H A + alpha D^T D`` (cached for the last alpha)."""
+        """The :class:`~estimation.solvers.Factor` of ``K = A^H A + alpha D^T D`` (cached for
+        the last alpha)."""
         key = float(alpha)
         if key not in self._factors:
             self._factors = {}  # the old factor's memory goes before the new one is made
@@ -387,23 +399,29 @@ class HTFProblem:
         return self._factors[key]
 
     def solve(self, alpha: float, rhs=None):
-        """``(theta, c)`` for ``rhs = (b, bc)`` (default: the record's own); columns allowed."""
+        """``(theta, c)`` for ``rhs = (b, bc)`` (default: the record's own); columns allowed.
+
+        The free-response coefficients ``c`` by the Schur complement ``S = Kcc - Kgc^T
+        K^-1 Kgc``; with a Cholesky factor ``K = U^T U`` it is ``Kcc - W^T W``, ``W = U^-T
+        Kgc``, so the dense columns ``Kgc`` take one triangular solve, not two.
+        """
         b, bc = self.rhs(self.Ys) if rhs is None else rhs
-        solve = self.factor(alpha)
+        F = self.factor(alpha)
         if not self.n_c:
-            return solve(b), np.zeros((0,) + b.shape[1:])
+            return F(b), np.zeros((0,) + b.shape[1:])
         key = float(alpha)
         if key not in self._schur:
-            Z = solve(self.Kgc)
-            S = self.Kcc - self.Kgc.T @ Z
+            right = F.forward(self.Kgc)
+            left = right if F.halves else self.Kgc
+            S = self.Kcc - left.T @ right
             # a relative ridge of 1e-12 keeps nearly collinear free-response
             # columns from making S singular; it moves c by ~1e-12
             S = S + 1e-12 * np.trace(S) / len(S) * np.eye(len(S))
-            self._schur[key] = (Z, scipy.linalg.cho_factor(S))
-        Z, Sf = self._schur[key]
-        zb = solve(b)
-        cr = scipy.linalg.cho_solve(Sf, bc - self.Kgc.T @ zb)
-        return zb - Z @ cr, cr
+            self._schur[key] = (left, right, scipy.linalg.cho_factor(S))
+        left, right, Sf = self._schur[key]
+        y = F.forward(b)
+        cr = scipy.linalg.cho_solve(Sf, bc - left.T @ y)
+        return F.backward(y - right @ cr), cr
 
     def unknowns(self, theta):
         """Complex ``Gt`` at the nodes (n_unknowns[, n]) from the reduced real ``theta``."""

@@ -1,11 +1,15 @@
 """Linear solvers for the estimator's normal equations, by name."""
 from __future__ import annotations
 
+import ctypes
+from pathlib import Path
 from typing import Literal, get_args
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse.linalg as spla
+
+from clibrary import load
 
 from .band import band_to_sparse
 
@@ -14,8 +18,8 @@ SOLVERS = get_args(Solver)
 
 
 def banded_cholesky(normal_band, ridge: float = 0.0):
-    """A solve function for the symmetric positive definite matrix whose upper band
-    (LAPACK storage, see :mod:`estimation.band`) ``normal_band()`` returns afresh.
+    """The factor (:class:`BandedFactor`) of the symmetric positive definite matrix whose
+    upper band (LAPACK storage, see :mod:`estimation.band`) ``normal_band()`` returns afresh.
 
     In bin-major order the bandwidth is a few bins of unknowns, so a banded
     Cholesky (LAPACK pbtrf, in place) beats a general sparse LU by several
@@ -29,43 +33,128 @@ def banded_cholesky(normal_band, ridge: float = 0.0):
             cb = scipy.linalg.cholesky_banded(ab, lower=False, overwrite_ab=True, check_finite=False)
         except np.linalg.LinAlgError:
             continue
-        cb = np.asfortranarray(cb)
-        return lambda rhs: cholesky_banded_solve(cb, rhs)
-    return spla.splu(band_to_sparse(normal_band())).solve
+        return BandedFactor(cb)
+    return Factor(spla.splu(band_to_sparse(normal_band())).solve)
 
 
-PANEL = 4096  # band columns solved at a time: the panel's band stays in cache
+class Factor:
+    """A solve function ``x = K^-1 rhs`` (rhs: a vector or columns), called as ``F(rhs)``.
+
+    ``forward`` and ``backward`` split the solve so that ``F(b) = backward(forward(b))``;
+    with ``halves`` they are ``U^-T`` and ``U^-1`` of ``K = U^T U`` (so ``forward(B)^T
+    forward(C) = B^T K^-1 C``), else ``K^-1`` and the identity.
+    """
+
+    halves = False
+
+    def __init__(self, solve):
+        self.solve = solve
+
+    def __call__(self, rhs):
+        return self.backward(self.forward(rhs))
+
+    def forward(self, rhs):
+        return self.solve(rhs)
+
+    def backward(self, y):
+        return y
 
 
-def cholesky_banded_solve(cb, rhs):
-    """``x`` with ``U^T U x = rhs`` for the upper banded Cholesky factor ``cb``.
+class BandedFactor(Factor):
+    """The upper banded Cholesky factor ``cb`` of ``K = U^T U`` and its triangular solves."""
+
+    halves = True
+
+    def __init__(self, cb):
+        self.cb = np.asfortranarray(cb)
+
+    def forward(self, rhs):
+        """``U^-T rhs``."""
+        return cholesky_banded_solve(self.cb, rhs, FORWARD)
+
+    def backward(self, y):
+        """``U^-1 y``."""
+        return cholesky_banded_solve(self.cb, y, BACKWARD)
+
+    def __call__(self, rhs):
+        return cholesky_banded_solve(self.cb, rhs, FORWARD | BACKWARD)
+
+
+FORWARD, BACKWARD = 1, 2  # the triangles of cholesky_banded_solve (band_solve.c's "which")
+PANEL = 4096  # band columns solved at a time by LAPACK: the panel's band stays in cache
+PANEL_BYTES = 2 ** 18  # the compiled solve's panel: its band in L2 cache with room to spare
+SOURCE = Path(__file__).with_name("band_solve.c")
+
+
+def compiled_band_solve():
+    """``(band_solve, W)``: the compiled solve of ``band_solve.c`` (a ctypes function) and
+    the right-hand sides it takes per block, or None where it cannot be built."""
+    lib = load(SOURCE, "the estimator's compiled banded solve",
+               "LAPACK's tbtrs is used (same results to rounding, 3-7 times slower)")
+    if lib is None:
+        return None
+    fn = lib.band_solve
+    d = ctypes.POINTER(ctypes.c_double)
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, d, d, ctypes.c_int, ctypes.c_int, ctypes.c_int,
+                   ctypes.c_int]
+    lib.band_solve_width.restype = ctypes.c_int
+    return fn, int(lib.band_solve_width())
+
+
+def cholesky_banded_solve(cb, rhs, which: int = FORWARD | BACKWARD):
+    """``x`` with ``U^T U x = rhs`` for the upper banded Cholesky factor ``cb``, or one
+    triangle of it (``which``: ``FORWARD``, ``U^T y = rhs``; ``BACKWARD``, ``U x = rhs``).
 
     LAPACK's pbtrs streams the whole band from memory once per right-hand
-    side and per triangle; here the band is cut into panels of ``PANEL``
-    columns, each solved for all right-hand sides at once (tbtrs) while it
-    is in cache, the coupling to the previous panel taken off by one small
-    product. Same arithmetic, about 2.3 times faster on 520k unknowns.
+    side and per triangle. Here the band is cut into panels that stay in
+    cache while every right-hand side passes them: in C (``band_solve.c``,
+    blocks of 8 right-hand sides; ``benchmarks/bench_solve.py``), else by
+    LAPACK's tbtrs per panel of ``PANEL`` columns, the coupling to the
+    previous panel taken off by one small product (about 2.3 times faster
+    than pbtrs).
     """
+    if which not in (FORWARD, BACKWARD, FORWARD | BACKWARD):
+        raise ValueError(f"which={which} must be FORWARD (1), BACKWARD (2) or both (3)")
     u, n = cb.shape[0] - 1, cb.shape[1]
     one = np.ndim(rhs) == 1
-    x = np.array(rhs, dtype=float, order="F", ndmin=2).reshape(n, -1, order="F")
+    x = np.asarray(rhs, dtype=float).reshape(n, -1)
     if u == 0:
-        x /= (cb[0] ** 2)[:, None]
+        d = cb[0] if which != FORWARD | BACKWARD else cb[0] ** 2
+        x = x / d[:, None]
         return x[:, 0] if one else x
+    compiled = compiled_band_solve()
+    if compiled is not None and x.shape[1]:
+        fn, w = compiled
+        r = x.shape[1]
+        n_chunks = -(-r // w)
+        xc = np.zeros((n, n_chunks * w))
+        xc[:, :r] = x
+        cb = np.asfortranarray(cb, dtype=float)
+        panel = max(2 * u, PANEL_BYTES // (8 * (u + 1)))
+        ptr = ctypes.POINTER(ctypes.c_double)
+        if fn(n, u, cb.ctypes.data_as(ptr), xc.ctypes.data_as(ptr), n_chunks, n_chunks * w,
+              which, panel):
+            raise ValueError(f"band_solve.c refused n={n}, u={u}, which={which}")
+        x = xc if r == xc.shape[1] else xc[:, :r].copy()  # no padding kept alive
+        return x[:, 0] if one else x
+    x = np.array(x, order="F")
     panel = max(PANEL, 4 * u)
     starts = range(0, n, panel)
-    for s in starts:  # U^T y = rhs, panel by panel
-        e = min(s + panel, n)
-        if s:
-            m = min(u, e - s)
-            x[s:s + m] -= coupling_block(cb, s, m).T @ x[s - u:s]
-        x[s:e] = _triangular(cb[:, s:e], x[s:e], "T")
-    for s in reversed(starts):  # U x = y
-        e = min(s + panel, n)
-        if e < n:
-            m = min(u, n - e)
-            x[e - u:e] -= coupling_block(cb, e, m) @ x[e:e + m]
-        x[s:e] = _triangular(cb[:, s:e], x[s:e], "N")
+    if which & FORWARD:
+        for s in starts:  # U^T y = rhs, panel by panel
+            e = min(s + panel, n)
+            if s:
+                m = min(u, e - s)
+                x[s:s + m] -= coupling_block(cb, s, m).T @ x[s - u:s]
+            x[s:e] = _triangular(cb[:, s:e], x[s:e], "T")
+    if which & BACKWARD:
+        for s in reversed(starts):  # U x = y
+            e = min(s + panel, n)
+            if e < n:
+                m = min(u, n - e)
+                x[e - u:e] -= coupling_block(cb, e, m) @ x[e:e + m]
+            x[s:e] = _triangular(cb[:, s:e], x[s:e], "N")
     return x[:, 0] if one else x
 
 
@@ -89,7 +178,7 @@ def _triangular(ab, b, trans):
 
 
 def casadi_solver(K, plugin: str = "csparse", options: dict | None = None):
-    """A solve function for the real sparse ``K`` by CasADi's ``Linsol`` ``plugin``, with
+    """The :class:`Factor` of the real sparse ``K`` by CasADi's ``Linsol`` ``plugin``, with
     the plugin's own ``options`` (passed to CasADi unchanged)."""
     import casadi as ca
 
@@ -103,7 +192,7 @@ def casadi_solver(K, plugin: str = "csparse", options: dict | None = None):
     def solve(b):
         x = np.asarray(lin.solve(Kdm, ca.DM(b)))
         return x.ravel() if np.ndim(b) == 1 else x
-    return solve
+    return Factor(solve)
 
 
 SOLVER_OPTIONS = {"banded": (), "casadi": ("plugin", "options")}
@@ -124,7 +213,7 @@ def check_solver(solver, solver_options) -> dict:
 
 def linear_solver(normal_band, solver: Solver = "banded", solver_options: dict | None = None,
                   ridge: float = 0.0):
-    """A solve function for the symmetric positive definite matrix whose upper band
+    """The :class:`Factor` of the symmetric positive definite matrix whose upper band
     ``normal_band()`` returns (a fresh array each call) by the solver named ``solver``,
     with its ``solver_options`` (``casadi``: ``plugin``, e.g. "csparse" or "ma27", and the
     plugin's ``options``); ``ridge``: see :func:`banded_cholesky`."""

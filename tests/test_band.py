@@ -1,5 +1,6 @@
 """Banded normal matrices and their solves against dense references."""
 import numpy as np
+import pytest
 import scipy.linalg
 import scipy.sparse as sp
 
@@ -66,14 +67,29 @@ def test_folded_band_is_p_t_real_form_p():
         np.testing.assert_allclose(band_to_sparse(F).toarray(), P.T @ K @ P, atol=1e-12)
 
 
-def test_panel_solve_equals_lapack_pbtrs(monkeypatch):
+@pytest.mark.parametrize("path", ["compiled", "lapack"])
+def test_panel_solve_equals_lapack_pbtrs(monkeypatch, path):
+    # LAPACK's pbtrs (scipy's cho_solve_banded) and a dense triangular solve are the
+    # references; PANEL and PANEL_BYTES small give many panels, some shorter than the band
     rng = np.random.default_rng(2)
-    monkeypatch.setattr(solvers, "PANEL", 8)  # many panels, and one shorter than the band
+    monkeypatch.setattr(solvers, "PANEL", 8)
+    monkeypatch.setattr(solvers, "PANEL_BYTES", 8 * 8 * 4)
+    if path == "lapack":
+        monkeypatch.setattr(solvers, "compiled_band_solve", lambda: None)
+    else:
+        assert solvers.compiled_band_solve() is not None, "no C compiler: see README"
     for n, u in ((100, 3), (1001, 20), (83, 20), (5, 0)):
         ab = np.asfortranarray(rng.standard_normal((u + 1, n)) * 0.1)
         ab[u] = u + 2.0
         cb = np.asfortranarray(scipy.linalg.cholesky_banded(ab))
-        for b in (rng.standard_normal(n), rng.standard_normal((n, 3))):
+        U = np.triu(_dense(cb))
+        for b in (rng.standard_normal(n), rng.standard_normal((n, 3)),
+                  rng.standard_normal((n, 8)), rng.standard_normal((n, 11))):
             ref = scipy.linalg.cho_solve_banded((cb, False), b)
-            np.testing.assert_allclose(solvers.cholesky_banded_solve(cb, b), ref, rtol=0,
-                                       atol=1e-13 * np.abs(ref).max())
+            tol = 1e-13 * np.abs(ref).max()
+            np.testing.assert_allclose(solvers.cholesky_banded_solve(cb, b), ref, rtol=0, atol=tol)
+            y = scipy.linalg.solve_triangular(U, b, trans="T")
+            np.testing.assert_allclose(solvers.cholesky_banded_solve(cb, b, solvers.FORWARD), y,
+                                       rtol=0, atol=1e-13 * np.abs(y).max())
+            np.testing.assert_allclose(solvers.cholesky_banded_solve(cb, y, solvers.BACKWARD),
+                                       ref, rtol=0, atol=tol)

@@ -130,10 +130,14 @@ def test_without_a_compiler_the_python_loop_runs(tmp_path):
             "    warnings.simplefilter('always')\n"
             "    sim = Simulator(_bouncing_ball(0.9), 100.0)\n"
             "    tr = sim.simulate([1.0, 0.0], 'air', 50)\n"
-            "print(sim.compiled_loop() is None, len(tr.events), "
+            "    from estimation import solvers\n"
+            "    ok = solvers.compiled_band_solve() is None and solvers.compiled_band_solve() is None\n"
+            "print(sim.compiled_loop() is None, len(tr.events), ok, "
             "sum('could not be built' in str(x.message) for x in w))\n")
     env = dict(os.environ, CC="no-such-compiler", VHOP_CACHE_DIR=str(tmp_path))
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=root, capture_output=True,
                          text=True, check=True).stdout.split()
-    assert out == ["True", "1", "1"]  # first impact at 0.45 s, within the 0.5 s simulated
+    # first impact at 0.45 s, within the 0.5 s simulated; one warning each for the event
+    # loop and the estimator's banded solve, however often they are asked for
+    assert out == ["True", "1", "True", "2"]

@@ -1,84 +1,38 @@
 """The simulator's event loop in C, for models whose modes, guards and resets are affine.
 
-``event_loop.c`` is compiled once per machine with the C compiler (``$CC``,
-else ``cc``) into a cache directory (``$VHOP_CACHE_DIR``, else
-``$XDG_CACHE_HOME/vhop-htf`` or ``~/.cache/vhop-htf``) and called through
-``ctypes``. Without a compiler :func:`event_loop` returns None and the
-simulator keeps its Python loop (same results, about 10 times slower).
+``event_loop.c`` is compiled once per machine (:mod:`clibrary`) and called
+through ``ctypes``. Without a compiler :func:`event_loop` returns None and
+the simulator keeps its Python loop (same results, about 10 times slower).
 """
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import subprocess
-import tempfile
-import warnings
 from pathlib import Path
 
 import numpy as np
 import scipy.linalg
 
+from clibrary import load
+
 SOURCE = Path(__file__).with_name("event_loop.c")
-FLAGS = ("-O2", "-shared", "-fPIC")
 ZENO, EVENTS_FULL, BAD_SIZE = 1, 2, 3  # event_loop.c's statuses (0: done)
 NA_MAX = 64  # state size limit of event_loop.c (n_x + 5)
-
-_LOADED: dict = {}
-
-
-def cache_dir() -> Path:
-    """Where the compiled library is kept."""
-    if os.environ.get("VHOP_CACHE_DIR"):
-        return Path(os.environ["VHOP_CACHE_DIR"])
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "vhop-htf"
-
-
-def _compile(target: Path, cc: str) -> None:
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
-    os.close(fd)
-    try:
-        subprocess.run([cc, *FLAGS, "-o", tmp, str(SOURCE), "-lm"], check=True,
-                       capture_output=True, text=True)
-        os.replace(tmp, target)  # atomic: parallel test workers may compile at once
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def event_loop():
     """The compiled ``event_loop`` (a ctypes function), or None where it cannot be built
     (warned once, with the compiler's reason)."""
-    if "fn" in _LOADED:
-        return _LOADED["fn"]
-    cc = os.environ.get("CC", "cc")
-    key = hashlib.sha256(SOURCE.read_bytes() + " ".join((cc,) + FLAGS).encode()).hexdigest()[:16]
-    fn = None
-    try:
-        target = cache_dir() / f"event_loop-{key}.so"
-        if not target.exists():
-            try:
-                _compile(target, cc)
-            except PermissionError:
-                target = Path(tempfile.gettempdir()) / "vhop-htf" / target.name
-                if not target.exists():
-                    _compile(target, cc)
-        fn = ctypes.CDLL(str(target)).event_loop
-    except (OSError, subprocess.CalledProcessError) as err:
-        detail = getattr(err, "stderr", "") or str(err)
-        warnings.warn(f"the simulator's compiled event loop could not be built with {cc!r} "
-                      f"({detail.strip()[:200]}); the Python loop is used (same results, slower)",
-                      RuntimeWarning, stacklevel=3)
-    if fn is not None:
-        d, i = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
-        fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, d, d, d, d, i, i, d, d, d, d,
-                       ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double,
-                       ctypes.c_double, ctypes.c_int, d, ctypes.POINTER(ctypes.c_byte),
-                       ctypes.c_int, d, i, d, d, i, i]
-    _LOADED["fn"] = fn
+    lib = load(SOURCE, "the simulator's compiled event loop",
+               "the Python loop is used (same results, slower)")
+    if lib is None:
+        return None
+    fn = lib.event_loop
+    d, i = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, d, d, d, d, i, i, d, d, d, d,
+                   ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double,
+                   ctypes.c_double, ctypes.c_int, d, ctypes.POINTER(ctypes.c_byte),
+                   ctypes.c_int, d, i, d, d, i, i]
     return fn
 
 
