@@ -20,8 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 CASE = r"""
 import json, resource, sys, time
 sys.path.insert(0, sys.argv[1])
-from vhop_cli import one_blas_thread
-one_blas_thread()
+from vhop_cli import process_defaults
+process_defaults()
 from estimation import estimate_htf
 from validation.experiments import IdentConfig, identification_record
 n_copies, n_h = int(sys.argv[2]), int(sys.argv[3])

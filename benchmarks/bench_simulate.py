@@ -11,9 +11,9 @@ import os
 import sys
 import time
 
-from vhop_cli import one_blas_thread  # noqa: E402
+from vhop_cli import process_defaults  # noqa: E402
 
-one_blas_thread()  # before numpy loads
+process_defaults()  # before numpy loads
 
 import numpy as np  # noqa: E402
 

@@ -7,9 +7,9 @@ Run by hand: ``python benchmarks/bench_sinusoid.py``.
 """
 import time
 
-from vhop_cli import one_blas_thread
+from vhop_cli import process_defaults
 
-one_blas_thread()  # before numpy loads
+process_defaults()  # before numpy loads
 
 import numpy as np  # noqa: E402
 

@@ -9,9 +9,9 @@ solve, for 1, 8 and 32 right-hand sides. Run by hand:
 """
 import time
 
-from vhop_cli import one_blas_thread
+from vhop_cli import process_defaults
 
-one_blas_thread()  # before numpy loads
+process_defaults()  # before numpy loads
 
 import numpy as np  # noqa: E402
 import scipy.linalg  # noqa: E402

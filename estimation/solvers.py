@@ -123,6 +123,12 @@ def cholesky_banded_solve(cb, rhs, which: int = FORWARD | BACKWARD):
         d = cb[0] if which != FORWARD | BACKWARD else cb[0] ** 2
         x = x / d[:, None]
         return x[:, 0] if one else x
+    if x.shape[1] == 1:  # one band pass per triangle is all LAPACK needs (no padding to 8)
+        if which & FORWARD:
+            x = _triangular(cb, x, "T")
+        if which & BACKWARD:
+            x = _triangular(cb, x, "N")
+        return x[:, 0] if one else x
     compiled = compiled_band_solve()
     if compiled is not None and x.shape[1]:
         fn, w = compiled

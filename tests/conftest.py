@@ -1,9 +1,9 @@
 
 # Tiny matrix products in Python loops run far slower with a multithreaded BLAS
 # on a shared 2-core machine.
-from vhop_cli import one_blas_thread  # noqa: E402
+from vhop_cli import process_defaults  # noqa: E402
 
-one_blas_thread()  # before numpy loads
+process_defaults()  # before numpy loads
 
 import pytest  # noqa: E402
 

@@ -185,16 +185,20 @@ def test_identify_empty_csv_is_a_clear_error(tmp_path, capsys):
     assert "empty.csv is empty" in capsys.readouterr().err
 
 
-def test_vhop_entry_point_sets_one_blas_thread_before_numpy_loads():
+def test_vhop_entry_point_sets_the_process_defaults_before_numpy_loads():
     import os
 
-    from vhop_cli import BLAS_THREAD_VARS
+    from vhop_cli import BLAS_THREAD_VARS, PROCESS_DEFAULTS
 
-    env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
+    env = {k: v for k, v in os.environ.items() if k not in PROCESS_DEFAULTS}
+    env["NUMPY_MADVISE_HUGEPAGE"] = "1"  # the user's own value is kept
     code = ("import vhop_cli, os, sys; print(*(os.environ[v] for v in vhop_cli.BLAS_THREAD_VARS),"
-            " 'numpy' in sys.modules)")
+            " os.environ['NUMPY_MADVISE_HUGEPAGE'], 'numpy' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
-    assert out.stdout.split() == ["1"] * len(BLAS_THREAD_VARS) + ["False"], out.stderr
+    assert out.stdout.split() == ["1"] * len(BLAS_THREAD_VARS) + ["1", "False"], out.stderr
+    del env["NUMPY_MADVISE_HUGEPAGE"]
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.split() == ["1"] * len(BLAS_THREAD_VARS) + ["0", "False"], out.stderr
     assert {"OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"} <= set(BLAS_THREAD_VARS)
 
 

@@ -11,11 +11,12 @@ import os
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from typing import Callable, Iterator, Sequence
 
-from vhop_cli import one_blas_thread
+from vhop_cli import process_defaults
 
 
 def single_threaded_blas_for_workers():
-    """Make worker processes started from now on use one BLAS thread each.
+    """Make worker processes started from now on use one BLAS thread each (and the other
+    defaults of :data:`vhop_cli.PROCESS_DEFAULTS`).
 
     Several processes with a multithreaded BLAS each oversubscribe the cores:
     two identifications side by side on 2 cores took 43 s each instead of
@@ -23,7 +24,7 @@ def single_threaded_blas_for_workers():
     set here, in this process's environment, for the children (a value the
     user set is kept).
     """
-    one_blas_thread()
+    process_defaults()
 
 
 def default_executor(max_workers: int | None = None) -> Executor:
