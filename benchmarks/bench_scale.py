@@ -20,8 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CASE = r"""
 import json, resource, sys, time
 sys.path.insert(0, sys.argv[1])
-from vhop_cli import process_defaults
-process_defaults()
+import vhop_cli  # its process defaults, before numpy loads (any version of the tree)
 from estimation import estimate_htf
 from validation.experiments import IdentConfig, identification_record
 n_copies, n_h = int(sys.argv[2]), int(sys.argv[3])

@@ -9,7 +9,7 @@ from .band import add_sparse, band_to_sparse, band_width, complex_gram_band, fol
 from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
-from .solvers import Solver, check_solver, linear_solver
+from .solvers import BandedFactor, Solver, check_solver, linear_solver
 from .spectra import (DC, DETECTION, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
                       Window, input_lines, line_reach, modulated_spectra, record_windows)
 
@@ -325,14 +325,23 @@ class HTFProblem:
         self.penalty = penalty
         c = sp.triu(penalty).tocoo()
         c.sum_duplicates()
-        self._penalty_at = (self.data_band.shape[0] - 1 + c.row - c.col, c.col, c.data)
+        # flat positions in the F-ordered band, ascending: one pass through memory
+        u1 = self.data_band.shape[0]
+        at = (u1 - 1 + c.row - c.col) + c.col.astype(np.int64) * u1
+        order = np.argsort(at)
+        self._penalty_at = (at[order], c.data[order])
         self._factors, self._schur = {}, {}
 
-    def normal_band(self, alpha: float) -> np.ndarray:
-        """``K = A^H A + alpha D^T D`` (reduced real form) in upper band storage, a new array."""
-        B = self.data_band.copy(order="F")
-        r, j, v = self._penalty_at
-        B[r, j] += alpha * v
+    def normal_band(self, alpha: float, out=None) -> np.ndarray:
+        """``K = A^H A + alpha D^T D`` (reduced real form) in upper band storage: a new
+        array, or written into ``out`` (an F-ordered array of the band's shape)."""
+        if out is not None and out.shape == self.data_band.shape and out.flags.f_contiguous:
+            np.copyto(out, self.data_band)
+            B = out
+        else:
+            B = self.data_band.copy(order="F")
+        at, v = self._penalty_at
+        B.reshape(-1, order="F")[at] += alpha * v
         return B
 
     def normal_matrix(self, alpha: float):
@@ -389,13 +398,15 @@ class HTFProblem:
 
     def factor(self, alpha: float):
         """The :class:`~estimation.solvers.Factor` of ``K = A^H A + alpha D^T D`` (cached for
-        the last alpha)."""
+        the last alpha; a factor of another alpha takes over its storage, so a factor is
+        valid until this is called with another alpha)."""
         key = float(alpha)
         if key not in self._factors:
-            self._factors = {}  # the old factor's memory goes before the new one is made
-            self._factors = {key: linear_solver(lambda: self.normal_band(key), self.solver,
+            spare = [f.release() for f in self._factors.values() if isinstance(f, BandedFactor)]
+            self._factors, self._schur = {}, {}  # the old memory goes before the new is made
+            out = spare[0] if spare else None
+            self._factors = {key: linear_solver(lambda: self.normal_band(key, out), self.solver,
                                                 self.solver_options, ridge=self.ridge)}
-            self._schur = {}
         return self._factors[key]
 
     def solve(self, alpha: float, rhs=None):

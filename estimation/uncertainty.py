@@ -126,7 +126,7 @@ def _shared_probes(prob: HTFProblem, n: int, seed: int):
     return z
 
 
-PROBE_CHUNK = 16  # probes pushed through at a time: their solutions are n_unknowns long
+PROBE_CHUNK = 8  # probes pushed through at a time: their solutions are n_unknowns long
 
 
 def _propagate(prob, alpha, z):

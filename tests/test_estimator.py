@@ -64,6 +64,28 @@ def test_banded_and_casadi_solvers_agree():
         estimate_htf(rec, 3, solver="scipy", **kw)
 
 
+def test_a_new_factor_takes_over_the_old_ones_storage():
+    # the normal equations with the free response, solved densely, are the reference; a
+    # factor whose band went to the next alpha's refuses to solve instead of answering wrong
+    from estimation.floquet import floquet_poles
+    from estimation.problem import HTFProblem
+
+    c = chirp_train(period=L.T, f1_hz=2.0, duration_s=5.0, n_copies=5, fs=50.0)
+    prob = HTFProblem([Record(c.t, c.u, L.simulate(c.t, c.u), L.T)], 3, 3.0)
+    prob.set_poles(floquet_poles([MU], L.T, 2))
+    b, bc = prob.rhs(prob.Ys)
+    first = prob.factor(1e-6)
+    for alpha in (1e-4, 1e-6, 1e-4):
+        theta, cr = prob.solve(alpha)
+        K = prob.normal_matrix(alpha).toarray()
+        full = np.block([[K, prob.Kgc], [prob.Kgc.T, prob.Kcc]])
+        x = np.linalg.solve(full, np.concatenate([b, bc]))
+        np.testing.assert_allclose(theta, x[:len(b)], rtol=0, atol=1e-8 * np.abs(x).max())
+        np.testing.assert_allclose(cr, x[len(b):], rtol=0, atol=1e-8 * np.abs(x).max())
+    with pytest.raises(RuntimeError, match="storage went to a newer factor"):
+        first(b)
+
+
 def test_auto_alpha_reports_choice(ltp_record):
     htf, info = estimate_htf(ltp_record, 5, alpha="auto", alphas=[1e-9, 1e-6, 1e-2], band_hz=8.0,
                              floquet_multipliers=[MU], smoothness="uniform")
