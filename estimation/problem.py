@@ -158,6 +158,7 @@ class HTFProblem:
         # the symmetry map folds the unknowns of bin 0, the first n0 in bin-major order;
         # the band is wide enough for the penalty too (its pattern is the weights')
         n0 = 2 * int(np.sum(self.index[:, 0] >= 0))
+        self._corner = (n0, self.P[:n0].toarray()[:, :n0 - (self.P.shape[0] - self.P.shape[1])])
         self.data_band = folded_real_band(Bc, self.P, n0, band_width(penalty))
         del Bc
         # where the normal matrix is singular (unknowns that the lines leave free and the
@@ -283,8 +284,10 @@ class HTFProblem:
             self.Ac = sp.csr_matrix((np.concatenate(vals) * np.sqrt(self.norm),
                                      (np.concatenate(rows), np.concatenate(cols))),
                                     shape=(self.n_rows, col))
-            Kgc = (self.AH @ self.Ac).toarray()
-            self.Kgc = np.asarray(self.P.T @ real_form_dense(Kgc))
+            # one transient window fills its columns: a dense product is twice as fast
+            dense = self.Ac.nnz > 0.5 * self.n_rows * col
+            Kgc = self.AH @ self.Ac.toarray() if dense else (self.AH @ self.Ac).toarray()
+            self.Kgc = self.reduced_real(Kgc, pairs=True)
             Kcc = (self.Ac.conj().T @ self.Ac).toarray()
             self.Kcc = real_form_dense(Kcc)
         else:
@@ -388,13 +391,25 @@ class HTFProblem:
 
     def rhs(self, Ys):
         """``(A^H Y, Ac^H Y)`` in the reduced real form, for scaled bin data ``Ys`` (n_rows[, n])."""
-        b = self.AH @ Ys
-        br = np.empty((2 * b.shape[0],) + b.shape[1:])
-        br[0::2], br[1::2] = b.real, b.imag
         bc = self.Ac.conj().T @ Ys
         bcr = np.empty((2 * bc.shape[0],) + bc.shape[1:])
         bcr[0::2], bcr[1::2] = bc.real, bc.imag
-        return self.P.T @ br, bcr
+        return self.reduced_real(self.AH @ Ys), bcr
+
+    def reduced_real(self, M, pairs: bool = False):
+        """``P^T`` of the real form of the complex ``M`` (n_unknowns[, m]): rows ``(Re, Im)``
+        per unknown; with ``pairs`` (``M`` 2-D) the matrix form, columns ``(Re, -Im)`` and
+        ``(Im, Re)`` per column of ``M``. Beyond its bin-0 corner ``P`` is a shifted
+        identity, so the rest of the form is written straight into the result."""
+        n0, Pc = self._corner
+        h, d = n0 // 2, self.P.shape[0] - self.P.shape[1]
+        tail = (2 * M.shape[1],) if pairs else M.shape[1:]
+        out = np.empty((self.P.shape[1],) + tail)
+        corner = np.empty((n0,) + tail)
+        real_form_into(corner, M[:h], pairs)
+        real_form_into(out[n0 - d:], M[h:], pairs)
+        out[:n0 - d] = Pc.T @ corner
+        return out
 
     def factor(self, alpha: float):
         """The :class:`~estimation.solvers.Factor` of ``K = A^H A + alpha D^T D`` (cached for
@@ -532,8 +547,17 @@ def bin_major_index(active):
     return index
 
 
-def real_form_dense(M):
-    out = np.empty((2 * M.shape[0], 2 * M.shape[1]))
-    out[0::2, 0::2], out[0::2, 1::2] = M.real, -M.imag
-    out[1::2, 0::2], out[1::2, 1::2] = M.imag, M.real
+def real_form_into(out, M, pairs: bool):
+    """Write the real form of the complex ``M`` into ``out`` (rows ``(Re, Im)`` per row of
+    ``M``; with ``pairs`` the matrix form ``[[Re, -Im], [Im, Re]]`` per entry)."""
+    if pairs:
+        out[0::2, 0::2], out[0::2, 1::2] = M.real, -M.imag
+        out[1::2, 0::2], out[1::2, 1::2] = M.imag, M.real
+    else:
+        out[0::2], out[1::2] = M.real, M.imag
     return out
+
+
+def real_form_dense(M):
+    """The real form ``[[Re, -Im], [Im, Re]]`` per entry of the dense complex ``M``."""
+    return real_form_into(np.empty((2 * M.shape[0], 2 * M.shape[1])), M, True)

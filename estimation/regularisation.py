@@ -25,7 +25,12 @@ def hat_applied(prob: HTFProblem, alpha: float, probes, rows):
     z = probes * rows[:, None]
     th, ch = prob.solve(alpha, prob.rhs(z))
     Hz = prob.fitted(th, ch) * rows[:, None]
-    return Hz, float(np.mean(np.sum(np.conj(z) * Hz, axis=0).real))
+    return Hz, hutchinson_trace(z, Hz)
+
+
+def hutchinson_trace(z, Hz) -> float:
+    """``mean z^H H z`` over the probe columns of ``z`` and ``Hz = H z``."""
+    return float(np.mean(np.sum(np.conj(z) * Hz, axis=0).real))
 
 
 def gcv_score(prob: HTFProblem, alpha: float, probes):
@@ -34,12 +39,14 @@ def gcv_score(prob: HTFProblem, alpha: float, probes):
     Generalised cross-validation ``n |r|^2 / (n - tr H)^2`` over the fitted
     rows and, for steady-state windows, the unexcited lines that measure the
     noise (without them every line of a multisine is fitted exactly and GCV
-    cannot tell noise from signal).
+    cannot tell noise from signal). The data and the probes are solved together.
     """
-    theta, cr = prob.solve(alpha)
     fit = prob.fit_rows | prob.noise_rows
-    r = (prob.Ys - prob.fitted(theta, cr))[fit]
-    tr = hat_applied(prob, alpha, probes, fit)[1]
+    z = probes * fit[:, None]
+    th, ch = prob.solve(alpha, prob.rhs(np.column_stack([prob.Ys, z])))
+    f = prob.fitted(th, ch)
+    r = (prob.Ys - f[:, 0])[fit]
+    tr = hutchinson_trace(z, f[:, 1:] * fit[:, None])
     n = int(fit.sum())
     return float(n * np.vdot(r, r).real / (n - tr) ** 2), tr
 
