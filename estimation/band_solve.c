@@ -1,5 +1,6 @@
 /* Triangular solves with an upper banded Cholesky factor U, eight right-hand sides at a
- * time, the factor's panel in cache for all of them (see estimation/solvers.py).
+ * time, the factor's panel in cache for all of them (see estimation/solvers.py); and the
+ * scatter of a penalty's entries into the band.
  *
  * cb: U in LAPACK's upper band storage, (u + 1) x n, column-major: U[i, j] at
  * cb[u + i - j + j (u + 1)] for j - u <= i <= j. x: n x (W n_chunks) right-hand sides,
@@ -101,3 +102,9 @@ int band_solve(int n, int u, const double *cb, double *x, int n_chunks, int ld, 
 }
 
 int band_solve_width(void) { return W; }
+
+/* flat[at[i]] += alpha v[i]: a penalty's entries added into the band (positions distinct) */
+void band_scatter_add(double *flat, const long long *at, const double *v, double alpha, long long n)
+{
+    for (long long i = 0; i < n; i++) flat[at[i]] += alpha * v[i];
+}

@@ -9,7 +9,7 @@ from .band import add_sparse, band_to_sparse, band_width, complex_gram_band, fol
 from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
-from .solvers import BandedFactor, Solver, check_solver, linear_solver
+from .solvers import BandedFactor, Solver, check_solver, linear_solver, scatter_add
 from .spectra import (DC, DETECTION, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
                       Window, input_lines, line_reach, modulated_spectra, record_windows)
 
@@ -344,8 +344,7 @@ class HTFProblem:
         else:
             B = self.data_band.copy(order="F")
         at, v = self._penalty_at
-        B.reshape(-1, order="F")[at] += alpha * v
-        return B
+        return scatter_add(B, at, v, alpha)
 
     def normal_matrix(self, alpha: float):
         """``K`` of :meth:`normal_band` as a sparse matrix."""

@@ -102,11 +102,16 @@ PANEL_BYTES = 2 ** 18  # the compiled solve's panel: its band in L2 cache with r
 SOURCE = Path(__file__).with_name("band_solve.c")
 
 
+def band_library():
+    """The library of ``band_solve.c`` (ctypes), or None where it cannot be built."""
+    return load(SOURCE, "the estimator's compiled band routines (band_solve.c)",
+                "LAPACK's tbtrs and numpy are used (same results to rounding, 3-7 times slower)")
+
+
 def compiled_band_solve():
     """``(band_solve, W)``: the compiled solve of ``band_solve.c`` (a ctypes function) and
     the right-hand sides it takes per block, or None where it cannot be built."""
-    lib = load(SOURCE, "the estimator's compiled banded solve",
-               "LAPACK's tbtrs is used (same results to rounding, 3-7 times slower)")
+    lib = band_library()
     if lib is None:
         return None
     fn = lib.band_solve
@@ -116,6 +121,28 @@ def compiled_band_solve():
                    ctypes.c_int]
     lib.band_solve_width.restype = ctypes.c_int
     return fn, int(lib.band_solve_width())
+
+
+def scatter_add(B, at, values, alpha: float):
+    """``B.flat[at] += alpha * values`` for the F-ordered band ``B`` and distinct flat
+    positions ``at`` (int64), in place; in C where it is built (numpy's fancy indexing
+    takes 30 ns an entry, 0.09 s for the 3M entries of an n_h 81 penalty)."""
+    flat = B.reshape(-1, order="F")
+    at = np.ascontiguousarray(at, dtype=np.int64)
+    values = np.ascontiguousarray(values, dtype=float)
+    if at.size and (at.min() < 0 or at.max() >= flat.size):
+        raise ValueError(f"positions {at.min()}..{at.max()} outside a band of {flat.size} entries")
+    lib = band_library()
+    if lib is None or not flat.flags.c_contiguous:
+        flat[at] += alpha * values
+        return B
+    fn = lib.band_scatter_add
+    d = ctypes.POINTER(ctypes.c_double)
+    fn.restype = None
+    fn.argtypes = [d, ctypes.POINTER(ctypes.c_longlong), d, ctypes.c_double, ctypes.c_longlong]
+    fn(flat.ctypes.data_as(d), at.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
+       values.ctypes.data_as(d), float(alpha), at.size)
+    return B
 
 
 def cholesky_banded_solve(cb, rhs, which: int = FORWARD | BACKWARD):

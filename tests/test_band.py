@@ -93,3 +93,18 @@ def test_panel_solve_equals_lapack_pbtrs(monkeypatch, path):
                                        rtol=0, atol=1e-13 * np.abs(y).max())
             np.testing.assert_allclose(solvers.cholesky_banded_solve(cb, y, solvers.BACKWARD),
                                        ref, rtol=0, atol=tol)
+
+
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
+def test_scatter_add_equals_fancy_indexing(monkeypatch, path):
+    rng = np.random.default_rng(3)
+    if path == "numpy":
+        monkeypatch.setattr(solvers, "band_library", lambda: None)
+    B = np.asfortranarray(rng.standard_normal((7, 50)))
+    at = rng.choice(B.size, 120, replace=False)
+    v = rng.standard_normal(120)
+    ref = B.copy(order="F")
+    ref.reshape(-1, order="F")[at] += 0.3 * v
+    np.testing.assert_array_equal(solvers.scatter_add(B, at, v, 0.3), ref)
+    with pytest.raises(ValueError, match="outside a band of 350 entries"):
+        solvers.scatter_add(B, np.array([350]), np.ones(1), 1.0)
