@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 
 from estimation import estimate_htf  # noqa: E402
 from estimation.floquet import floquet_poles  # noqa: E402
-from estimation.problem import HTFProblem  # noqa: E402
+from estimation.problem import HTFProblem, real_form_dense  # noqa: E402
 from validation.experiments import IdentConfig, identification_record  # noqa: E402
 
 MU = [0.16034901 + 0.83261486j]  # the VHOP's slow multiplier (vhop limit-cycle --json)
@@ -45,7 +45,8 @@ def main():
     G_sparse = prob.to_grid(prob.values(theta))
     b, bc = prob.rhs(prob.Ys)
     K = prob.normal_matrix(1e-7).toarray()
-    full = np.block([[K, prob.Kgc], [prob.Kgc.T, prob.Kcc]])
+    Kgc = prob.P.T @ real_form_dense((prob.AH @ prob.Ac).toarray())
+    full = np.block([[K, Kgc], [Kgc.T, prob.Kcc]])
     t0 = time.perf_counter()
     x = np.linalg.solve(full, np.concatenate([b, bc]))
     t_dense = time.perf_counter() - t0

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .band_kernels import unfold_complex_band
+
 
 def row_spans(A):
     """First and one-past-last column of each row of the CSR ``A`` (0, 0 for empty rows)."""
@@ -78,49 +80,63 @@ def band_width(M) -> int:
     return int(np.max(c.col - c.row, initial=0))
 
 
-def folded_real_band(Bc, P, n0: int, u_min: int = 0) -> np.ndarray:
-    """The band of ``P^T real_form(K) P`` from the Hermitian ``K``'s complex band ``Bc``.
+class FoldedBand:
+    """The band of ``P^T real_form(K) P``, kept as the Hermitian ``K``'s complex band ``Bc``.
 
-    ``real_form`` interleaves ``[[Re, -Im], [Im, Re]]`` per entry. ``P`` is a
-    selection (one signed ``1`` per row) that is the identity, shifted by
-    ``d = P.shape[0] - P.shape[1]``, beyond its first ``n0`` rows (the
-    estimator's symmetry map at bin 0). The corner it touches is folded
-    densely, the rest is written shifted by ``d``; the band is at least
-    ``u_min`` wide.
+    ``real_form`` interleaves ``[[Re, -Im], [Im, Re]]`` per entry, so the real
+    band holds every complex entry twice: kept complex, it takes half the
+    memory, and :meth:`write` unfolds it into a real band when one is needed.
+    ``P`` is a selection (one signed ``1`` per row) that is the identity,
+    shifted by ``d = P.shape[0] - P.shape[1]``, beyond its first ``n0`` rows
+    (the estimator's symmetry map at bin 0). The corner it touches is folded
+    densely once; the band is at least ``u_min`` wide.
     """
-    uc = Bc.shape[0] - 1
-    ur = 2 * uc + 1
-    n_z, n_t = P.shape
-    d = n_z - n_t
-    size = min(n0 + ur + 1, n_z)
-    # the corner in real form, dense, then folded
-    nc = -(-size // 2)
-    Cc = np.zeros((nc, nc), complex)
-    for k in range(min(uc, nc - 1) + 1):
-        j = np.arange(k, nc)
-        Cc[j - k, j] = Bc[uc - k, j]
-    Cc = np.triu(Cc) + np.triu(Cc, 1).conj().T
-    Cr = np.empty((2 * nc, 2 * nc))
-    Cr[0::2, 0::2], Cr[0::2, 1::2] = Cc.real, -Cc.imag
-    Cr[1::2, 0::2], Cr[1::2, 1::2] = Cc.imag, Cc.real
-    Pc = sp.csr_matrix(P)[:size, :size - d].toarray()
-    corner = Pc.T @ Cr[:size, :size] @ Pc
-    i, j = np.nonzero(np.triu(corner))
-    u = max(ur, int(np.max(j - i, initial=0)), int(u_min))
-    B = np.zeros((u + 1, n_z), order="F")
-    top = u - ur
-    # complex entry at band row r, column j: real rows 2r + 1 + a - b of columns 2j + b
-    B[top + 1::2, 0::2] = Bc.real
-    B[top + 2::2, 0::2] = Bc.imag[:-1]
-    B[top::2, 1::2] = -Bc.imag
-    B[top + 1::2, 1::2] = Bc.real
-    out = B[:, d:]
-    m = size - d
-    out[:, :m] = 0.0
-    for k in range(min(u, m - 1) + 1):
-        j = np.arange(k, m)
-        out[u - k, j] = corner[j - k, j]
-    return out
+
+    def __init__(self, Bc, P, n0: int, u_min: int = 0):
+        self.complex_band = Bc = np.asfortranarray(Bc, dtype=complex)
+        uc = Bc.shape[0] - 1
+        ur = 2 * uc + 1
+        n_z, n_t = P.shape
+        self.shift = d = n_z - n_t
+        size = min(n0 + ur + 1, n_z)
+        # the corner in real form, dense, then folded
+        nc = -(-size // 2)
+        Cc = np.zeros((nc, nc), complex)
+        for k in range(min(uc, nc - 1) + 1):
+            j = np.arange(k, nc)
+            Cc[j - k, j] = Bc[uc - k, j]
+        Cc = np.triu(Cc) + np.triu(Cc, 1).conj().T
+        Cr = np.empty((2 * nc, 2 * nc))
+        Cr[0::2, 0::2], Cr[0::2, 1::2] = Cc.real, -Cc.imag
+        Cr[1::2, 0::2], Cr[1::2, 1::2] = Cc.imag, Cc.real
+        Pc = sp.csr_matrix(P)[:size, :size - d].toarray()
+        corner = Pc.T @ Cr[:size, :size] @ Pc
+        i, j = np.nonzero(np.triu(corner))
+        u = max(ur, int(np.max(j - i, initial=0)), int(u_min))
+        self.top = u - ur
+        self.shape = (u + 1, n_t)
+        m = size - d
+        self.head = np.zeros((u + 1, m))  # the band's first m columns, from the corner
+        for k in range(min(u, m - 1) + 1):
+            j = np.arange(k, m)
+            self.head[u - k, j] = corner[j - k, j]
+
+    def write(self, out):
+        """The real band written into ``out`` (F-ordered, :attr:`shape`); returns ``out``."""
+        unfold_complex_band(out, self.complex_band, self.top, self.shift)
+        out[:, :self.head.shape[1]] = self.head
+        return out
+
+    def diagonal(self):
+        """The real band's diagonal."""
+        c = np.arange(self.head.shape[1], self.shape[1]) + self.shift
+        return np.concatenate([self.head[-1], self.complex_band[-1, c // 2].real])
+
+
+def folded_real_band(Bc, P, n0: int, u_min: int = 0) -> np.ndarray:
+    """The band of ``P^T real_form(K) P`` (see :class:`FoldedBand`) as a real array."""
+    F = FoldedBand(Bc, P, n0, u_min)
+    return F.write(np.empty(F.shape, order="F"))
 
 
 def band_to_sparse(B):

@@ -108,3 +108,28 @@ void band_scatter_add(double *flat, const long long *at, const double *v, double
 {
     for (long long i = 0; i < n; i++) flat[at[i]] += alpha * v[i];
 }
+
+/* The real band (u + 1 rows, column-major, n_t columns) of a Hermitian matrix kept as its
+ * complex upper band bc (uc + 1 rows, column-major, re and im interleaved): real column
+ * c = q + d of out column q is part c % 2 of complex column c / 2, whose entries
+ * [[re, -im], [im, re]] fill rows top.. u of the real band; the rows above are 0. */
+void band_unfold(double *out, const double *bc, int u, int uc, int top, long long n_t,
+                 long long d)
+{
+    for (long long q = 0; q < n_t; q++) {
+        long long c = q + d;
+        double *o = out + q * (u + 1);
+        const double *z = bc + (c >> 1) * 2 * (uc + 1);
+        if (c & 1) {
+            for (int r = 0; r < top; r++) o[r] = 0.0;
+            for (int i = 0; i <= uc; i++) {
+                o[top + 2 * i] = -z[2 * i + 1];
+                o[top + 2 * i + 1] = z[2 * i];
+            }
+        } else {
+            for (int r = 0; r <= top; r++) o[r] = 0.0;
+            for (int i = 0; i <= uc; i++) o[top + 1 + 2 * i] = z[2 * i];
+            for (int i = 0; i < uc; i++) o[top + 2 + 2 * i] = z[2 * i + 1];
+        }
+    }
+}

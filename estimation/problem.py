@@ -5,16 +5,19 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from .band import add_sparse, band_to_sparse, band_width, complex_gram_band, folded_real_band
+from .band import FoldedBand, add_sparse, band_to_sparse, band_width, complex_gram_band
+from .band_kernels import scatter_add
 from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
-from .solvers import BandedFactor, Solver, check_solver, linear_solver, scatter_add
+from .solvers import BandedFactor, Solver, check_solver, linear_solver
 from .spectra import (DC, DETECTION, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
                       Window, input_lines, line_reach, modulated_spectra, record_windows)
 
 NOISE_SMOOTH_HZ = 0.5  # smoothing of the residual power for the noise level
 RIDGE = 1e-10  # of the largest data weight on the diagonal
+COLUMN_BLOCK = 2  # columns of the n_unknowns-long complex temporaries made at a time
+ROW_BLOCK = 65536  # rows of a tall product done at a time (temporaries of a few MB)
 MIN_SEGMENT_LINES = 4  # lines a stretch of unknowns needs in a steady-state design
 
 
@@ -150,7 +153,9 @@ class HTFProblem:
             raise RecordError("the input has no energy in the band asked for")
         self.AH = self.A.conj().T.tocsr()  # A^H, kept: every right-hand side needs it
         self.P = self._symmetry_map()
+        self._pair_power = None  # sum of (Re, Im)^2 of the values from theta^2 (value_power)
         self._stencil, self._stencil_node = self._stencils()
+        self._weight = None
         penalty = self._curvature(None)
         Bc = complex_gram_band(self.A)
         if input_noise_variance:
@@ -158,14 +163,16 @@ class HTFProblem:
         # the symmetry map folds the unknowns of bin 0, the first n0 in bin-major order;
         # the band is wide enough for the penalty too (its pattern is the weights')
         n0 = 2 * int(np.sum(self.index[:, 0] >= 0))
-        self._corner = (n0, self.P[:n0].toarray()[:, :n0 - (self.P.shape[0] - self.P.shape[1])])
-        self.data_band = folded_real_band(Bc, self.P, n0, band_width(penalty))
+        self._corner = (n0, self.P[:n0, :n0 - (self.P.shape[0] - self.P.shape[1])].toarray())
+        # kept complex: half the memory of its real band, unfolded for each factor
+        self.data_band = FoldedBand(Bc, self.P, n0, band_width(penalty))
         del Bc
         # where the normal matrix is singular (unknowns that the lines leave free and the
         # penalty too: a linear trend over fewer than two lines), a ridge of 1e-10 of the
         # largest data weight sends them to 0
-        self.ridge = RIDGE * float(np.max(self.data_band[-1]))
+        self.ridge = RIDGE * float(np.max(self.data_band.diagonal()))
         self._set_penalty(penalty)
+        del penalty
         self.Ys = np.concatenate([w.Y for w in self.windows]) * np.sqrt(self.norm)
         self.set_poles(None)
 
@@ -284,15 +291,23 @@ class HTFProblem:
             self.Ac = sp.csr_matrix((np.concatenate(vals) * np.sqrt(self.norm),
                                      (np.concatenate(rows), np.concatenate(cols))),
                                     shape=(self.n_rows, col))
-            # one transient window fills its columns: a dense product is twice as fast
-            dense = self.Ac.nnz > 0.5 * self.n_rows * col
-            Kgc = self.AH @ self.Ac.toarray() if dense else (self.AH @ self.Ac).toarray()
-            self.Kgc = self.reduced_real(Kgc, pairs=True)
+            self._dense_coupling = self.Ac.nnz > 0.5 * self.n_rows * col
             Kcc = (self.Ac.conj().T @ self.Ac).toarray()
             self.Kcc = real_form_dense(Kcc)
         else:
             self.Ac = sp.csr_matrix((self.n_rows, 0), dtype=complex)
         self._schur = {}
+
+    def coupling(self):
+        """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c): made afresh for each
+        factor rather than kept (381 MB for a 30-minute record at n_h 41)."""
+        out = np.empty((self.P.shape[1], 2 * self.n_c))
+        for a in range(0, self.n_c, COLUMN_BLOCK):  # the complex product a block at a time
+            Ac = self.Ac[:, a:a + COLUMN_BLOCK]
+            # one transient window fills its columns: a dense product is twice as fast
+            Kgc = self.AH @ Ac.toarray() if self._dense_coupling else (self.AH @ Ac).toarray()
+            out[:, 2 * a:2 * a + 2 * Kgc.shape[1]] = self.reduced_real(Kgc, pairs=True)
+        return out
 
     # Real form: complex unknown j is (Re, Im) at rows 2j, 2j+1.
     def _symmetry_map(self):
@@ -322,10 +337,11 @@ class HTFProblem:
 
     def set_penalty_weight(self, weight=None):
         """Weight the curvature penalty per harmonic and node (``weight`` (n_h, n_nodes) > 0)."""
+        self._weight = weight
+        self._factors, self._schur = {}, {}  # the factors' memory goes before the penalty's
         self._set_penalty(self._curvature(weight))
 
     def _set_penalty(self, penalty):
-        self.penalty = penalty
         c = sp.triu(penalty).tocoo()
         c.sum_duplicates()
         # flat positions in the F-ordered band, ascending: one pass through memory
@@ -338,13 +354,10 @@ class HTFProblem:
     def normal_band(self, alpha: float, out=None) -> np.ndarray:
         """``K = A^H A + alpha D^T D`` (reduced real form) in upper band storage: a new
         array, or written into ``out`` (an F-ordered array of the band's shape)."""
-        if out is not None and out.shape == self.data_band.shape and out.flags.f_contiguous:
-            np.copyto(out, self.data_band)
-            B = out
-        else:
-            B = self.data_band.copy(order="F")
+        if out is None or out.shape != self.data_band.shape or not out.flags.f_contiguous:
+            out = np.empty(self.data_band.shape, order="F")
         at, v = self._penalty_at
-        return scatter_add(B, at, v, alpha)
+        return scatter_add(self.data_band.write(out), at, v, alpha)
 
     def normal_matrix(self, alpha: float):
         """``K`` of :meth:`normal_band` as a sparse matrix."""
@@ -384,16 +397,33 @@ class HTFProblem:
         S = self._stencil
         if weight is not None:
             S = sp.diags(np.sqrt(np.ravel(weight)[self._stencil_node])) @ S
+        return (S.T @ S).tocsr() * self._curvature_scale()
+
+    def _curvature_scale(self):
         # sum |D2 g|^2 / h^4 times h / df: the integral of |Gt''|^2 over df, the same on
         # any node spacing h
-        return (S.T @ S).tocsr() * (self.grid_step / self.node_df_hz ** 4)
+        return self.grid_step / self.node_df_hz ** 4
+
+    def penalty_times(self, theta):
+        """``D^T D theta``, the penalty's matrix (see :meth:`_curvature`) times ``theta``,
+        by its stencils (the matrix is not kept)."""
+        r = self._stencil @ theta
+        if self._weight is not None:
+            w = np.ravel(self._weight)[self._stencil_node]
+            r = r * (w if r.ndim == 1 else w[:, None])
+        return (self._stencil.T @ r) * self._curvature_scale()
 
     def rhs(self, Ys):
         """``(A^H Y, Ac^H Y)`` in the reduced real form, for scaled bin data ``Ys`` (n_rows[, n])."""
         bc = self.Ac.conj().T @ Ys
         bcr = np.empty((2 * bc.shape[0],) + bc.shape[1:])
         bcr[0::2], bcr[1::2] = bc.real, bc.imag
-        return self.reduced_real(self.AH @ Ys), bcr
+        if Ys.ndim == 1:
+            return self.reduced_real(self.AH @ Ys), bcr
+        b = np.empty((self.P.shape[1], Ys.shape[1]))
+        for a in range(0, Ys.shape[1], COLUMN_BLOCK):  # the complex product a block at a time
+            b[:, a:a + COLUMN_BLOCK] = self.reduced_real(self.AH @ Ys[:, a:a + COLUMN_BLOCK])
+        return b, bcr
 
     def reduced_real(self, M, pairs: bool = False):
         """``P^T`` of the real form of the complex ``M`` (n_unknowns[, m]): rows ``(Re, Im)``
@@ -423,35 +453,55 @@ class HTFProblem:
                                                 self.solver_options, ridge=self.ridge)}
         return self._factors[key]
 
-    def solve(self, alpha: float, rhs=None):
+    def solve(self, alpha: float, rhs=None, overwrite_rhs: bool = False):
         """``(theta, c)`` for ``rhs = (b, bc)`` (default: the record's own); columns allowed.
+        With ``overwrite_rhs`` the solve may work in ``b``'s memory (it is then lost).
 
         The free-response coefficients ``c`` by the Schur complement ``S = Kcc - Kgc^T
         K^-1 Kgc``; with a Cholesky factor ``K = U^T U`` it is ``Kcc - W^T W``, ``W = U^-T
         Kgc``, so the dense columns ``Kgc`` take one triangular solve, not two.
         """
+        own = rhs is None or overwrite_rhs
         b, bc = self.rhs(self.Ys) if rhs is None else rhs
         F = self.factor(alpha)
         if not self.n_c:
-            return F(b), np.zeros((0,) + b.shape[1:])
+            return F(b, overwrite=own), np.zeros((0,) + b.shape[1:])
         key = float(alpha)
         if key not in self._schur:
-            right = F.forward(self.Kgc)
-            left = right if F.halves else self.Kgc
+            Kgc = self.coupling()
+            right = F.forward(Kgc, overwrite=True)
+            left = right if F.halves else Kgc
             S = self.Kcc - left.T @ right
             # a relative ridge of 1e-12 keeps nearly collinear free-response
             # columns from making S singular; it moves c by ~1e-12
             S = S + 1e-12 * np.trace(S) / len(S) * np.eye(len(S))
             self._schur[key] = (left, right, scipy.linalg.cho_factor(S))
         left, right, Sf = self._schur[key]
-        y = F.forward(b)
+        y = F.forward(b, overwrite=own)
         cr = scipy.linalg.cho_solve(Sf, bc - left.T @ y)
-        return F.backward(y - right @ cr), cr
+        for a in range(0, len(y), ROW_BLOCK):  # y is the solve's own; no n x m temporary
+            y[a:a + ROW_BLOCK] -= right[a:a + ROW_BLOCK] @ cr
+        return F.backward(y, overwrite=True), cr
 
     def unknowns(self, theta):
         """Complex ``Gt`` at the nodes (n_unknowns[, n]) from the reduced real ``theta``."""
         z = self.P @ theta
         return z[0::2] + 1j * z[1::2]
+
+    def value_power(self, theta):
+        """``sum_n |G_n|^2`` over the columns of :meth:`values` (n_values,), without the
+        complex values where there is no interpolation."""
+        if self.interpolation is not None:
+            v = self.values(theta)
+            return np.einsum("ij,ij->i", v.real, v.real) + np.einsum("ij,ij->i", v.imag, v.imag)
+        # P has one +-1 per row, so |P theta|^2 = |P| theta^2, and the sums over the columns
+        # and over (Re, Im) commute with it: no n x m temporary
+        if self._pair_power is None:
+            pairs = sp.csr_matrix((np.ones(self.P.shape[0]), (np.arange(self.P.shape[0]) // 2,
+                                   np.arange(self.P.shape[0]))))
+            self._pair_power = (pairs @ abs(self.P)).tocsr()
+        t = theta.reshape(theta.shape[0], -1)
+        return self._pair_power @ np.einsum("ij,ij->i", t, t)
 
     def values(self, theta):
         """Complex ``Gt`` at every bin of the finest grid (n_values[, n]), interpolated."""
@@ -495,7 +545,13 @@ class HTFProblem:
     def fitted(self, theta, cr):
         """Model of the scaled bin data, ``A Gt + Ac c`` (n_rows[, n])."""
         c = cr[0::2] + 1j * cr[1::2]
-        return self.A @ self.unknowns(theta) + (self.Ac @ c if self.n_c else 0)
+        free = self.Ac @ c if self.n_c else 0
+        if theta.ndim == 1:
+            return self.A @ self.unknowns(theta) + free
+        out = np.empty((self.n_rows, theta.shape[1]), complex)
+        for a in range(0, theta.shape[1], COLUMN_BLOCK):  # the complex unknowns a block at a time
+            out[:, a:a + COLUMN_BLOCK] = self.A @ self.unknowns(theta[:, a:a + COLUMN_BLOCK])
+        return out + free
 
     def residual_power(self, alpha):
         """``sum |Y - A Gt - Ac c|^2 / sum |Y|^2`` of the estimate with ``alpha``."""
@@ -540,7 +596,7 @@ def check_wide_band(band_hz, wide_band_hz, wide_output_hz):
 def bin_major_index(active):
     """Index of each ``True`` of ``active`` (n_h, n_bins), counted bin by bin (-1 elsewhere):
     bin-major order keeps the normal matrix banded."""
-    index = -np.ones(active.shape, dtype=np.int64)
+    index = -np.ones(active.shape, dtype=np.int32 if active.size < 2 ** 30 else np.int64)
     order = np.argwhere(active.T)
     index[order[:, 1], order[:, 0]] = np.arange(len(order))
     return index

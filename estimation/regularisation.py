@@ -23,7 +23,7 @@ def hat_applied(prob: HTFProblem, alpha: float, probes, rows):
     """``(H z, tr H)``: the hat matrix of ``alpha`` on ``rows`` (a mask) applied to
     ``z = probes`` on those rows, and Hutchinson's estimate ``mean z^H H z`` of its trace."""
     z = probes * rows[:, None]
-    th, ch = prob.solve(alpha, prob.rhs(z))
+    th, ch = prob.solve(alpha, prob.rhs(z), overwrite_rhs=True)
     Hz = prob.fitted(th, ch) * rows[:, None]
     return Hz, hutchinson_trace(z, Hz)
 
@@ -43,7 +43,7 @@ def gcv_score(prob: HTFProblem, alpha: float, probes):
     """
     fit = prob.fit_rows | prob.noise_rows
     z = probes * fit[:, None]
-    th, ch = prob.solve(alpha, prob.rhs(np.column_stack([prob.Ys, z])))
+    th, ch = prob.solve(alpha, prob.rhs(np.column_stack([prob.Ys, z])), overwrite_rhs=True)
     f = prob.fitted(th, ch)
     r = (prob.Ys - f[:, 0])[fit]
     tr = hutchinson_trace(z, f[:, 1:] * fit[:, None])

@@ -2,16 +2,14 @@
 from __future__ import annotations
 
 import ctypes
-from pathlib import Path
 from typing import Literal, get_args
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse.linalg as spla
 
-from clibrary import load
-
 from .band import band_to_sparse
+from .band_kernels import band_library
 
 Solver = Literal["banded", "casadi"]
 SOLVERS = get_args(Solver)
@@ -50,13 +48,13 @@ class Factor:
     def __init__(self, solve):
         self.solve = solve
 
-    def __call__(self, rhs):
+    def __call__(self, rhs, overwrite: bool = False):
         return self.backward(self.forward(rhs))
 
-    def forward(self, rhs):
+    def forward(self, rhs, overwrite: bool = False):
         return self.solve(rhs)
 
-    def backward(self, y):
+    def backward(self, y, overwrite: bool = False):
         return y
 
 
@@ -84,28 +82,21 @@ class BandedFactor(Factor):
                                "factor the matrix again")
         return self.cb
 
-    def forward(self, rhs):
-        """``U^-T rhs``."""
-        return cholesky_banded_solve(self._band(), rhs, FORWARD)
+    def forward(self, rhs, overwrite: bool = False):
+        """``U^-T rhs`` (``overwrite``: see :func:`cholesky_banded_solve`)."""
+        return cholesky_banded_solve(self._band(), rhs, FORWARD, overwrite)
 
-    def backward(self, y):
+    def backward(self, y, overwrite: bool = False):
         """``U^-1 y``."""
-        return cholesky_banded_solve(self._band(), y, BACKWARD)
+        return cholesky_banded_solve(self._band(), y, BACKWARD, overwrite)
 
-    def __call__(self, rhs):
-        return cholesky_banded_solve(self._band(), rhs, FORWARD | BACKWARD)
+    def __call__(self, rhs, overwrite: bool = False):
+        return cholesky_banded_solve(self._band(), rhs, FORWARD | BACKWARD, overwrite)
 
 
 FORWARD, BACKWARD = 1, 2  # the triangles of cholesky_banded_solve (band_solve.c's "which")
 PANEL = 4096  # band columns solved at a time by LAPACK: the panel's band stays in cache
 PANEL_BYTES = 2 ** 18  # the compiled solve's panel: its band in L2 cache with room to spare
-SOURCE = Path(__file__).with_name("band_solve.c")
-
-
-def band_library():
-    """The library of ``band_solve.c`` (ctypes), or None where it cannot be built."""
-    return load(SOURCE, "the estimator's compiled band routines (band_solve.c)",
-                "LAPACK's tbtrs and numpy are used (same results to rounding, 3-7 times slower)")
 
 
 def compiled_band_solve():
@@ -123,31 +114,11 @@ def compiled_band_solve():
     return fn, int(lib.band_solve_width())
 
 
-def scatter_add(B, at, values, alpha: float):
-    """``B.flat[at] += alpha * values`` for the F-ordered band ``B`` and distinct flat
-    positions ``at`` (int64), in place; in C where it is built (numpy's fancy indexing
-    takes 30 ns an entry, 0.09 s for the 3M entries of an n_h 81 penalty)."""
-    flat = B.reshape(-1, order="F")
-    at = np.ascontiguousarray(at, dtype=np.int64)
-    values = np.ascontiguousarray(values, dtype=float)
-    if at.size and (at.min() < 0 or at.max() >= flat.size):
-        raise ValueError(f"positions {at.min()}..{at.max()} outside a band of {flat.size} entries")
-    lib = band_library()
-    if lib is None or not flat.flags.c_contiguous:
-        flat[at] += alpha * values
-        return B
-    fn = lib.band_scatter_add
-    d = ctypes.POINTER(ctypes.c_double)
-    fn.restype = None
-    fn.argtypes = [d, ctypes.POINTER(ctypes.c_longlong), d, ctypes.c_double, ctypes.c_longlong]
-    fn(flat.ctypes.data_as(d), at.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
-       values.ctypes.data_as(d), float(alpha), at.size)
-    return B
-
-
-def cholesky_banded_solve(cb, rhs, which: int = FORWARD | BACKWARD):
+def cholesky_banded_solve(cb, rhs, which: int = FORWARD | BACKWARD, overwrite: bool = False):
     """``x`` with ``U^T U x = rhs`` for the upper banded Cholesky factor ``cb``, or one
     triangle of it (``which``: ``FORWARD``, ``U^T y = rhs``; ``BACKWARD``, ``U x = rhs``).
+    With ``overwrite`` the compiled solve works in ``rhs`` itself where its layout allows
+    (float, C-ordered, columns a multiple of the block): no copy of the right-hand sides.
 
     LAPACK's pbtrs streams the whole band from memory once per right-hand
     side and per triangle. Here the band is cut into panels that stay in
@@ -177,8 +148,11 @@ def cholesky_banded_solve(cb, rhs, which: int = FORWARD | BACKWARD):
         fn, w = compiled
         r = x.shape[1]
         n_chunks = -(-r // w)
-        xc = np.zeros((n, n_chunks * w))
-        xc[:, :r] = x
+        if overwrite and r == n_chunks * w and x.dtype == float and x.flags.c_contiguous:
+            xc = x
+        else:
+            xc = np.zeros((n, n_chunks * w))
+            xc[:, :r] = x
         cb = np.asfortranarray(cb, dtype=float)
         panel = max(2 * u, PANEL_BYTES // (8 * (u + 1)))
         ptr = ctypes.POINTER(ctypes.c_double)

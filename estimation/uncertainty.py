@@ -129,12 +129,15 @@ def _shared_probes(prob: HTFProblem, n: int, seed: int):
 PROBE_CHUNK = 8  # probes pushed through at a time: their solutions are n_unknowns long
 
 
-def _propagate(prob, alpha, z):
-    """Variance of ``G`` on the grid from bin perturbations ``z`` (n_rows, n) pushed through."""
+def _propagate(prob, alpha, z, scale):
+    """Variance of ``G`` on the grid from bin perturbations ``z * scale[:, None]`` (n_rows,
+    n) pushed through."""
     total = 0.0
     for a in range(0, z.shape[1], PROBE_CHUNK):
-        th, _ = prob.solve(alpha, prob.rhs(z[:, a:a + PROBE_CHUNK]))
-        total = total + np.sum(np.abs(prob.values(th)) ** 2, axis=1)
+        zs = z[:, a:a + PROBE_CHUNK] * scale[:, None]
+        th, _ = prob.solve(alpha, prob.rhs(zs), overwrite_rhs=True)
+        total = total + prob.value_power(th)
+        del th  # before the next chunk's right-hand sides are made
     var = total / z.shape[1]
     return grid_variance(prob, var), var
 
@@ -161,23 +164,23 @@ def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32
     s2 = np.where(fit & np.isfinite(s2), s2, 0.0)
     z = noise_probes(prob, n_probes, seed + 2)
     if s2_noise is None:
-        V, var = _propagate(prob, alpha, z * np.sqrt(s2)[:, None])
+        V, var = _propagate(prob, alpha, z, np.sqrt(s2))
         G_std, G_noise, G_nl = np.sqrt(V), None, None
         separation = ("steady blocks, one per realisation: noise and odd distortion measured "
                       "together on the detection lines, not apart (P >= 2 blocks separate them)"
                       if steady else "transient record: noise and distortion lumped in one residual")
     else:
         s2_noise = np.where(fit, s2_noise, 0.0)
-        V_n, var_n = _propagate(prob, alpha, z * np.sqrt(s2_noise)[:, None])
+        V_n, var_n = _propagate(prob, alpha, z, np.sqrt(s2_noise))
         s2_nl = np.maximum(s2 - s2_noise, 0.0)
         zs = _shared_probes(prob, n_probes, seed + 3)
-        V_nl, var_nl = _propagate(prob, alpha, zs * np.sqrt(s2_nl)[:, None])
+        V_nl, var_nl = _propagate(prob, alpha, zs, np.sqrt(s2_nl))
         G_noise, G_nl = np.sqrt(V_n), np.sqrt(V_nl)
         G_std, var = np.sqrt(V_n + V_nl), var_n + var_nl
         separation = ("steady blocks with P >= 2 per realisation: noise from block-to-block "
                       "differences, odd distortion from the detection lines less the noise")
     # plug-in size of the penalty's bias: alpha K^-1 D^T D theta
-    bias = prob.values(alpha * prob.factor(alpha)(prob.penalty @ theta))
+    bias = prob.values(alpha * prob.factor(alpha)(prob.penalty_times(theta)))
     ok = var > 0
     bias_over_std = float(np.median(np.abs(bias[ok]) / np.sqrt(var[ok]))) if ok.any() else float("nan")
     return Uncertainty(G_std, G_noise, G_nl, s2, s2_noise, tr, bias_over_std, separation)

@@ -4,7 +4,7 @@ import pytest
 import scipy.linalg
 import scipy.sparse as sp
 
-from estimation import solvers
+from estimation import band_kernels, solvers
 from estimation.band import add_sparse, band_to_sparse, complex_gram_band, folded_real_band
 
 
@@ -43,7 +43,10 @@ def test_gram_band_is_a_h_a():
         np.testing.assert_allclose(_dense(B, True), (A.conj().T @ A).toarray(), atol=1e-12)
 
 
-def test_folded_band_is_p_t_real_form_p():
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
+def test_folded_band_is_p_t_real_form_p(monkeypatch, path):
+    if path == "numpy":
+        monkeypatch.setattr(band_kernels, "band_library", lambda: None)
     # P as the estimator's symmetry map makes it: among the first n0 = 4 real unknowns
     # one is dropped (Im G_0(0)) and one pair is the mirror of another (with sign)
     rng = np.random.default_rng(1)
@@ -60,7 +63,7 @@ def test_folded_band_is_p_t_real_form_p():
     P = np.zeros((n_z, free.sum()))
     P[np.flatnonzero(free), theta_of[free]] = 1.0
     P[2, theta_of[4]], P[3, theta_of[5]] = 1.0, -1.0
-    for u_min in (0, 12):
+    for u_min in (0, 12, 13):
         F = folded_real_band(Bc, sp.csr_matrix(P), 4, u_min)
         assert F.shape[0] - 1 >= u_min
         np.testing.assert_allclose(_dense(F), P.T @ K @ P, atol=1e-12)
@@ -93,18 +96,24 @@ def test_panel_solve_equals_lapack_pbtrs(monkeypatch, path):
                                        rtol=0, atol=1e-13 * np.abs(y).max())
             np.testing.assert_allclose(solvers.cholesky_banded_solve(cb, y, solvers.BACKWARD),
                                        ref, rtol=0, atol=tol)
+            # in the right-hand sides' own memory where the layout allows (8 columns)
+            work = np.array(b)
+            x = solvers.cholesky_banded_solve(cb, work, overwrite=True)
+            np.testing.assert_allclose(x, ref, rtol=0, atol=tol)
+            assert (np.shares_memory(x, work) == (path == "compiled" and np.ndim(b) == 2
+                                                  and b.shape[1] == 8 and u > 0))
 
 
 @pytest.mark.parametrize("path", ["compiled", "numpy"])
 def test_scatter_add_equals_fancy_indexing(monkeypatch, path):
     rng = np.random.default_rng(3)
     if path == "numpy":
-        monkeypatch.setattr(solvers, "band_library", lambda: None)
+        monkeypatch.setattr(band_kernels, "band_library", lambda: None)
     B = np.asfortranarray(rng.standard_normal((7, 50)))
     at = rng.choice(B.size, 120, replace=False)
     v = rng.standard_normal(120)
     ref = B.copy(order="F")
     ref.reshape(-1, order="F")[at] += 0.3 * v
-    np.testing.assert_array_equal(solvers.scatter_add(B, at, v, 0.3), ref)
+    np.testing.assert_array_equal(band_kernels.scatter_add(B, at, v, 0.3), ref)
     with pytest.raises(ValueError, match="outside a band of 350 entries"):
-        solvers.scatter_add(B, np.array([350]), np.ones(1), 1.0)
+        band_kernels.scatter_add(B, np.array([350]), np.ones(1), 1.0)

@@ -68,7 +68,7 @@ def test_a_new_factor_takes_over_the_old_ones_storage():
     # the normal equations with the free response, solved densely, are the reference; a
     # factor whose band went to the next alpha's refuses to solve instead of answering wrong
     from estimation.floquet import floquet_poles
-    from estimation.problem import HTFProblem
+    from estimation.problem import HTFProblem, real_form_dense
 
     c = chirp_train(period=L.T, f1_hz=2.0, duration_s=5.0, n_copies=5, fs=50.0)
     prob = HTFProblem([Record(c.t, c.u, L.simulate(c.t, c.u), L.T)], 3, 3.0)
@@ -78,12 +78,21 @@ def test_a_new_factor_takes_over_the_old_ones_storage():
     for alpha in (1e-4, 1e-6, 1e-4):
         theta, cr = prob.solve(alpha)
         K = prob.normal_matrix(alpha).toarray()
-        full = np.block([[K, prob.Kgc], [prob.Kgc.T, prob.Kcc]])
+        Kgc = prob.P.T @ real_form_dense((prob.AH @ prob.Ac).toarray())
+        full = np.block([[K, Kgc], [Kgc.T, prob.Kcc]])
         x = np.linalg.solve(full, np.concatenate([b, bc]))
         np.testing.assert_allclose(theta, x[:len(b)], rtol=0, atol=1e-8 * np.abs(x).max())
         np.testing.assert_allclose(cr, x[len(b):], rtol=0, atol=1e-8 * np.abs(x).max())
     with pytest.raises(RuntimeError, match="storage went to a newer factor"):
         first(b)
+    # the penalty applied by its stencils is the band's penalty part, weighted or not
+    rng = np.random.default_rng(5)
+    for weight in (None, rng.uniform(0.5, 2.0, prob.node_active.shape)):
+        if weight is not None:
+            prob.set_penalty_weight(weight)
+        D = (prob.normal_matrix(1e-3) - prob.normal_matrix(0.0)).toarray() / 1e-3
+        np.testing.assert_allclose(prob.penalty_times(theta), D @ theta, rtol=0,
+                                   atol=1e-9 * np.abs(D @ theta).max())
 
 
 def test_auto_alpha_reports_choice(ltp_record):
