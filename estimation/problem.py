@@ -301,12 +301,23 @@ class HTFProblem:
     def coupling(self):
         """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c): made afresh for each
         factor rather than kept (381 MB for a 30-minute record at n_h 41)."""
+        # one transient window fills its columns: a dense product is twice as fast
+        Ac = self.Ac.toarray() if self._dense_coupling else self.Ac
+
+        def product(rows):
+            M = self.AH[rows] @ Ac
+            return M if self._dense_coupling else M.toarray()
+
+        n0, Pc = self._corner
+        h, d = n0 // 2, self.P.shape[0] - self.P.shape[1]
         out = np.empty((self.P.shape[1], 2 * self.n_c))
-        for a in range(0, self.n_c, COLUMN_BLOCK):  # the complex product a block at a time
-            Ac = self.Ac[:, a:a + COLUMN_BLOCK]
-            # one transient window fills its columns: a dense product is twice as fast
-            Kgc = self.AH @ Ac.toarray() if self._dense_coupling else (self.AH @ Ac).toarray()
-            out[:, 2 * a:2 * a + 2 * Kgc.shape[1]] = self.reduced_real(Kgc, pairs=True)
+        corner = real_form_into(np.empty((n0, 2 * self.n_c)), product(slice(0, h)), True)
+        out[:n0 - d] = Pc.T @ corner
+        # beyond the corner P is a shifted identity: the complex product a block of rows
+        # at a time, its real form written in place
+        for a in range(h, self.n_unknowns, ROW_BLOCK):
+            b = min(a + ROW_BLOCK, self.n_unknowns)
+            real_form_into(out[n0 - d + 2 * (a - h):n0 - d + 2 * (b - h)], product(slice(a, b)), True)
         return out
 
     # Real form: complex unknown j is (Re, Im) at rows 2j, 2j+1.
@@ -606,8 +617,12 @@ def real_form_into(out, M, pairs: bool):
     """Write the real form of the complex ``M`` into ``out`` (rows ``(Re, Im)`` per row of
     ``M``; with ``pairs`` the matrix form ``[[Re, -Im], [Im, Re]]`` per entry)."""
     if pairs:
-        out[0::2, 0::2], out[0::2, 1::2] = M.real, -M.imag
-        out[1::2, 0::2], out[1::2, 1::2] = M.imag, M.real
+        # rows (Re, -Im) and (Im, Re) per entry are conj(M) and j conj(M) seen as floats:
+        # two contiguous copies instead of four strided ones
+        c = np.conjugate(M, out=np.empty(M.shape, complex))  # C-ordered whatever M is
+        out[0::2] = c.view(float)
+        c *= 1j
+        out[1::2] = c.view(float)
     else:
         out[0::2], out[1::2] = M.real, M.imag
     return out
