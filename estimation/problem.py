@@ -153,7 +153,6 @@ class HTFProblem:
             raise RecordError("the input has no energy in the band asked for")
         self.AH = self.A.conj().T.tocsr()  # A^H, kept: every right-hand side needs it
         self.P = self._symmetry_map()
-        self._pair_power = None  # sum of (Re, Im)^2 of the values from theta^2 (value_power)
         self._stencil, self._stencil_node = self._stencils()
         self._weight = None
         penalty = self._curvature(None)
@@ -506,13 +505,15 @@ class HTFProblem:
             v = self.values(theta)
             return np.einsum("ij,ij->i", v.real, v.real) + np.einsum("ij,ij->i", v.imag, v.imag)
         # P has one +-1 per row, so |P theta|^2 = |P| theta^2, and the sums over the columns
-        # and over (Re, Im) commute with it: no n x m temporary
-        if self._pair_power is None:
-            pairs = sp.csr_matrix((np.ones(self.P.shape[0]), (np.arange(self.P.shape[0]) // 2,
-                                   np.arange(self.P.shape[0]))))
-            self._pair_power = (pairs @ abs(self.P)).tocsr()
+        # commute with it; beyond its bin-0 corner P is a shifted identity
         t = theta.reshape(theta.shape[0], -1)
-        return self._pair_power @ np.einsum("ij,ij->i", t, t)
+        t2 = np.einsum("ij,ij->i", t, t)
+        n0, Pc = self._corner
+        d = self.P.shape[0] - self.P.shape[1]
+        z2 = np.empty(self.P.shape[0])
+        z2[:n0] = np.abs(Pc) @ t2[:n0 - d]
+        z2[n0:] = t2[n0 - d:]
+        return z2[0::2] + z2[1::2]  # (Re, Im) of each value
 
     def values(self, theta):
         """Complex ``Gt`` at every bin of the finest grid (n_values[, n]), interpolated."""

@@ -87,6 +87,9 @@ def test_a_new_factor_takes_over_the_old_ones_storage():
         first(b)
     # the penalty applied by its stencils is the band's penalty part, weighted or not
     rng = np.random.default_rng(5)
+    t = rng.standard_normal((len(theta), 3))
+    np.testing.assert_allclose(prob.value_power(t), np.sum(np.abs(prob.values(t)) ** 2, axis=1),
+                               rtol=1e-12)
     for weight in (None, rng.uniform(0.5, 2.0, prob.node_active.shape)):
         if weight is not None:
             prob.set_penalty_weight(weight)
