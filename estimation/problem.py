@@ -173,6 +173,9 @@ class HTFProblem:
         self._set_penalty(penalty)
         del penalty
         self.Ys = np.concatenate([w.Y for w in self.windows]) * np.sqrt(self.norm)
+        for w in self.windows:
+            if not w.steady:
+                w.U = None  # held by A now (80 MB at 30 minutes, n_h 41); steady ones are read on
         self.set_poles(None)
 
     def _drop_unmeasured_segments(self):

@@ -99,7 +99,7 @@ def line_reach(u, periods_in_window: int, m: int) -> np.ndarray:
 class Window:
     """Spectra of one window on its own grid, and how they read the common grid."""
 
-    U: np.ndarray  # (n_h, m) complex
+    U: np.ndarray  # (n_h, m) complex; None in a transient window once the problem is built
     Y: np.ndarray  # (m,) complex
     j: np.ndarray  # (m,) common-grid index at or below each bin
     frac: np.ndarray  # (m,) interpolation weight of j + 1
