@@ -40,7 +40,9 @@ class Factor:
 
     ``forward`` and ``backward`` split the solve so that ``F(b) = backward(forward(b))``;
     with ``halves`` they are ``U^-T`` and ``U^-1`` of ``K = U^T U`` (so ``forward(B)^T
-    forward(C) = B^T K^-1 C``), else ``K^-1`` and the identity.
+    forward(C) = B^T K^-1 C``), else ``K^-1`` and the identity. Each takes ``overwrite``:
+    the caller gives up the right-hand sides' memory, which a factor may solve in (this one
+    never does; :class:`BandedFactor` does where the layout allows).
     """
 
     halves = False
