@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 import reference_vhop as ref  # noqa: E402
 from estimation.signals import chirp_train  # noqa: E402
+from timing import best_of  # noqa: E402
 from vhop_casadi import Simulator, vhop_model  # noqa: E402
 from vhop_casadi.limit_cycle import find_limit_cycle  # noqa: E402
 
@@ -32,12 +33,8 @@ def main():
     for loop in ("python", "compiled"):
         sim = Simulator(model, train.fs, loop=loop)
         sim.simulate(lc.state0, "stance", 1000, train.u[:1000])  # warm-up (compiles)
-        best = np.inf
-        for _ in range(3):
-            t0 = time.perf_counter()
-            trajs[loop] = sim.simulate(lc.state0, "stance", len(train.u), train.u)
-            best = min(best, time.perf_counter() - t0)
-        times[loop] = best
+        times[loop], trajs[loop] = best_of(
+            lambda: sim.simulate(lc.state0, "stance", len(train.u), train.u))
     traj = trajs["compiled"]
     t_ours = times["compiled"]
     slice_s = 10.0

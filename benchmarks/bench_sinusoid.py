@@ -5,8 +5,6 @@ exponentials over the time axis), in the same run, on an HTF of the
 built-in VHOP's n_h 81 size: 40 s at 1 kHz, as ``sinusoid_test`` judges.
 Run by hand: ``python benchmarks/bench_sinusoid.py``.
 """
-import time
-
 from vhop_cli import process_defaults
 
 process_defaults()  # before numpy loads
@@ -14,6 +12,7 @@ process_defaults()  # before numpy loads
 import numpy as np  # noqa: E402
 
 from estimation import HTF  # noqa: E402
+from timing import best_of  # noqa: E402
 
 
 def line_by_line(h, f_hz, t, amplitude):
@@ -25,15 +24,6 @@ def line_by_line(h, f_hz, t, amplitude):
         y += (h.evaluate(int(k), np.array([w + wk]))[0] * np.exp(1j * (w + wk) * t)
               - h.evaluate(int(k), np.array([-w + wk]))[0] * np.exp(1j * (wk - w) * t))
     return (amplitude / 2j * y).real
-
-
-def best_of(fn, n=3):
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def main():

@@ -7,8 +7,6 @@ panel-wise tbtrs (the method before ``band_solve.c``) and the compiled
 solve, for 1, 8 and 32 right-hand sides. Run by hand:
 ``python benchmarks/bench_solve.py``.
 """
-import time
-
 from vhop_cli import process_defaults
 
 process_defaults()  # before numpy loads
@@ -20,17 +18,9 @@ from estimation import solvers  # noqa: E402
 from estimation.floquet import floquet_poles  # noqa: E402
 from estimation.problem import HTFProblem  # noqa: E402
 from validation.experiments import IdentConfig, identification_record  # noqa: E402
+from timing import best_of  # noqa: E402
 
 MU = [0.16034901 + 0.83261486j]  # the VHOP's slow multiplier (vhop limit-cycle --json)
-
-
-def best_of(fn, n=3):
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def main():

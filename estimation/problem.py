@@ -155,14 +155,16 @@ class HTFProblem:
         self.P = self._symmetry_map()
         self._stencil, self._stencil_node = self._stencils()
         self._weight = None
-        penalty = self._curvature(None)
+        penalty = self._curvature()
         Bc = complex_gram_band(self.A)
         if input_noise_variance:
             add_sparse(Bc, (A_noise.conj().T @ A_noise).tocsr(), -input_noise_variance * self.norm)
         # the symmetry map folds the unknowns of bin 0, the first n0 in bin-major order;
         # the band is wide enough for the penalty too (its pattern is the weights')
         n0 = 2 * int(np.sum(self.index[:, 0] >= 0))
-        self._corner = (n0, self.P[:n0, :n0 - (self.P.shape[0] - self.P.shape[1])].toarray())
+        # (n0, d, the corner of P): P is the identity shifted by d past its first n0 rows
+        d = self.P.shape[0] - self.P.shape[1]
+        self._corner = (n0, d, self.P[:n0, :n0 - d].toarray())
         # kept complex: half the memory of its real band, unfolded for each factor
         self.data_band = FoldedBand(Bc, self.P, n0, band_width(penalty))
         del Bc
@@ -310,8 +312,8 @@ class HTFProblem:
             M = self.AH[rows] @ Ac
             return M if self._dense_coupling else M.toarray()
 
-        n0, Pc = self._corner
-        h, d = n0 // 2, self.P.shape[0] - self.P.shape[1]
+        n0, d, Pc = self._corner
+        h = n0 // 2
         out = np.empty((self.P.shape[1], 2 * self.n_c))
         corner = real_form_into(np.empty((n0, 2 * self.n_c)), product(slice(0, h)), True)
         out[:n0 - d] = Pc.T @ corner
@@ -352,7 +354,7 @@ class HTFProblem:
         """Weight the curvature penalty per harmonic and node (``weight`` (n_h, n_nodes) > 0)."""
         self._weight = weight
         self._factors, self._schur = {}, {}  # the factors' memory goes before the penalty's
-        self._set_penalty(self._curvature(weight))
+        self._set_penalty(self._curvature())
 
     def _set_penalty(self, penalty):
         c = sp.triu(penalty).tocoo()
@@ -404,13 +406,17 @@ class HTFProblem:
                            shape=(r, 2 * self.n_unknowns))
         return (D2 @ self.P).tocsr(), np.concatenate(nodes)
 
-    def _curvature(self, weight=None):
+    def _curvature(self):
         """``P^T D2^T W D2 P / df^4``: the reduced real penalty, ``W`` the weights (n_h,
         n_nodes) of :meth:`set_penalty_weight` (None: 1)."""
-        S = self._stencil
-        if weight is not None:
-            S = sp.diags(np.sqrt(np.ravel(weight)[self._stencil_node])) @ S
+        w, S = self._stencil_weights(), self._stencil
+        if w is not None:
+            S = sp.diags(np.sqrt(w)) @ S
         return (S.T @ S).tocsr() * self._curvature_scale()
+
+    def _stencil_weights(self):
+        """The weight of each stencil row (None: all 1)."""
+        return None if self._weight is None else np.ravel(self._weight)[self._stencil_node]
 
     def _curvature_scale(self):
         # sum |D2 g|^2 / h^4 times h / df: the integral of |Gt''|^2 over df, the same on
@@ -420,9 +426,8 @@ class HTFProblem:
     def penalty_times(self, theta):
         """``D^T D theta``, the penalty's matrix (see :meth:`_curvature`) times ``theta``,
         by its stencils (the matrix is not kept)."""
-        r = self._stencil @ theta
-        if self._weight is not None:
-            w = np.ravel(self._weight)[self._stencil_node]
+        r, w = self._stencil @ theta, self._stencil_weights()
+        if w is not None:
             r = r * (w if r.ndim == 1 else w[:, None])
         return (self._stencil.T @ r) * self._curvature_scale()
 
@@ -443,8 +448,8 @@ class HTFProblem:
         per unknown; with ``pairs`` (``M`` 2-D) the matrix form, columns ``(Re, -Im)`` and
         ``(Im, Re)`` per column of ``M``. Beyond its bin-0 corner ``P`` is a shifted
         identity, so the rest of the form is written straight into the result."""
-        n0, Pc = self._corner
-        h, d = n0 // 2, self.P.shape[0] - self.P.shape[1]
+        n0, d, Pc = self._corner
+        h = n0 // 2
         tail = (2 * M.shape[1],) if pairs else M.shape[1:]
         out = np.empty((self.P.shape[1],) + tail)
         corner = np.empty((n0,) + tail)
@@ -511,8 +516,7 @@ class HTFProblem:
         # commute with it; beyond its bin-0 corner P is a shifted identity
         t = theta.reshape(theta.shape[0], -1)
         t2 = np.einsum("ij,ij->i", t, t)
-        n0, Pc = self._corner
-        d = self.P.shape[0] - self.P.shape[1]
+        n0, d, Pc = self._corner
         z2 = np.empty(self.P.shape[0])
         z2[:n0] = np.abs(Pc) @ t2[:n0 - d]
         z2[n0:] = t2[n0 - d:]
