@@ -140,6 +140,9 @@ def cholesky_banded_solve(cb, rhs, which: int = FORWARD | BACKWARD, overwrite: b
         x = x / d[:, None]
         return x[:, 0] if one else x
     if x.shape[1] == 1:  # one band pass per triangle is all LAPACK needs (no padding to 8)
+        if which == FORWARD | BACKWARD:  # pbtrs: 53 ms against 68 ms for two tbtrs (bench_solve)
+            x = scipy.linalg.cho_solve_banded((cb, False), x, check_finite=False)
+            return x[:, 0] if one else x
         if which & FORWARD:
             x = _triangular(cb, x, "T")
         if which & BACKWARD:
