@@ -35,6 +35,14 @@ Free response. It follows the orbit's Floquet modes; given
 record whose metadata carries ``steady_windows_s``, as
 :func:`estimation.signals.multisine` makes) has none.
 
+Structure. Every ``G_k`` shares the poles ``lambda + j m wp`` of the orbit's
+Floquet exponents, with a residue per ``(k, m)`` (SPEC 11). With
+``residues`` each pole of each harmonic gets a free, unpenalised residue
+column, eliminated with the free response by the same Schur complement; the
+penalty then acts on a rest without poles and GCV smooths it far more. The
+fit needs the pole within about 1e-3 in ``mu``; a multiplier from the records
+is refined for it by variable projection (:func:`refine_multiplier`).
+
 Uncertainty. The estimate is linear in ``Y``: ``theta = K^-1 A^H Y``. With
 independent noise of variance ``s_m^2`` on each DFT bin the covariance is
 ``K^-1 A^H S A K^-1``; ``G_std`` is its diagonal (per complex value,
@@ -60,7 +68,7 @@ from .harmonics import N_HARMONICS_MAX, estimate_significance, line_significance
 from .htf import HTF, check_n_harmonics
 from .lines import line_report
 from .multiplier import (AUTO_MU_ALPHA, MU_HARMONICS, MU_HARMONICS_WIDE,
-                         estimate_floquet_multiplier, multiplier_from_peaks)
+                         estimate_floquet_multiplier, multiplier_from_peaks, refine_multiplier)
 from .preprocess import check_same_system, default_bands, detect_band_hz, input_noise_floor
 from .problem import HTFProblem, check_grid_step, check_wide_band
 from .record import Record, RecordError
@@ -69,6 +77,7 @@ from .solvers import Solver, check_solver
 from .uncertainty import uncertainty
 
 WIDE_GRID_STEP = 8  # grid_step "auto" with a wide band: nodes 8 bins apart (0.019 Hz at 420 s)
+RESIDUE_BYTES = 2 ** 29  # the residue columns' W (2 n_res x n_theta doubles) may take this much
 N_HARMONICS_MAX_ESTIMATE = 41  # the largest model auto fits to test a transient record's harmonics
 InputNoise = Literal["ignore", "correct"]
 INPUT_NOISE = get_args(InputNoise)
@@ -91,6 +100,7 @@ class EstimateInfo:
     floquet_multipliers: list = field(default_factory=list)
     n_records: int = 1
     peak_prior: bool = False
+    n_residues: int = 0
     noise_rms_per_bin: float = float("nan")
     effective_parameters: float = float("nan")
     bias_over_std: float = float("nan")
@@ -106,7 +116,7 @@ class EstimateInfo:
 
 def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options, smoothness,
                     input_noise, n_probes, wide_band_hz=None, wide_output_hz=None,
-                    grid_step="auto") -> tuple:
+                    grid_step="auto", residues="auto") -> tuple:
     """Refuse bad arguments of :func:`estimate_htf`; returns the bands (Hz) and grid step
     to use, ``(band_hz, wide_band_hz, wide_output_hz, grid_step)``."""
     if not records or not all(isinstance(r, Record) for r in records):
@@ -125,6 +135,8 @@ def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options
         raise ValueError(f"alpha={alpha!r} must be a number >= 0 or 'auto'")
     if not isinstance(alpha, str) and not (np.isfinite(alpha) and alpha >= 0):
         raise ValueError(f"alpha={alpha} must be >= 0")
+    if residues not in (True, False, "auto"):
+        raise ValueError(f"residues={residues!r} must be True, False or 'auto'")
     if not (isinstance(n_probes, (int, np.integer)) and n_probes >= 4):
         raise ValueError(f"n_probes={n_probes} must be an integer >= 4")
     check_same_system(records)
@@ -144,6 +156,13 @@ def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options
     return float(band_hz), wide_band_hz, wide_output_hz, grid_step
 
 
+def residue_bytes(prob: HTFProblem, multipliers) -> int:
+    """Bytes of the Schur columns ``W`` that residue columns on ``multipliers`` would add to
+    ``prob`` (two doubles per residue and reduced unknown)."""
+    exponents = floquet_poles(multipliers, prob.period, 0)
+    return 16 * sum(len(p) for p in prob.residue_poles(exponents)) * prob.P.shape[1]
+
+
 def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                  alpha: float | str = "auto", band_hz: float | None = None, windows=None,
                  solver: Solver = "banded", solver_options: dict | None = None, alphas=None,
@@ -153,7 +172,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                  smoothness: Smoothness = "relative",
                  n_probes: int = 32, seed: int = 0, n_harmonics_max: int = N_HARMONICS_MAX,
                  wide_band_hz: float | None = None, wide_output_hz: float | None = None,
-                 grid_step: int | str = "auto"):
+                 grid_step: int | str = "auto", residues: bool | str = "auto"):
     """Estimate the HTF from one record or several (see the module docstring).
 
     Parameters
@@ -233,6 +252,21 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         1, 0.0024 / 0.0067 / 0.0148 % with step 8). ``"auto"``: 1, or
         ``WIDE_GRID_STEP`` (8) with a wide band, whose step 1 would not fit
         in memory.
+    residues : bool or "auto"
+        Free residues on the Floquet poles, one per harmonic and pole
+        (:meth:`~estimation.problem.HTFProblem.set_residues`): the structure
+        every ``G_k`` shares (SPEC 11), which lets the penalty smooth the rest
+        far more. Needs the multipliers and ``grid_step`` 1. ``"auto"``: when
+        the multipliers come from the records (``floquet_multipliers="auto"``,
+        their slow one then refined by :func:`refine_multiplier`), with no
+        wide band, and when the dense columns take at most ``RESIDUE_BYTES``
+        (about n_h 41 on a 440 s record). The fit needs the pole to about
+        1e-3 in ``mu``: on the 440 s multisine at SNR 12.5, E_rms at 0.2 / 0.5
+        / 1 Hz 3.1 / 5.0 / 1.9 % with the refined multiplier (3.9 / 5.9 / 2.2 %
+        read as a transient record), 6.0 / 7.4 / 4.1 % with one 0.005 off. Given
+        multipliers take them only with ``True``: with the model's on the 6 s
+        chirps of the quick reproduction (input and output noise) the 2-sigma
+        band covered 100 % of the model-based HTF, wider than it should.
     n_probes : int
         Random noise vectors for ``G_std`` (its relative error is about
         ``1 / (2 sqrt(n_probes))``).
@@ -248,13 +282,14 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     records = [records] if isinstance(records, Record) else list(records)
     band_hz, wide_band_hz, wide_output_hz, grid_step = check_arguments(
         records, n_harmonics, alpha, band_hz, solver, solver_options, smoothness, input_noise,
-        n_probes, wide_band_hz, wide_output_hz, grid_step)
+        n_probes, wide_band_hz, wide_output_hz, grid_step, residues)
     options = dict(alpha=alpha, band_hz=band_hz, windows=windows, solver=solver,
                    solver_options=solver_options,
                    alphas=alphas, floquet_multipliers=floquet_multipliers, transient=transient,
                    peak_prior=peak_prior, transient_harmonics=transient_harmonics,
                    input_noise=input_noise, smoothness=smoothness, n_probes=n_probes, seed=seed,
-                   wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step)
+                   wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step,
+                   residues=residues)
     if n_harmonics != "auto":
         return _estimate(records, int(n_harmonics), **options)
     if not (isinstance(n_harmonics_max, (int, np.integer)) and n_harmonics_max >= 1
@@ -268,10 +303,12 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         method = "lines"
     else:
         n_cap = min(n_cap, N_HARMONICS_MAX_ESTIMATE)
-        htf, info = _estimate(records, n_cap, **options)
+        # the trial tests the harmonics without the residue columns (their dense
+        # columns grow with n_h)
+        htf, info = _estimate(records, n_cap, **{**options, "residues": False})
         N, ratios = estimate_significance(htf)
         method = "estimate"
-        if 2 * N + 1 < n_cap:
+        if 2 * N + 1 < n_cap or residues is not False:
             htf, info = _estimate(records, 2 * N + 1, **options)
     info.n_harmonics_auto = {"method": method, "n_harmonics": 2 * N + 1, "n_harmonics_max": n_cap,
                              "ratios": [None if not np.isfinite(r) else float(r) for r in ratios]}
@@ -281,10 +318,11 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
 
 def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, solver_options, alphas,
               floquet_multipliers, transient, peak_prior, transient_harmonics, input_noise,
-              smoothness, n_probes, seed, wide_band_hz, wide_output_hz, grid_step):
+              smoothness, n_probes, seed, wide_band_hz, wide_output_hz, grid_step, residues):
     """:func:`estimate_htf` with ``n_harmonics`` fixed and the arguments checked."""
     for r in records:
         r.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
+    from_records = isinstance(floquet_multipliers, str)
     if isinstance(floquet_multipliers, str):
         if floquet_multipliers != "auto":
             raise ValueError(f"floquet_multipliers={floquet_multipliers!r} must be 'auto', "
@@ -314,6 +352,22 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
             mu = estimate_floquet_multiplier(
                 whole, n_mu, band_hz=band_hz, alpha=a0, transient_harmonics=transient_harmonics,
                 windows=windows, solver=solver, solver_options=solver_options, **bands)
+            if windows is None and wide_band_hz is None and mu.imag != 0:
+                # the peaks of a pilot with that free response place the pole 20 times closer
+                # (a real multiplier's poles are one family, which the peak fit does not take)
+                mu = multiplier_from_peaks(
+                    records, n_mu, band_hz=band_hz, solver=solver, solver_options=solver_options,
+                    transient_multiplier=mu, transient_harmonics=transient_harmonics) or mu
+        if residues is not False and wide_band_hz is None:
+            # the pole on a model of n_mu harmonics, when the estimate's residue columns fit
+            T = records[0].period
+            exps = floquet_poles([mu], T, n_mu // 2 + int(np.ceil(band_hz * T)) + 1)
+            pilot = HTFProblem(records, n_mu, band_hz, windows, peak_exponents=exps,
+                               solver=solver, solver_options=solver_options)
+            if residues is True or (residue_bytes(pilot, [mu]) * (n_harmonics / n_mu) ** 2
+                                    <= RESIDUE_BYTES):
+                mu = refine_multiplier(pilot, mu, transient_harmonics if transient else None)
+            del pilot
         floquet_multipliers = [mu]
     period = records[0].period
     poles = prior_exp = None
@@ -328,6 +382,10 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                       wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step)
     if transient and poles is not None:
         prob.set_poles(poles)
+    if floquet_multipliers is not None and (residues is True or (
+            residues == "auto" and from_records and prob.grid_step == 1 and wide_band_hz is None
+            and residue_bytes(prob, floquet_multipliers) <= RESIDUE_BYTES)):
+        prob.set_residues(floquet_poles(floquet_multipliers, period, 0))
     try:
         fit = regularised_solve(prob, alpha, alphas, smoothness, seed)
     except np.linalg.LinAlgError:
@@ -339,7 +397,7 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                           "band_hz to where the input stands above its noise, or use "
                           "input_noise='ignore'") from None
     alpha, theta, cr = fit.alpha, fit.theta, fit.cr
-    G = prob.to_grid(prob.values(theta))
+    G = prob.to_grid(prob.values(theta, cr))
     unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed)
     s2 = unc.total_variance[prob.fit_rows] / prob.norm
     lines = (line_report(prob, unc.noise_variance, band_hz=band_hz)
@@ -350,6 +408,7 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                         solver=solver, grid_step=prob.grid_step, cv_alphas=fit.cv_alphas, cv_scores=fit.cv_scores,
                         floquet_multipliers=[[m.real, m.imag] for m in mus],
                         n_records=len(records), peak_prior=prior_exp is not None,
+                        n_residues=prob.n_res,
                         noise_rms_per_bin=float(np.sqrt(np.median(s2))),
                         effective_parameters=unc.trace_hat, bias_over_std=unc.bias_over_std,
                         input_noise_variance=s_u, separation=unc.separation,

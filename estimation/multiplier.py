@@ -21,6 +21,10 @@ PEAK_HARMONICS = 2  # the G_k, |k| <= 2, whose peaks locate the pole
 PEAK_WINDOW_HZ = 0.4  # half-width of the output-frequency window fitted around each peak
 PEAK_LINES = 2  # input lines a peak's half-width must hold for the peaks to be believed
 AUTO_MU_ALPHA = 1e-7  # alpha (Hz^4) used to estimate the multiplier when alpha is "auto"
+REFINE_ALPHA = 1.0  # alpha (Hz^4) of the refinement: the structured fit's own GCV choice on the VHOP
+REFINE_STEP = 0.02  # first simplex step (rad/s) of the refinement
+REFINE_XATOL = 2e-3  # its tolerance on lambda (rad/s): |d mu| ~ 3e-4 at T = 0.33 s
+REFINE_EVALUATIONS = 40
 
 
 def pole_from_peaks(omega, G, identified, harmonics, period: float):
@@ -86,11 +90,17 @@ def pole_from_peaks(omega, G, identified, harmonics, period: float):
 
 
 def multiplier_from_peaks(records: Sequence[Record], n_harmonics: int, *, band_hz: float,
-                          solver: Solver = "banded", solver_options: dict | None = None):
-    """The slow multiplier ``exp(lambda T)`` from the peaks of a pilot estimate (no prior, no
-    free-response term, ``alpha`` by GCV, the records' own windows and no wide band: without
-    the peak prior a wide band's coarse nodes cannot draw the peak) by
-    :func:`pole_from_peaks`, or None.
+                          solver: Solver = "banded", solver_options: dict | None = None,
+                          transient_multiplier=None, transient_harmonics: int = 5):
+    """The slow multiplier ``exp(lambda T)`` from the peaks of a pilot estimate (no prior,
+    ``alpha`` by GCV, the records' own windows and no wide band: without the peak prior a
+    wide band's coarse nodes cannot draw the peak) by :func:`pole_from_peaks`, or None.
+
+    Steady windows need no free-response term. Transient ones take it on
+    ``transient_multiplier`` (a first guess, e.g. from
+    :func:`estimate_floquet_multiplier`): on the VHOP's 440 s multisine read
+    as a transient record at SNR 12.5, |mu - true| 0.03-0.11 from the
+    residual, 0.005 from the peaks of the pilot with that term.
 
     None too where the input's lines are too sparse to draw the peak: fewer
     than ``PEAK_LINES`` within its half-width ``-Re lambda``. Between lines
@@ -100,23 +110,78 @@ def multiplier_from_peaks(records: Sequence[Record], n_harmonics: int, *, band_h
     """
     prob = HTFProblem(list(records), n_harmonics, band_hz, solver=solver,
                       solver_options=solver_options)
+    if transient_multiplier is not None:
+        prob.set_poles(floquet_poles([transient_multiplier], prob.period, transient_harmonics))
     alpha = choose_alpha(prob, None)[0]
-    theta, _ = prob.solve(alpha)
-    G = prob.to_grid(prob.values(theta))
+    theta, cr = prob.solve(alpha)
+    G = prob.to_grid(prob.values(theta, cr))
     lam = pole_from_peaks(prob.omega, G, prob.active, prob.harmonics, prob.period)
     if lam is None:
         return None
     i0 = list(prob.harmonics).index(0)
     spacing = []
     for w in prob.windows:
+        if not w.steady:
+            continue  # a transient window's input is broadband
         P = np.abs(w.U[i0]) ** 2  # steady windows: 0 off the input's lines
         f = np.flatnonzero(P > LINE_FLOOR * P.max()) * prob.fs / w.L
         f = f[f <= band_hz]
         if len(f) >= 2:
             spacing.append(float(np.median(np.diff(f))))
-    if not spacing or max(spacing) * PEAK_LINES > -lam.real / (2 * np.pi):
+    if spacing and max(spacing) * PEAK_LINES > -lam.real / (2 * np.pi):
+        return None
+    if not spacing and transient_multiplier is None:
         return None
     return complex(np.exp(lam * prob.period))
+
+
+def refine_multiplier(prob: HTFProblem, mu: complex, transient_harmonics: int | None,
+                      alpha: float = REFINE_ALPHA) -> complex:
+    """The slow multiplier refined by variable projection on ``prob``'s structured fit.
+
+    For a trial exponent ``lambda``, ``prob`` gets the residue columns
+    (:meth:`~estimation.problem.HTFProblem.set_residues`) and, with
+    ``transient_harmonics``, the free-response term on it; the residues,
+    the free response and ``Gt`` enter linearly, so the misfit
+    (:meth:`~estimation.problem.HTFProblem.residual_power` at ``alpha``,
+    one factorisation for every trial) is a function of ``lambda`` alone,
+    minimised by Nelder-Mead from ``log(mu) / T`` (for a real ``mu``, over
+    ``Re lambda`` alone). ``prob`` is left with the columns of the result.
+    On the VHOP's 440 s multisine at SNR 12.5, |mu - true| 0.0006 (steady,
+    from the peaks) and 0.005 (transient) become 0.0003; ``alpha`` 1e-4 /
+    1e-2 / 1 Hz^4 give 0.0016 / 0.0005 / 0.0003.
+    """
+    T = prob.period
+
+    def use(lam):
+        m = np.exp(lam * T)
+        if transient_harmonics is not None:
+            prob.set_poles(floquet_poles([m], T, transient_harmonics))
+        prob.set_residues(floquet_poles([m], T, 0))
+        return m
+
+    def cost(x):
+        if x[0] >= 0:
+            return np.inf
+        use(complex(x[0], x[1]))
+        return prob.residual_power(alpha)
+
+    lam0 = np.log(complex(mu)) / T
+    if complex(mu).imag == 0:
+        step = REFINE_STEP
+        res = scipy.optimize.minimize_scalar(lambda a: cost([a, lam0.imag]), method="bounded",
+                                             bounds=(lam0.real - 10 * step, min(lam0.real + 10 * step, -1e-6)),
+                                             options={"xatol": REFINE_XATOL})
+        lam = complex(res.x, lam0.imag)
+    else:
+        x0 = np.array([lam0.real, lam0.imag])
+        res = scipy.optimize.minimize(
+            cost, x0, method="Nelder-Mead",
+            options={"xatol": REFINE_XATOL, "fatol": 0.0, "maxfev": REFINE_EVALUATIONS,
+                     "initial_simplex": [x0, x0 + [REFINE_STEP, 0], x0 + [0, REFINE_STEP]]})
+        lam = complex(res.x[0], res.x[1])
+    m = use(lam)
+    return complex(m.real, 0.0) if complex(mu).imag == 0 else complex(m)
 
 
 def estimate_floquet_multiplier(record: Record | Sequence[Record], n_harmonics: int, *,

@@ -19,6 +19,7 @@ RIDGE = 1e-10  # of the largest data weight on the diagonal
 COLUMN_BLOCK = 2  # columns of the n_unknowns-long complex temporaries made at a time
 ROW_BLOCK = 65536  # rows of a tall product done at a time (temporaries of a few MB)
 MIN_SEGMENT_LINES = 4  # lines a stretch of unknowns needs in a steady-state design
+RESIDUE_MARGIN_HZ = 1.0  # poles this far outside a harmonic's band still get a residue column
 
 
 class HTFProblem:
@@ -178,6 +179,7 @@ class HTFProblem:
         for w in self.windows:
             if not w.steady:
                 w.U = None  # held by A now (80 MB at 30 minutes, n_h 41); steady ones are read on
+        self.E, self.n_res = None, 0
         self.set_poles(None)
 
     def _drop_unmeasured_segments(self):
@@ -290,17 +292,80 @@ class HTFProblem:
                 vals.append(Phi.T.ravel())
                 col += n_p
             offset += m
-        self.n_c = col
-        if col:
-            self.Ac = sp.csr_matrix((np.concatenate(vals) * np.sqrt(self.norm),
+        self.n_free = col
+        self._free = (sp.csr_matrix((np.concatenate(vals) * np.sqrt(self.norm),
                                      (np.concatenate(rows), np.concatenate(cols))),
                                     shape=(self.n_rows, col))
-            self._dense_coupling = self.Ac.nnz > 0.5 * self.n_rows * col
-            Kcc = (self.Ac.conj().T @ self.Ac).toarray()
-            self.Kcc = real_form_dense(Kcc)
-        else:
-            self.Ac = sp.csr_matrix((self.n_rows, 0), dtype=complex)
+                      if col else sp.csr_matrix((self.n_rows, 0), dtype=complex))
+        self._set_columns()
+
+    def residue_poles(self, exponents) -> list:
+        """The poles (rad/s) of each harmonic's residue columns for the Floquet
+        exponents ``exponents`` (rad/s; with their conjugates): ``lambda + j m wp``
+        whose output frequency lies within ``RESIDUE_MARGIN_HZ`` of the harmonic's
+        band (and of ``w >= 0``), one array per harmonic."""
+        lam = np.unique(np.round(np.concatenate([np.atleast_1d(np.asarray(exponents, complex)),
+                                                 np.conj(np.atleast_1d(np.asarray(exponents, complex)))]), 12))
+        wp = 2 * np.pi / self.period
+        margin = 2 * np.pi * RESIDUE_MARGIN_HZ
+        out = []
+        for i in range(len(self.harmonics)):
+            on = np.flatnonzero(self.active[i])
+            if not len(on):
+                out.append(np.zeros(0, complex))
+                continue
+            lo, hi = max(self.omega[on[0]], 0.0) - margin, self.omega[on[-1]] + margin
+            p = [lam_i + 1j * m * wp for lam_i in lam
+                 for m in range(int(np.ceil((lo - lam_i.imag) / wp)), int(np.floor((hi - lam_i.imag) / wp)) + 1)]
+            out.append(np.array(p, complex))
+        return out
+
+    def set_residues(self, exponents):
+        """Add free residue columns on the Floquet poles (see :meth:`residue_poles`), or
+        none (``exponents`` None).
+
+        Every ``G_k`` shares the poles ``lambda + j m wp`` of the orbit's Floquet
+        exponents, with a residue per ``(k, m)`` (SPEC 11). Each pole of each harmonic
+        adds one unpenalised column ``r / (j w - p)`` to ``G_k``, so the penalty acts on
+        the rest alone, which is smooth without the poles and takes a larger ``alpha``
+        (440 s VHOP multisine at SNR 12.5: alpha 1e-3 -> 1). In ``Gt = d G`` the column
+        is ``d(w) / (j w - p)``, bounded since ``d`` has a zero at the pole. The residues
+        are eliminated with the free response by the Schur complement; they need
+        ``grid_step`` 1.
+        """
+        if exponents is None:
+            self.E, self.n_res = None, 0
+            self._set_columns()
+            return
+        if self.grid_step != 1:
+            raise ValueError(f"residue columns need grid_step 1, not {self.grid_step}")
+        rows, vals, cols = [], [], []
+        for i, poles in enumerate(self.residue_poles(exponents)):
+            on = np.flatnonzero(self.active[i])
+            for p in poles:
+                rows.append(self.fine_index[i, on])
+                vals.append(self.prior[on] / (1j * self.omega[on] - p))
+                cols.append(np.full(len(on), len(cols)))
+        self.n_res = len(cols)
+        self.E = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                               shape=(self.n_values, self.n_res)) if cols else None
+        self._set_columns()
+
+    def _set_columns(self):
+        """The dense columns: the free response's, then the residues' (``Ac``, ``Kcc``)."""
+        parts = [self._free]
+        if self.n_res:
+            parts.append(sp.csr_matrix(self.A @ self.E))
+        self.Ac = sp.hstack(parts).tocsr() if len(parts) > 1 else self._free
+        self.n_c = self.Ac.shape[1]
+        if self.n_c:
+            self._dense_coupling = self.Ac.nnz > 0.5 * self.n_rows * self.n_c
+            self.Kcc = real_form_dense((self.Ac.conj().T @ self.Ac).toarray())
         self._schur = {}
+
+    def residues(self, cr):
+        """The complex residue coefficients (n_res[, n]) in the Schur unknowns ``cr``."""
+        return cr[2 * self.n_free::2] + 1j * cr[2 * self.n_free + 1::2]
 
     def coupling(self):
         """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c): made afresh for each
@@ -506,12 +571,17 @@ class HTFProblem:
         z = self.P @ theta
         return z[0::2] + 1j * z[1::2]
 
-    def value_power(self, theta):
+    def value_power(self, theta, cr=None):
         """``sum_n |G_n|^2`` over the columns of :meth:`values` (n_values,), without the
-        complex values where there is no interpolation."""
-        if self.interpolation is not None:
-            v = self.values(theta)
-            return np.einsum("ij,ij->i", v.real, v.real) + np.einsum("ij,ij->i", v.imag, v.imag)
+        complex values where there is no interpolation and no residue."""
+        if self.interpolation is not None or self.n_res:
+            t = theta.reshape(theta.shape[0], -1)
+            c = cr.reshape(cr.shape[0], t.shape[1]) if self.n_res else None
+            total = np.zeros(self.n_values)
+            for a in range(0, t.shape[1], COLUMN_BLOCK):
+                v = self.values(t[:, a:a + COLUMN_BLOCK], None if c is None else c[:, a:a + COLUMN_BLOCK])
+                total += np.einsum("ij,ij->i", v.real, v.real) + np.einsum("ij,ij->i", v.imag, v.imag)
+            return total
         # P has one +-1 per row, so |P theta|^2 = |P| theta^2, and the sums over the columns
         # commute with it; beyond its bin-0 corner P is a shifted identity
         t = theta.reshape(theta.shape[0], -1)
@@ -522,10 +592,16 @@ class HTFProblem:
         z2[n0:] = t2[n0 - d:]
         return z2[0::2] + z2[1::2]  # (Re, Im) of each value
 
-    def values(self, theta):
-        """Complex ``Gt`` at every bin of the finest grid (n_values[, n]), interpolated."""
+    def values(self, theta, cr=None):
+        """Complex ``Gt`` at every bin of the finest grid (n_values[, n]), interpolated,
+        with the residue columns' part (:meth:`set_residues`) from ``cr``."""
         g = self.unknowns(theta)
-        return g if self.interpolation is None else self.interpolation @ g
+        g = g if self.interpolation is None else self.interpolation @ g
+        if self.n_res:
+            if cr is None:
+                raise ValueError("values of an estimate with residue columns need its cr")
+            g = g + self.E @ self.residues(cr)
+        return g
 
     def to_grid(self, g):
         """``G`` on the finest grid, shape (n_h, n_bins), from its ``Gt`` values

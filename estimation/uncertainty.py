@@ -135,8 +135,8 @@ def _propagate(prob, alpha, z, scale):
     total = 0.0
     for a in range(0, z.shape[1], PROBE_CHUNK):
         zs = z[:, a:a + PROBE_CHUNK] * scale[:, None]
-        th, _ = prob.solve(alpha, prob.rhs(zs), overwrite_rhs=True)
-        total = total + prob.value_power(th)
+        th, ch = prob.solve(alpha, prob.rhs(zs), overwrite_rhs=True)
+        total = total + prob.value_power(th, ch)
         del th  # before the next chunk's right-hand sides are made
     var = total / z.shape[1]
     return grid_variance(prob, var), var
@@ -179,8 +179,10 @@ def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32
         G_std, var = np.sqrt(V_n + V_nl), var_n + var_nl
         separation = ("steady blocks with P >= 2 per realisation: noise from block-to-block "
                       "differences, odd distortion from the detection lines less the noise")
-    # plug-in size of the penalty's bias: alpha K^-1 D^T D theta
-    bias = prob.values(alpha * prob.factor(alpha)(prob.penalty_times(theta)))
+    # plug-in size of the penalty's bias: alpha K^-1 D^T D theta, the dense columns eliminated
+    th_b, c_b = prob.solve(alpha, (alpha * prob.penalty_times(theta), np.zeros(2 * prob.n_c)),
+                           overwrite_rhs=True)
+    bias = prob.values(th_b, c_b)
     ok = var > 0
     bias_over_std = float(np.median(np.abs(bias[ok]) / np.sqrt(var[ok]))) if ok.any() else float("nan")
     return Uncertainty(G_std, G_noise, G_nl, s2, s2_noise, tr, bias_over_std, separation)

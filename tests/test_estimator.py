@@ -233,3 +233,51 @@ def test_input_noise_correction_removes_the_bias(ltp_record):
                                                                r.u.shape), r.y, L.T)
     with pytest.raises(RecordError, match="outweighs the input at some lines"):
         estimate_htf(loud, 5, input_noise="correct", **kw)
+
+
+def test_residue_columns_are_the_pole_terms(ltp_record):
+    # a residue of 1 on pole p of harmonic k adds 1 / (j w - p) to G_k on its band, nothing
+    # to the other harmonics; the poles are lambda + j m wp within 1 Hz of each band
+    from estimation.floquet import floquet_poles
+    from estimation.problem import HTFProblem
+    prob = HTFProblem([ltp_record], 5, 3.0, peak_exponents=floquet_poles([MU], L.T, 4))
+    lam = np.log(MU) / L.T
+    prob.set_residues([lam])
+    poles = prob.residue_poles([lam])
+    i = 3  # k = 1: band 3.03 +- 3 Hz, poles at m wp, m = 0, 1, 2 (0 and 6.06 Hz within 1 Hz)
+    assert np.allclose(poles[i], lam + 1j * L.WP * np.arange(0, 3))
+    col = sum(len(p) for p in poles[:i]) + 1  # its pole at 1 wp
+    cr = np.zeros(2 * prob.n_c)
+    cr[2 * (prob.n_free + col)] = 1.0
+    G = prob.to_grid(prob.values(np.zeros(prob.P.shape[1]), cr))
+    on = prob.active[i]
+    assert np.allclose(G[i, on], 1 / (1j * prob.omega[on] - (lam + 1j * L.WP)), rtol=1e-12)
+    assert np.all(G[np.arange(5) != i] == 0)
+    # the residues' data columns are A applied to those values
+    assert np.allclose(prob.fitted(np.zeros(prob.P.shape[1]), cr),
+                       prob.A @ prob.values(np.zeros(prob.P.shape[1]), cr))
+
+
+def test_residues_on_the_refined_pole_lower_the_noise_error(ltp_record):
+    # SPEC 11: every G_k shares the Floquet poles. The scalar system is nothing but its
+    # poles, so free residues on them leave the penalty a smooth rest: at SNR 12.5 (output)
+    # the rms error of G_k, |k| <= 2, against harmonic balance falls (0.118 -> 0.104 on
+    # this seed: its pole is broad, 0.3 Hz, where the peak prior already does well; the
+    # VHOP's 0.09 Hz pole gains more), and the refined multiplier is closer than the free
+    # response's (0.033 off on this record, 0.002 refined)
+    rng = np.random.default_rng(0)
+    y = ltp_record.y + rng.normal(0, np.sqrt(np.mean(ltp_record.y ** 2) / 12.5), len(ltp_record.y))
+    rec = Record(ltp_record.t, ltp_record.u, y, L.T)
+    nu = 2 * np.pi * np.linspace(-5.0, 5.0, 501)
+    ref = {k: L.htf_harmonic_balance(k, nu + k * L.WP) for k in range(-2, 3)}
+
+    def rms_error(htf):
+        return np.sqrt(np.mean([np.mean(np.abs(htf.evaluate(k, nu + k * L.WP) - r) ** 2)
+                                / np.mean(np.abs(r) ** 2) for k, r in ref.items()]))
+
+    plain, _ = estimate_htf(rec, 5, band_hz=10.0, floquet_multipliers="auto", residues=False)
+    htf, info = estimate_htf(rec, 5, band_hz=10.0, floquet_multipliers="auto")
+    assert info.n_residues > 0
+    (re, im), = info.floquet_multipliers
+    assert abs(complex(re, im) - MU) < 0.01
+    assert rms_error(htf) < 0.92 * rms_error(plain), (rms_error(htf), rms_error(plain))
