@@ -68,7 +68,8 @@ from .harmonics import N_HARMONICS_MAX, estimate_significance, line_significance
 from .htf import HTF, check_n_harmonics
 from .lines import line_report
 from .multiplier import (AUTO_MU_ALPHA, MU_HARMONICS, MU_HARMONICS_WIDE,
-                         estimate_floquet_multiplier, multiplier_from_peaks, refine_multiplier)
+                         estimate_floquet_multiplier, multiplier_from_peaks,
+                         REFINE_HARMONICS, refine_multiplier)
 from .preprocess import check_same_system, default_bands, detect_band_hz, input_noise_floor
 from .problem import HTFProblem, check_grid_step, check_wide_band
 from .record import Record, RecordError
@@ -154,6 +155,42 @@ def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options
     for r in records:
         r.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
     return float(band_hz), wide_band_hz, wide_output_hz, grid_step
+
+
+def record_multiplier(records, n_mu: int, *, alpha, band_hz, windows, solver, solver_options,
+                      transient_harmonics, wide_band_hz, wide_output_hz, grid_step) -> complex:
+    """The slow Floquet multiplier from the records, on a model of ``n_mu`` harmonics
+    (arguments as :func:`estimate_htf`'s): from the peaks of steady windows, else from the
+    free response, then from the peaks of a pilot with that free response."""
+    a0 = AUTO_MU_ALPHA if isinstance(alpha, str) else float(alpha)
+    # a wide band's lines reach the low outputs through many harmonics: left out of
+    # the model they bias either method (80 Hz VHOP design: |mu| 0.99 from the residual
+    # with 11 harmonics, 0.843 with 41, truth 0.848; |mu - true| from the peaks 0.03
+    # with 21, 0.001 with 41)
+    if windows is None and all("steady_windows_s" in r.metadata for r in records):
+        # steady windows show the pole in every G_k, free of any transient (440 s VHOP
+        # multisine at SNR 12.5: |mu - true| 0.0008 against 0.11-0.15 from the residual)
+        mu = multiplier_from_peaks(records, n_mu, band_hz=band_hz, solver=solver,
+                                   solver_options=solver_options)
+        if mu is not None:
+            return mu
+    # the free response is found on the whole record (a steady design's lead-in has one too)
+    whole = [r if windows is not None else
+             Record(r.t, r.u, r.y, r.period,
+                    {k: v for k, v in r.metadata.items() if k != "steady_windows_s"})
+             for r in records]
+    bands = {} if wide_band_hz is None else dict(wide_band_hz=wide_band_hz,
+                                                 wide_output_hz=wide_output_hz, grid_step=grid_step)
+    mu = estimate_floquet_multiplier(
+        whole, n_mu, band_hz=band_hz, alpha=a0, transient_harmonics=transient_harmonics,
+        windows=windows, solver=solver, solver_options=solver_options, **bands)
+    if windows is None and wide_band_hz is None and mu.imag != 0:
+        # the peaks of a pilot with that free response place the pole 20 times closer
+        # (a real multiplier's poles are one family, which the peak fit does not take)
+        mu = multiplier_from_peaks(
+            records, n_mu, band_hz=band_hz, solver=solver, solver_options=solver_options,
+            transient_multiplier=mu, transient_harmonics=transient_harmonics) or mu
+    return mu
 
 
 def residue_bytes(prob: HTFProblem, multipliers) -> int:
@@ -303,6 +340,12 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         method = "lines"
     else:
         n_cap = min(n_cap, N_HARMONICS_MAX_ESTIMATE)
+        if floquet_multipliers == "auto":  # found once, for the trial and the final estimate
+            n_mu = min(n_cap, MU_HARMONICS if wide_band_hz is None else MU_HARMONICS_WIDE)
+            mu = record_multiplier(records, n_mu, **{k: options[k] for k in (
+                "alpha", "band_hz", "windows", "solver", "solver_options", "transient_harmonics",
+                "wide_band_hz", "wide_output_hz", "grid_step")})
+            options.update(floquet_multipliers=[mu], from_records=True)
         # the trial tests the harmonics without the residue columns (their dense
         # columns grow with n_h)
         htf, info = _estimate(records, n_cap, **{**options, "residues": False})
@@ -318,57 +361,36 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
 
 def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, solver_options, alphas,
               floquet_multipliers, transient, peak_prior, transient_harmonics, input_noise,
-              smoothness, n_probes, seed, wide_band_hz, wide_output_hz, grid_step, residues):
-    """:func:`estimate_htf` with ``n_harmonics`` fixed and the arguments checked."""
+              smoothness, n_probes, seed, wide_band_hz, wide_output_hz, grid_step, residues,
+              from_records=False):
+    """:func:`estimate_htf` with ``n_harmonics`` fixed and the arguments checked;
+    ``from_records``: the given ``floquet_multipliers`` are the records' own (from
+    :func:`record_multiplier`), to be refined where the residue columns are used."""
     for r in records:
         r.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
-    from_records = isinstance(floquet_multipliers, str)
+    n_mu = min(n_harmonics, MU_HARMONICS if wide_band_hz is None else MU_HARMONICS_WIDE)
     if isinstance(floquet_multipliers, str):
         if floquet_multipliers != "auto":
             raise ValueError(f"floquet_multipliers={floquet_multipliers!r} must be 'auto', "
                              "None or a list of complex multipliers")
-        a0 = AUTO_MU_ALPHA if isinstance(alpha, str) else float(alpha)
-        # a wide band's lines reach the low outputs through many harmonics: left out of
-        # the model they bias either method (80 Hz VHOP design: |mu| 0.99 from the residual
-        # with 11 harmonics, 0.843 with 41, truth 0.848; |mu - true| from the peaks 0.03
-        # with 21, 0.001 with 41)
-        n_mu = min(n_harmonics, MU_HARMONICS if wide_band_hz is None else MU_HARMONICS_WIDE)
-        mu = None
-        if windows is None and all("steady_windows_s" in r.metadata for r in records):
-            # steady windows show the pole in every G_k, free of any transient (440 s VHOP
-            # multisine at SNR 12.5: |mu - true| 0.0008 against 0.11-0.15 from the residual)
-            mu = multiplier_from_peaks(records, n_mu, band_hz=band_hz, solver=solver,
-                                       solver_options=solver_options)
-        if mu is None:
-            # the free response is found on the whole record (a steady design's lead-in
-            # has one too)
-            whole = [r if windows is not None else
-                     Record(r.t, r.u, r.y, r.period,
-                            {k: v for k, v in r.metadata.items() if k != "steady_windows_s"})
-                     for r in records]
-            bands = {} if wide_band_hz is None else dict(wide_band_hz=wide_band_hz,
-                                                         wide_output_hz=wide_output_hz,
-                                                         grid_step=grid_step)
-            mu = estimate_floquet_multiplier(
-                whole, n_mu, band_hz=band_hz, alpha=a0, transient_harmonics=transient_harmonics,
-                windows=windows, solver=solver, solver_options=solver_options, **bands)
-            if windows is None and wide_band_hz is None and mu.imag != 0:
-                # the peaks of a pilot with that free response place the pole 20 times closer
-                # (a real multiplier's poles are one family, which the peak fit does not take)
-                mu = multiplier_from_peaks(
-                    records, n_mu, band_hz=band_hz, solver=solver, solver_options=solver_options,
-                    transient_multiplier=mu, transient_harmonics=transient_harmonics) or mu
-        if residues is not False and wide_band_hz is None:
-            # the pole on a model of n_mu harmonics, when the estimate's residue columns fit
-            T = records[0].period
-            exps = floquet_poles([mu], T, n_mu // 2 + int(np.ceil(band_hz * T)) + 1)
-            pilot = HTFProblem(records, n_mu, band_hz, windows, peak_exponents=exps,
-                               solver=solver, solver_options=solver_options)
-            if residues is True or (residue_bytes(pilot, [mu]) * (n_harmonics / n_mu) ** 2
-                                    <= RESIDUE_BYTES):
-                mu = refine_multiplier(pilot, mu, transient_harmonics if transient else None)
-            del pilot
-        floquet_multipliers = [mu]
+        floquet_multipliers = [record_multiplier(
+            records, n_mu, alpha=alpha, band_hz=band_hz, windows=windows, solver=solver,
+            solver_options=solver_options, transient_harmonics=transient_harmonics,
+            wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step)]
+        from_records = True
+    if from_records and residues is not False and wide_band_hz is None:
+        # the pole on a small model, when the estimate's residue columns fit
+        mu = floquet_multipliers[0]
+        T = records[0].period
+        n_r = min(n_harmonics, REFINE_HARMONICS)
+        exps = floquet_poles([mu], T, n_r // 2 + int(np.ceil(band_hz * T)) + 1)
+        pilot = HTFProblem(records, n_r, band_hz, windows, peak_exponents=exps,
+                           solver=solver, solver_options=solver_options)
+        if residues is True or (residue_bytes(pilot, [mu]) * (n_harmonics / n_r) ** 2
+                                <= RESIDUE_BYTES):
+            floquet_multipliers = [refine_multiplier(pilot, mu, transient_harmonics if transient
+                                                     else None)]
+        del pilot
     period = records[0].period
     poles = prior_exp = None
     if floquet_multipliers is not None:

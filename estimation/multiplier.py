@@ -25,6 +25,7 @@ REFINE_ALPHA = 1.0  # alpha (Hz^4) of the refinement: the structured fit's own G
 REFINE_STEP = 0.02  # first simplex step (rad/s) of the refinement
 REFINE_XATOL = 2e-3  # its tolerance on lambda (rad/s): |d mu| ~ 3e-4 at T = 0.33 s
 REFINE_EVALUATIONS = 40
+REFINE_HARMONICS = 5  # the refinement's model: on the VHOP chirps |mu - true| 0.0003 with 5, 0.0001-0.0002 with 11 at 5x the time
 
 
 def pole_from_peaks(omega, G, identified, harmonics, period: float):
@@ -155,9 +156,9 @@ def refine_multiplier(prob: HTFProblem, mu: complex, transient_harmonics: int | 
 
     def use(lam):
         m = np.exp(lam * T)
-        if transient_harmonics is not None:
-            prob.set_poles(floquet_poles([m], T, transient_harmonics))
-        prob.set_residues(floquet_poles([m], T, 0))
+        prob.set_dense_columns(None if transient_harmonics is None
+                               else floquet_poles([m], T, transient_harmonics),
+                               floquet_poles([m], T, 0))
         return m
 
     def cost(x):

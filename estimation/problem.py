@@ -19,6 +19,7 @@ RIDGE = 1e-10  # of the largest data weight on the diagonal
 COLUMN_BLOCK = 2  # columns of the n_unknowns-long complex temporaries made at a time
 ROW_BLOCK = 65536  # rows of a tall product done at a time (temporaries of a few MB)
 MIN_SEGMENT_LINES = 4  # lines a stretch of unknowns needs in a steady-state design
+SCHUR_RIDGES = (1e-12, 1e-10, 1e-8, 1e-6)  # relative ridges tried on the Schur complement
 RESIDUE_MARGIN_HZ = 1.0  # poles this far outside a harmonic's band still get a residue column
 
 
@@ -179,7 +180,7 @@ class HTFProblem:
         for w in self.windows:
             if not w.steady:
                 w.U = None  # held by A now (80 MB at 30 minutes, n_h 41); steady ones are read on
-        self.E, self.n_res = None, 0
+        self._residues, self._A_columns = [], None
         self.set_poles(None)
 
     def _drop_unmeasured_segments(self):
@@ -267,6 +268,17 @@ class HTFProblem:
 
     def set_poles(self, transient_poles):
         """Use the free-response exponents ``transient_poles`` (rad/s), or none."""
+        self._free = self._free_columns(transient_poles)
+        self._set_columns()
+
+    def set_dense_columns(self, transient_poles, residue_exponents):
+        """:meth:`set_poles` and :meth:`set_residues` at once (the columns built once)."""
+        self._free = self._free_columns(transient_poles)
+        self._residues = self._residue_blocks(residue_exponents)
+        self._set_columns()
+
+    def _free_columns(self, transient_poles):
+        """The free-response columns (sparse, n_rows x n_p per transient window)."""
         # Free response of each window, sum_p c_{r,p} exp(p t): its DFT on the
         # window grid in closed form (a geometric sum; exp(-j w_m L dt) = 1).
         poles = np.zeros(0, complex) if transient_poles is None else np.asarray(transient_poles, complex)
@@ -292,12 +304,10 @@ class HTFProblem:
                 vals.append(Phi.T.ravel())
                 col += n_p
             offset += m
-        self.n_free = col
-        self._free = (sp.csr_matrix((np.concatenate(vals) * np.sqrt(self.norm),
-                                     (np.concatenate(rows), np.concatenate(cols))),
-                                    shape=(self.n_rows, col))
-                      if col else sp.csr_matrix((self.n_rows, 0), dtype=complex))
-        self._set_columns()
+        return (sp.csr_matrix((np.concatenate(vals) * np.sqrt(self.norm),
+                               (np.concatenate(rows), np.concatenate(cols))),
+                              shape=(self.n_rows, col))
+                if col else sp.csr_matrix((self.n_rows, 0), dtype=complex))
 
     def residue_poles(self, exponents) -> list:
         """The poles (rad/s) of each harmonic's residue columns for the Floquet
@@ -333,34 +343,44 @@ class HTFProblem:
         are eliminated with the free response by the Schur complement; they need
         ``grid_step`` 1.
         """
+        self._residues = self._residue_blocks(exponents)
+        self._set_columns()
+
+    def _residue_blocks(self, exponents):
+        """Per harmonic with residue columns: ``(value indices, values (n_on, n_poles))``."""
         if exponents is None:
-            self.E, self.n_res = None, 0
-            self._set_columns()
-            return
+            return []
         if self.grid_step != 1:
             raise ValueError(f"residue columns need grid_step 1, not {self.grid_step}")
-        rows, vals, cols = [], [], []
+        blocks = []
         for i, poles in enumerate(self.residue_poles(exponents)):
-            on = np.flatnonzero(self.active[i])
-            for p in poles:
-                rows.append(self.fine_index[i, on])
-                vals.append(self.prior[on] / (1j * self.omega[on] - p))
-                cols.append(np.full(len(on), len(cols)))
-        self.n_res = len(cols)
-        self.E = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                               shape=(self.n_values, self.n_res)) if cols else None
-        self._set_columns()
+            if len(poles):
+                on = np.flatnonzero(self.active[i])
+                blocks.append((self.fine_index[i, on],
+                               self.prior[on, None] / (1j * self.omega[on, None] - poles[None, :])))
+        return blocks
 
     def _set_columns(self):
         """The dense columns: the free response's, then the residues' (``Ac``, ``Kcc``)."""
-        parts = [self._free]
+        self.n_free = self._free.shape[1]
+        self.n_res = sum(v.shape[1] for _, v in self._residues)
         if self.n_res:
-            parts.append(sp.csr_matrix(self.A @ self.E))
-        self.Ac = sp.hstack(parts).tocsr() if len(parts) > 1 else self._free
+            if self._A_columns is None:
+                self._A_columns = self.A.tocsc()  # column slices per harmonic
+            Ac = np.empty((self.n_rows, self.n_free + self.n_res), complex)
+            Ac[:, :self.n_free] = self._free.toarray()
+            c = self.n_free
+            for idx, v in self._residues:
+                Ac[:, c:c + v.shape[1]] = self._A_columns[:, idx] @ v
+                c += v.shape[1]
+            self.Ac, self._dense_coupling = Ac, True
+        else:
+            self.Ac = self._free
+            self._dense_coupling = self.Ac.nnz > 0.5 * self.n_rows * self.n_free
         self.n_c = self.Ac.shape[1]
         if self.n_c:
-            self._dense_coupling = self.Ac.nnz > 0.5 * self.n_rows * self.n_c
-            self.Kcc = real_form_dense((self.Ac.conj().T @ self.Ac).toarray())
+            K = self.Ac.conj().T @ self.Ac
+            self.Kcc = real_form_dense(K if isinstance(K, np.ndarray) else K.toarray())
         self._schur = {}
 
     def residues(self, cr):
@@ -371,7 +391,7 @@ class HTFProblem:
         """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c): made afresh for each
         factor rather than kept (381 MB for a 30-minute record at n_h 41)."""
         # one transient window fills its columns: a dense product is twice as fast
-        Ac = self.Ac.toarray() if self._dense_coupling else self.Ac
+        Ac = self.Ac.toarray() if self._dense_coupling and sp.issparse(self.Ac) else self.Ac
 
         def product(rows):
             M = self.AH[rows] @ Ac
@@ -555,10 +575,7 @@ class HTFProblem:
             right = F.forward(Kgc, overwrite=True)
             left = right if F.halves else Kgc
             S = self.Kcc - left.T @ right
-            # a relative ridge of 1e-12 keeps nearly collinear free-response
-            # columns from making S singular; it moves c by ~1e-12
-            S = S + 1e-12 * np.trace(S) / len(S) * np.eye(len(S))
-            self._schur[key] = (left, right, scipy.linalg.cho_factor(S))
+            self._schur[key] = (left, right, schur_factor(S))
         left, right, Sf = self._schur[key]
         y = F.forward(b, overwrite=own)
         cr = scipy.linalg.cho_solve(Sf, bc - left.T @ y)
@@ -600,7 +617,11 @@ class HTFProblem:
         if self.n_res:
             if cr is None:
                 raise ValueError("values of an estimate with residue columns need its cr")
-            g = g + self.E @ self.residues(cr)
+            c = self.residues(cr)
+            at = 0  # g is a new array
+            for idx, v in self._residues:
+                g[idx] += v @ c[at:at + v.shape[1]]
+                at += v.shape[1]
         return g
 
     def to_grid(self, g):
@@ -664,6 +685,22 @@ class HTFProblem:
             out[offset:offset + m] = moving_average(x[offset:offset + m], n_s)
             offset += m
         return out
+
+
+def schur_factor(S):
+    """Cholesky factor of the Schur complement ``S`` with a relative ridge: 1e-12 of its
+    mean diagonal keeps nearly collinear dense columns from making it singular (it moves
+    ``c`` by ~1e-12); where rounding in ``Kcc - W^T W`` leaves it indefinite even so
+    (K nearly singular along unknowns the data barely set: 252 free-response and residue
+    columns at n_h 57 left an eigenvalue of -2.5e-7), 1e-10, 1e-8, then 1e-6."""
+    scale = np.trace(S) / len(S)
+    for ridge in SCHUR_RIDGES:
+        try:
+            return scipy.linalg.cho_factor(S + ridge * scale * np.eye(len(S)))
+        except np.linalg.LinAlgError:
+            continue
+    raise np.linalg.LinAlgError(f"the Schur complement of the {len(S)} dense columns is not "
+                                f"positive definite even with a ridge of {SCHUR_RIDGES[-1]:g}")
 
 
 def check_grid_step(grid_step):
