@@ -19,7 +19,10 @@ RIDGE = 1e-10  # of the largest data weight on the diagonal
 COLUMN_BLOCK = 2  # columns of the n_unknowns-long complex temporaries made at a time
 ROW_BLOCK = 65536  # rows of a tall product done at a time (temporaries of a few MB)
 MIN_SEGMENT_LINES = 4  # lines a stretch of unknowns needs in a steady-state design
-SCHUR_RIDGES = (1e-12, 1e-10, 1e-8, 1e-6)  # relative ridges tried on the Schur complement
+SCHUR_CUTOFF = 1e-9  # eigenvalues of an indefinite Schur complement left out, relative to its largest
+# the most negative eigenvalue rounding leaves it, relative to its largest (seen: -1.3e-6;
+# an input-noise correction larger than the input: -0.078)
+SCHUR_ROUNDING = 1e-4
 RESIDUE_MARGIN_HZ = 1.0  # poles this far outside a harmonic's band still get a residue column
 
 
@@ -578,7 +581,7 @@ class HTFProblem:
             self._schur[key] = (left, right, schur_factor(S))
         left, right, Sf = self._schur[key]
         y = F.forward(b, overwrite=own)
-        cr = scipy.linalg.cho_solve(Sf, bc - left.T @ y)
+        cr = Sf(bc - left.T @ y)
         for a in range(0, len(y), ROW_BLOCK):  # y is the solve's own; no n x m temporary
             y[a:a + ROW_BLOCK] -= right[a:a + ROW_BLOCK] @ cr
         return F.backward(y, overwrite=True), cr
@@ -688,19 +691,33 @@ class HTFProblem:
 
 
 def schur_factor(S):
-    """Cholesky factor of the Schur complement ``S`` with a relative ridge: 1e-12 of its
-    mean diagonal keeps nearly collinear dense columns from making it singular (it moves
-    ``c`` by ~1e-12); where rounding in ``Kcc - W^T W`` leaves it indefinite even so
-    (K nearly singular along unknowns the data barely set: 252 free-response and residue
-    columns at n_h 57 left an eigenvalue of -2.5e-7), 1e-10, 1e-8, then 1e-6."""
+    """A solver ``b -> S^-1 b`` for the Schur complement ``S`` of the dense columns.
+
+    Cholesky with a relative ridge of 1e-12 of the mean diagonal, which keeps nearly
+    collinear free-response columns from making ``S`` singular (it moves ``c`` by
+    ~1e-12). Where rounding in ``Kcc - W^T W`` leaves ``S`` indefinite even so (``K``
+    nearly singular along unknowns the data barely set, and columns that nearly repeat
+    each other: residue columns 2 Hz outside the band, or 252 free-response and residue
+    columns at n_h 57, which left an eigenvalue of -2.5e-7), the columns are collinear
+    to working precision: the minimum-norm solution, with the eigenvalues below
+    ``SCHUR_CUTOFF`` of the largest left out, splits the fit among them. A negative
+    eigenvalue beyond ``SCHUR_ROUNDING`` of the largest is no rounding: LinAlgError.
+    """
     scale = np.trace(S) / len(S)
-    for ridge in SCHUR_RIDGES:
-        try:
-            return scipy.linalg.cho_factor(S + ridge * scale * np.eye(len(S)))
-        except np.linalg.LinAlgError:
-            continue
-    raise np.linalg.LinAlgError(f"the Schur complement of the {len(S)} dense columns is not "
-                                f"positive definite even with a ridge of {SCHUR_RIDGES[-1]:g}")
+    try:
+        f = scipy.linalg.cho_factor(S + 1e-12 * scale * np.eye(len(S)))
+        return lambda b: scipy.linalg.cho_solve(f, b)
+    except np.linalg.LinAlgError:
+        pass
+    w, V = np.linalg.eigh(S)
+    if w[0] < -SCHUR_ROUNDING * w[-1]:
+        # not rounding: the normal equations are not positive semi-definite (an input
+        # noise correction larger than the input)
+        raise np.linalg.LinAlgError(f"the Schur complement has an eigenvalue {w[0]:.3g} "
+                                    f"against a largest {w[-1]:.3g}")
+    keep = w > SCHUR_CUTOFF * w[-1]
+    V, inv = V[:, keep], 1.0 / w[keep]
+    return lambda b: V @ ((V.T @ b) * (inv if b.ndim == 1 else inv[:, None]))
 
 
 def check_grid_step(grid_step):

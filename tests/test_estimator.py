@@ -281,3 +281,22 @@ def test_residues_on_the_refined_pole_lower_the_noise_error(ltp_record):
     (re, im), = info.floquet_multipliers
     assert abs(complex(re, im) - MU) < 0.01
     assert rms_error(htf) < 0.92 * rms_error(plain), (rms_error(htf), rms_error(plain))
+
+
+def test_an_indefinite_schur_complement_gets_the_minimum_norm_solution():
+    # collinear dense columns: S = B B^T of rank 4 in 6, with rounding-sized negative
+    # curvature along its null space (what Kcc - W^T W leaves); the solve must be the
+    # minimum-norm least-squares solution of the positive part, not a failure
+    from estimation.problem import schur_factor
+    rng = np.random.default_rng(3)
+    B = rng.standard_normal((6, 4))
+    S0 = B @ B.T
+    null = np.linalg.svd(B.T)[2][-1]
+    S = S0 - 1e-8 * np.trace(S0) / 6 * np.outer(null, null)
+    b = S0 @ rng.standard_normal(6)
+    x = schur_factor(S)(b)
+    ref = np.linalg.lstsq(S0, b, rcond=None)[0]
+    assert np.allclose(x, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+    # a positive definite S is solved as before (Cholesky)
+    S1 = S0 + np.eye(6)
+    assert np.allclose(schur_factor(S1)(b), np.linalg.solve(S1, b), rtol=1e-10)
