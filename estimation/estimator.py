@@ -161,7 +161,7 @@ def record_multiplier(records, n_mu: int, *, alpha, band_hz, windows, solver, so
                       transient_harmonics, wide_band_hz, wide_output_hz, grid_step) -> complex:
     """The slow Floquet multiplier from the records, on a model of ``n_mu`` harmonics
     (arguments as :func:`estimate_htf`'s): from the peaks of steady windows, else from the
-    free response, then from the peaks of a pilot with that free response."""
+    free response."""
     a0 = AUTO_MU_ALPHA if isinstance(alpha, str) else float(alpha)
     # a wide band's lines reach the low outputs through many harmonics: left out of
     # the model they bias either method (80 Hz VHOP design: |mu| 0.99 from the residual
@@ -181,16 +181,9 @@ def record_multiplier(records, n_mu: int, *, alpha, band_hz, windows, solver, so
              for r in records]
     bands = {} if wide_band_hz is None else dict(wide_band_hz=wide_band_hz,
                                                  wide_output_hz=wide_output_hz, grid_step=grid_step)
-    mu = estimate_floquet_multiplier(
+    return estimate_floquet_multiplier(
         whole, n_mu, band_hz=band_hz, alpha=a0, transient_harmonics=transient_harmonics,
         windows=windows, solver=solver, solver_options=solver_options, **bands)
-    if windows is None and wide_band_hz is None and mu.imag != 0:
-        # the peaks of a pilot with that free response place the pole 20 times closer
-        # (a real multiplier's poles are one family, which the peak fit does not take)
-        mu = multiplier_from_peaks(
-            records, n_mu, band_hz=band_hz, solver=solver, solver_options=solver_options,
-            transient_multiplier=mu, transient_harmonics=transient_harmonics) or mu
-    return mu
 
 
 def residue_bytes(prob: HTFProblem, multipliers) -> int:
@@ -383,14 +376,23 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
         mu = floquet_multipliers[0]
         T = records[0].period
         n_r = min(n_harmonics, REFINE_HARMONICS)
-        exps = floquet_poles([mu], T, n_r // 2 + int(np.ceil(band_hz * T)) + 1)
-        pilot = HTFProblem(records, n_r, band_hz, windows, peak_exponents=exps,
-                           solver=solver, solver_options=solver_options)
-        if residues is True or (residue_bytes(pilot, [mu]) * (n_harmonics / n_r) ** 2
+        size = HTFProblem(records, n_r, band_hz, windows, solver=solver, solver_options=solver_options)
+        if residues is True or (residue_bytes(size, [mu]) * (n_harmonics / n_r) ** 2
                                 <= RESIDUE_BYTES):
+            if not all(w.steady for w in size.windows) and complex(mu).imag != 0:
+                # the free response's multiplier is 0.02-0.5 off: the peaks of a pilot with
+                # that free response start the refinement 5-40 times closer (a real
+                # multiplier's poles are one family, which the peak fit does not take)
+                mu = multiplier_from_peaks(
+                    records, n_mu, band_hz=band_hz, solver=solver, solver_options=solver_options,
+                    transient_multiplier=mu, transient_harmonics=transient_harmonics) or mu
+            del size
+            exps = floquet_poles([mu], T, n_r // 2 + int(np.ceil(band_hz * T)) + 1)
+            pilot = HTFProblem(records, n_r, band_hz, windows, peak_exponents=exps,
+                               solver=solver, solver_options=solver_options)
             floquet_multipliers = [refine_multiplier(pilot, mu, transient_harmonics if transient
                                                      else None)]
-        del pilot
+            del pilot
     period = records[0].period
     poles = prior_exp = None
     if floquet_multipliers is not None:

@@ -258,13 +258,12 @@ def test_residue_columns_are_the_pole_terms(ltp_record):
                        prob.A @ prob.values(np.zeros(prob.P.shape[1]), cr))
 
 
-def test_residues_on_the_refined_pole_lower_the_noise_error(ltp_record):
+def test_residues_on_the_refined_pole_halve_the_noise_error(ltp_record):
     # SPEC 11: every G_k shares the Floquet poles. The scalar system is nothing but its
-    # poles, so free residues on them leave the penalty a smooth rest: at SNR 12.5 (output)
-    # the rms error of G_k, |k| <= 2, against harmonic balance falls (0.118 -> 0.104 on
-    # this seed: its pole is broad, 0.3 Hz, where the peak prior already does well; the
-    # VHOP's 0.09 Hz pole gains more), and the refined multiplier is closer than the free
-    # response's (0.033 off on this record, 0.002 refined)
+    # poles, so free residues on them leave the penalty a smooth rest. At SNR 12.5 (output)
+    # the free response alone puts the multiplier 0.46 off and the rms error of G_k,
+    # |k| <= 2, against harmonic balance is 0.20; the refined multiplier is 0.002 off and
+    # the error with the residues 0.10
     rng = np.random.default_rng(0)
     y = ltp_record.y + rng.normal(0, np.sqrt(np.mean(ltp_record.y ** 2) / 12.5), len(ltp_record.y))
     rec = Record(ltp_record.t, ltp_record.u, y, L.T)
@@ -280,7 +279,7 @@ def test_residues_on_the_refined_pole_lower_the_noise_error(ltp_record):
     assert info.n_residues > 0
     (re, im), = info.floquet_multipliers
     assert abs(complex(re, im) - MU) < 0.01
-    assert rms_error(htf) < 0.92 * rms_error(plain), (rms_error(htf), rms_error(plain))
+    assert rms_error(htf) < 0.6 * rms_error(plain), (rms_error(htf), rms_error(plain))
 
 
 def test_an_indefinite_schur_complement_gets_the_minimum_norm_solution():
