@@ -78,7 +78,7 @@ from .solvers import Solver, check_solver
 from .uncertainty import uncertainty
 
 WIDE_GRID_STEP = 8  # grid_step "auto" with a wide band: nodes 8 bins apart (0.019 Hz at 420 s)
-RESIDUE_BYTES = 2 ** 29  # the residue columns' W (2 n_res x n_theta doubles) may take this much
+RESIDUE_BYTES = 2 ** 28  # the residue columns' W (2 n_res x n_theta doubles) may take this much
 N_HARMONICS_MAX_ESTIMATE = 41  # the largest model auto fits to test a transient record's harmonics
 InputNoise = Literal["ignore", "correct"]
 INPUT_NOISE = get_args(InputNoise)
@@ -290,13 +290,15 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         the multipliers come from the records (``floquet_multipliers="auto"``,
         their slow one then refined by :func:`refine_multiplier`), with no
         wide band, and when the dense columns take at most ``RESIDUE_BYTES``
-        (about n_h 41 on a 440 s record). The fit needs the pole to about
-        1e-3 in ``mu``: on the 440 s multisine at SNR 12.5, E_rms at 0.2 / 0.5
-        / 1 Hz 3.1 / 5.0 / 1.9 % with the refined multiplier (3.9 / 5.9 / 2.2 %
-        read as a transient record), 6.0 / 7.4 / 4.1 % with one 0.005 off. Given
-        multipliers take them only with ``True``: with the model's on the 6 s
-        chirps of the quick reproduction (input and output noise) the 2-sigma
-        band covered 100 % of the model-based HTF, wider than it should.
+        (n_h 29 on a 440 s, 5.2 Hz multisine: 16 s and a 0.97 GB peak, against
+        2.2 s and 0.34 GB without; at n_h 41 it would take 34 s and 1.8 GB).
+        The fit needs the pole to about 1e-3 in ``mu``: on the 440 s multisine
+        at SNR 12.5 (output), E_rms at 0.2 / 0.5 / 1 Hz is 3.1 / 5.1 / 1.9 %
+        with the refined multiplier, 6.0 / 7.4 / 4.1 % with one 0.005 off.
+        Given multipliers take them only with ``True``: with the model's, on
+        the reproduction's chirps with input and output noise, the 2-sigma
+        band covered 100 % of the model-based HTF (99.3 % without), wider than
+        the 99.5 % it may.
     n_probes : int
         Random noise vectors for ``G_std`` (its relative error is about
         ``1 / (2 sqrt(n_probes))``).
