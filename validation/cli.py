@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+RESIDUES = {"auto": "auto", "on": True, "off": False}  # --residues: estimate_htf's residues
+
 
 def _add_params(p, period_optional=False):
     """Model options; with ``period_optional`` ``--period`` defaults to None (it
@@ -457,7 +459,8 @@ def cmd_identify(args) -> int:
         mus = args.floquet_multipliers or "auto"
         htf, info = estimate_htf(recs, args.n_harmonics, alpha=alpha, band_hz=args.band_hz,
                                  floquet_multipliers=None if mus == "none" else mus,
-                                 transient=not args.no_transient, seed=args.seed)
+                                 transient=not args.no_transient, seed=args.seed,
+                                 residues=RESIDUES[args.residues])
         rec = recs[0]
         if info.floquet_multipliers:
             print("free-response multipliers: " + ", ".join(
@@ -485,7 +488,7 @@ def cmd_identify(args) -> int:
                           duration_s_total=args.duration_s or IdentConfig.duration_s_total,
                           multisine_realisations=args.realisations, multisine_periods=args.periods,
                           multisine_rms=args.rms or IdentConfig.multisine_rms,
-                          multipliers_from="data")
+                          multipliers_from="data", residues=RESIDUES[args.residues])
         # the estimator of --data: GCV alpha, relative smoothness, peak prior, the
         # multiplier from the record itself
         cfg = cfg.robust()
@@ -515,6 +518,9 @@ def cmd_identify(args) -> int:
         a = info.n_harmonics_auto
         print(f"n_h chosen from the data ({a['method']}): {a['n_harmonics']} of at most "
               f"{a['n_harmonics_max']}")
+    if info.n_residues:
+        print(f"structure: {info.n_residues} free residues on the Floquet poles "
+              f"(multiplier {complex(*info.floquet_multipliers[0]):.5f})")
     if info.separation:
         print(f"uncertainty: {info.separation}")
     if info.limit:
@@ -682,6 +688,9 @@ def build_parser():
                    "truncation) per frequency")
     p.add_argument("--band-hz", type=float, help="input band of the unknowns (Hz)")
     p.add_argument("--no-transient", action="store_true", help="no free-response term")
+    p.add_argument("--residues", choices=list(RESIDUES), default="auto",
+                   help="free residues on the Floquet poles (SPEC 11): 'auto' (default) with the "
+                   "record's own multiplier where their columns fit in 256 MB, 'on', 'off'")
     p.add_argument("--floquet-multipliers", type=_multipliers,
                    help="for --data: multipliers of the free-response term, e.g. 0.16+0.83j; "
                    "'auto' (default) estimates the slow one from the record, 'none' drops the term")

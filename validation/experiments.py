@@ -81,8 +81,11 @@ class IdentConfig:
     input_noise: InputNoise = "ignore"
     multisine_realisations: int = 1
     multisine_periods: int = 1
+    residues: bool | str = "auto"
 
     def __post_init__(self):
+        if self.residues not in (True, False, "auto"):
+            raise ValueError(f"residues={self.residues!r} must be True, False or 'auto'")
         for name, allowed in (("layout", LAYOUTS), ("excitation", EXCITATIONS),
                               ("multipliers_from", MULTIPLIERS_FROM), ("smoothness", SMOOTHNESS),
                               ("input_noise", INPUT_NOISE)):
@@ -202,7 +205,7 @@ def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record 
                              band_hz=None if cfg.wide and cfg.band_hz is None else cfg.band,
                              floquet_multipliers=mu, windows=cfg.windows, transient=cfg.transient,
                              smoothness=cfg.smoothness, peak_prior=cfg.peak_prior,
-                             input_noise=cfg.input_noise, seed=cfg.seed)
+                             input_noise=cfg.input_noise, seed=cfg.seed, residues=cfg.residues)
     htf.metadata["ident"] = cfg.to_dict()
     return htf, info, rec
 
