@@ -378,17 +378,19 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
         mu = floquet_multipliers[0]
         T = records[0].period
         n_r = min(n_harmonics, REFINE_HARMONICS)
-        size = HTFProblem(records, n_r, band_hz, windows, solver=solver, solver_options=solver_options)
-        if residues is True or (residue_bytes(size, [mu]) * (n_harmonics / n_r) ** 2
-                                <= RESIDUE_BYTES):
-            if not all(w.steady for w in size.windows) and complex(mu).imag != 0:
+        size = HTFProblem(records, n_r, band_hz, windows, solver=solver,
+                          solver_options=solver_options)
+        fits = residue_bytes(size, [mu]) * (n_harmonics / n_r) ** 2 <= RESIDUE_BYTES
+        steady = all(w.steady for w in size.windows)
+        del size
+        if residues is True or fits:
+            if not steady and complex(mu).imag != 0:
                 # the free response's multiplier is 0.02-0.5 off: the peaks of a pilot with
                 # that free response start the refinement 5-40 times closer (a real
                 # multiplier's poles are one family, which the peak fit does not take)
                 mu = multiplier_from_peaks(
                     records, n_mu, band_hz=band_hz, solver=solver, solver_options=solver_options,
                     transient_multiplier=mu, transient_harmonics=transient_harmonics) or mu
-            del size
             exps = floquet_poles([mu], T, n_r // 2 + int(np.ceil(band_hz * T)) + 1)
             pilot = HTFProblem(records, n_r, band_hz, windows, peak_exponents=exps,
                                solver=solver, solver_options=solver_options)

@@ -25,7 +25,9 @@ REFINE_ALPHA = 1.0  # alpha (Hz^4) of the refinement: the structured fit's own G
 REFINE_STEP = 0.02  # first simplex step (rad/s) of the refinement
 REFINE_XATOL = 2e-3  # its tolerance on lambda (rad/s): |d mu| ~ 3e-4 at T = 0.33 s
 REFINE_EVALUATIONS = 40
-REFINE_HARMONICS = 5  # the refinement's model: on the VHOP chirps |mu - true| 0.0003 with 5, 0.0001-0.0002 with 11 at 5x the time
+# harmonics of the refinement's model: on the VHOP chirps |mu - true| 0.0003 with 5,
+# 0.0001-0.0002 with 11 at 5 times the time
+REFINE_HARMONICS = 5
 
 
 def pole_from_peaks(omega, G, identified, harmonics, period: float):
@@ -101,7 +103,8 @@ def multiplier_from_peaks(records: Sequence[Record], n_harmonics: int, *, band_h
     ``transient_multiplier`` (a first guess, e.g. from
     :func:`estimate_floquet_multiplier`): on the VHOP's 440 s multisine read
     as a transient record at SNR 12.5, |mu - true| 0.03-0.11 from the
-    residual, 0.005 from the peaks of the pilot with that term.
+    residual, 0.005 from the peaks of the pilot with that term; on its
+    chirps, 0.024 and 0.04: a start for :func:`refine_multiplier`, not a result.
 
     None too where the input's lines are too sparse to draw the peak: fewer
     than ``PEAK_LINES`` within its half-width ``-Re lambda``. Between lines
@@ -169,10 +172,9 @@ def refine_multiplier(prob: HTFProblem, mu: complex, transient_harmonics: int | 
 
     lam0 = np.log(complex(mu)) / T
     if complex(mu).imag == 0:
-        step = REFINE_STEP
+        lo, hi = lam0.real - 10 * REFINE_STEP, min(lam0.real + 10 * REFINE_STEP, -1e-6)
         res = scipy.optimize.minimize_scalar(lambda a: cost([a, lam0.imag]), method="bounded",
-                                             bounds=(lam0.real - 10 * step, min(lam0.real + 10 * step, -1e-6)),
-                                             options={"xatol": REFINE_XATOL})
+                                             bounds=(lo, hi), options={"xatol": REFINE_XATOL})
         lam = complex(res.x, lam0.imag)
     else:
         x0 = np.array([lam0.real, lam0.imag])
