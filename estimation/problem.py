@@ -317,8 +317,8 @@ class HTFProblem:
         exponents ``exponents`` (rad/s; with their conjugates): ``lambda + j m wp``
         whose output frequency lies within ``RESIDUE_MARGIN_HZ`` of the harmonic's
         band (and of ``w >= 0``), one array per harmonic."""
-        lam = np.unique(np.round(np.concatenate([np.atleast_1d(np.asarray(exponents, complex)),
-                                                 np.conj(np.atleast_1d(np.asarray(exponents, complex)))]), 12))
+        lam = np.atleast_1d(np.asarray(exponents, complex))
+        lam = np.unique(np.round(np.concatenate([lam, np.conj(lam)]), 12))
         wp = 2 * np.pi / self.period
         margin = 2 * np.pi * RESIDUE_MARGIN_HZ
         out = []
@@ -329,7 +329,8 @@ class HTFProblem:
                 continue
             lo, hi = max(self.omega[on[0]], 0.0) - margin, self.omega[on[-1]] + margin
             p = [lam_i + 1j * m * wp for lam_i in lam
-                 for m in range(int(np.ceil((lo - lam_i.imag) / wp)), int(np.floor((hi - lam_i.imag) / wp)) + 1)]
+                 for m in range(int(np.ceil((lo - lam_i.imag) / wp)),
+                                int(np.floor((hi - lam_i.imag) / wp)) + 1)]
             out.append(np.array(p, complex))
         return out
 
@@ -344,7 +345,8 @@ class HTFProblem:
         (440 s VHOP multisine at SNR 12.5: alpha 1e-3 -> 1). In ``Gt = d G`` the column
         is ``d(w) / (j w - p)``, bounded since ``d`` has a zero at the pole. The residues
         are eliminated with the free response by the Schur complement; they need
-        ``grid_step`` 1.
+        ``grid_step`` 1. At ``w = 0`` their part is not tied by ``G_-k = conj(G_k)``
+        as the grid's unknowns are (one bin of thousands).
         """
         self._residues = self._residue_blocks(exponents)
         self._set_columns()
@@ -599,7 +601,8 @@ class HTFProblem:
             c = cr.reshape(cr.shape[0], t.shape[1]) if self.n_res else None
             total = np.zeros(self.n_values)
             for a in range(0, t.shape[1], COLUMN_BLOCK):
-                v = self.values(t[:, a:a + COLUMN_BLOCK], None if c is None else c[:, a:a + COLUMN_BLOCK])
+                v = self.values(t[:, a:a + COLUMN_BLOCK],
+                                None if c is None else c[:, a:a + COLUMN_BLOCK])
                 total += np.einsum("ij,ij->i", v.real, v.real) + np.einsum("ij,ij->i", v.imag, v.imag)
             return total
         # P has one +-1 per row, so |P theta|^2 = |P| theta^2, and the sums over the columns
