@@ -284,7 +284,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         in memory.
     residues : bool or "auto"
         Free residues on the Floquet poles, one per harmonic and pole
-        (:meth:`~estimation.problem.HTFProblem.set_residues`): the structure
+        (:meth:`~estimation.problem.HTFProblem.set_dense_columns`): the structure
         every ``G_k`` shares (SPEC 11), which lets the penalty smooth the rest
         far more. Needs the multipliers and ``grid_step`` 1. ``"auto"``: when
         the multipliers come from the records (``floquet_multipliers="auto"``,
@@ -378,25 +378,30 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
         mu = floquet_multipliers[0]
         T = records[0].period
         n_r = min(n_harmonics, REFINE_HARMONICS)
-        size = HTFProblem(records, n_r, band_hz, windows, solver=solver,
-                          solver_options=solver_options)
-        fits = residue_bytes(size, [mu]) * (n_harmonics / n_r) ** 2 <= RESIDUE_BYTES
-        steady = all(w.steady for w in size.windows)
-        del size
-        if residues is True or fits:
-            if not steady and complex(mu).imag != 0:
+
+        def pilot_at(m):
+            exps = floquet_poles([m], T, n_r // 2 + int(np.ceil(band_hz * T)) + 1)
+            return HTFProblem(records, n_r, band_hz, windows, peak_exponents=exps,
+                              solver=solver, solver_options=solver_options)
+
+        pilot = pilot_at(mu)
+        if residues is True or (residue_bytes(pilot, [mu]) * (n_harmonics / n_r) ** 2
+                                <= RESIDUE_BYTES):
+            if not all(w.steady for w in pilot.windows) and complex(mu).imag != 0:
                 # the free response's multiplier is 0.02-0.5 off: the peaks of a pilot with
                 # that free response start the refinement 5-40 times closer (a real
-                # multiplier's poles are one family, which the peak fit does not take)
-                mu = multiplier_from_peaks(
+                # multiplier's poles are one family, which the peak fit does not take),
+                # and the refinement's prior goes with its start (from 0.46 off on the
+                # scalar test system: 0.011 against 0.0024)
+                start = multiplier_from_peaks(
                     records, n_mu, band_hz=band_hz, solver=solver, solver_options=solver_options,
-                    transient_multiplier=mu, transient_harmonics=transient_harmonics) or mu
-            exps = floquet_poles([mu], T, n_r // 2 + int(np.ceil(band_hz * T)) + 1)
-            pilot = HTFProblem(records, n_r, band_hz, windows, peak_exponents=exps,
-                               solver=solver, solver_options=solver_options)
+                    transient_multiplier=mu, transient_harmonics=transient_harmonics)
+                if start is not None:
+                    mu, pilot = start, None  # the old pilot's memory goes first
+                    pilot = pilot_at(mu)
             floquet_multipliers = [refine_multiplier(pilot, mu, transient_harmonics if transient
                                                      else None)]
-            del pilot
+        del pilot
     period = records[0].period
     poles = prior_exp = None
     if floquet_multipliers is not None:
@@ -408,12 +413,12 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
     prob = HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior_exp,
                       input_noise_variance=s_u, solver=solver, solver_options=solver_options,
                       wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step)
-    if transient and poles is not None:
-        prob.set_poles(poles)
-    if floquet_multipliers is not None and (residues is True or (
-            residues == "auto" and from_records and prob.grid_step == 1 and wide_band_hz is None
-            and residue_bytes(prob, floquet_multipliers) <= RESIDUE_BYTES)):
-        prob.set_residues(floquet_poles(floquet_multipliers, period, 0))
+    use_residues = floquet_multipliers is not None and (residues is True or (
+        residues == "auto" and from_records and prob.grid_step == 1 and wide_band_hz is None
+        and residue_bytes(prob, floquet_multipliers) <= RESIDUE_BYTES))
+    if use_residues or (transient and poles is not None):
+        prob.set_dense_columns(poles if transient else None,
+                               floquet_poles(floquet_multipliers, period, 0) if use_residues else None)
     try:
         fit = regularised_solve(prob, alpha, alphas, smoothness, seed)
     except np.linalg.LinAlgError:

@@ -144,7 +144,7 @@ def refine_multiplier(prob: HTFProblem, mu: complex, transient_harmonics: int | 
     """The slow multiplier refined by variable projection on ``prob``'s structured fit.
 
     For a trial exponent ``lambda``, ``prob`` gets the residue columns
-    (:meth:`~estimation.problem.HTFProblem.set_residues`) and, with
+    (:meth:`~estimation.problem.HTFProblem.set_dense_columns`) and, with
     ``transient_harmonics``, the free-response term on it; the residues,
     the free response and ``Gt`` enter linearly, so the misfit
     (:meth:`~estimation.problem.HTFProblem.residual_power` at ``alpha``,

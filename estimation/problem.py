@@ -270,14 +270,9 @@ class HTFProblem:
         return A, A_noise
 
     def set_poles(self, transient_poles):
-        """Use the free-response exponents ``transient_poles`` (rad/s), or none."""
+        """Use the free-response exponents ``transient_poles`` (rad/s), or none; the residue
+        columns stay as they are (see :meth:`set_dense_columns`)."""
         self._free = self._free_columns(transient_poles)
-        self._set_columns()
-
-    def set_dense_columns(self, transient_poles, residue_exponents):
-        """:meth:`set_poles` and :meth:`set_residues` at once (the columns built once)."""
-        self._free = self._free_columns(transient_poles)
-        self._residues = self._residue_blocks(residue_exponents)
         self._set_columns()
 
     def _free_columns(self, transient_poles):
@@ -334,9 +329,10 @@ class HTFProblem:
             out.append(np.array(p, complex))
         return out
 
-    def set_residues(self, exponents):
-        """Add free residue columns on the Floquet poles (see :meth:`residue_poles`), or
-        none (``exponents`` None).
+    def set_dense_columns(self, transient_poles, residue_exponents):
+        """The free-response columns on ``transient_poles`` (as :meth:`set_poles`) and free
+        residue columns on the Floquet poles of ``residue_exponents`` (see
+        :meth:`residue_poles`; None: none), built at once.
 
         Every ``G_k`` shares the poles ``lambda + j m wp`` of the orbit's Floquet
         exponents, with a residue per ``(k, m)`` (SPEC 11). Each pole of each harmonic
@@ -348,7 +344,8 @@ class HTFProblem:
         ``grid_step`` 1. At ``w = 0`` their part is not tied by ``G_-k = conj(G_k)``
         as the grid's unknowns are (one bin of thousands).
         """
-        self._residues = self._residue_blocks(exponents)
+        self._free = self._free_columns(transient_poles)
+        self._residues = self._residue_blocks(residue_exponents)
         self._set_columns()
 
     def _residue_blocks(self, exponents):
@@ -617,7 +614,7 @@ class HTFProblem:
 
     def values(self, theta, cr=None):
         """Complex ``Gt`` at every bin of the finest grid (n_values[, n]), interpolated,
-        with the residue columns' part (:meth:`set_residues`) from ``cr``."""
+        with the residue columns' part (:meth:`set_dense_columns`) from ``cr``."""
         g = self.unknowns(theta)
         g = g if self.interpolation is None else self.interpolation @ g
         if self.n_res:

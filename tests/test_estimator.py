@@ -242,7 +242,7 @@ def test_residue_columns_are_the_pole_terms(ltp_record):
     from estimation.problem import HTFProblem
     prob = HTFProblem([ltp_record], 5, 3.0, peak_exponents=floquet_poles([MU], L.T, 4))
     lam = np.log(MU) / L.T
-    prob.set_residues([lam])
+    prob.set_dense_columns(None, [lam])
     poles = prob.residue_poles([lam])
     i = 3  # k = 1: band 3.03 +- 3 Hz, poles at m wp, m = 0, 1, 2 (0 and 6.06 Hz within 1 Hz)
     assert np.allclose(poles[i], lam + 1j * L.WP * np.arange(0, 3))
