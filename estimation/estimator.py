@@ -66,11 +66,12 @@ import numpy as np
 from .floquet import floquet_poles
 from .harmonics import N_HARMONICS_MAX, estimate_significance, line_significance, max_harmonics
 from .htf import HTF, check_n_harmonics
-from .lines import line_report
+from .lines import line_report, std_limit_statement
 from .multiplier import (AUTO_MU_ALPHA, MU_HARMONICS, MU_HARMONICS_WIDE,
                          estimate_floquet_multiplier, multiplier_from_peaks,
                          REFINE_HARMONICS, refine_multiplier)
-from .preprocess import check_same_system, default_bands, detect_band_hz, input_noise_floor
+from .preprocess import (check_same_system, default_bands, detect_band_hz, input_noise_floor,
+                         output_noise_floor)
 from .problem import HTFProblem, check_grid_step, check_wide_band
 from .record import Record, RecordError
 from .regularisation import SMOOTHNESS, Smoothness, regularised_solve
@@ -431,10 +432,15 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                           "input_noise='ignore'") from None
     alpha, theta, cr = fit.alpha, fit.theta, fit.cr
     G = prob.to_grid(prob.values(theta, cr))
-    unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed)
+    unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed,
+                      input_variances=[input_noise_floor(r) for r in records],
+                      output_variances=[output_noise_floor(r) for r in records])
     s2 = unc.total_variance[prob.fit_rows] / prob.norm
     lines = (line_report(prob, unc.noise_variance, band_hz=band_hz)
              if prob.steady_rows.any() else None)
+    limit = (lines.limit if lines is not None else
+             std_limit_statement(unc.G_std_noise, unc.G_std_nonlinear, prob.active)
+             if unc.G_std_noise is not None else "")
     mus = [] if floquet_multipliers is None else [complex(m) for m in np.atleast_1d(floquet_multipliers)]
     info = EstimateInfo(alpha=alpha, band_hz=band_hz, n_windows=prob.n_windows,
                         window_s=prob.window_s, df_hz=prob.df_hz, n_unknowns=prob.n_unknowns,
@@ -445,7 +451,7 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                         noise_rms_per_bin=float(np.sqrt(np.median(s2))),
                         effective_parameters=unc.trace_hat, bias_over_std=unc.bias_over_std,
                         input_noise_variance=s_u, separation=unc.separation,
-                        limit="" if lines is None else lines.limit)
+                        limit=limit)
     htf = HTF(prob.harmonics, prob.omega, G, period, prob.active,
               {"estimate": info.to_dict()}, G_std=unc.G_std, G_std_noise=unc.G_std_noise,
               G_std_nonlinear=unc.G_std_nonlinear, lines=lines)

@@ -24,7 +24,9 @@ LEVELS = ("linear", "noise", "odd", "even", "truncated")
 ADVICE = {"noise": "average more (more periods or a longer record) or raise the amplitude",
           "odd distortion": "lower the amplitude; realisations average it, periods do not",
           "truncation": "raise n_h (with n_h auto, its cap n_harmonics_max)",
-          "noise and odd distortion": "record P >= 2 blocks per realisation to tell them apart"}
+          "noise and odd distortion": "record P >= 2 blocks per realisation to tell them apart",
+          "distortion": "lower the amplitude, or raise n_h if the model truncates (the residual "
+                        "less the white noise: distortion, truncation, noise that is not white)"}
 
 
 @dataclass
@@ -176,3 +178,14 @@ def limit_statement(rep: LineReport) -> str:
     parts = ", ".join(f"{k} {v:.2g}" for k, v in cands.items())
     return (f"limited by {worst} (median line rms below {rep.band_hz:g} Hz: linear {lin:.2g}, "
             f"{parts}, even distortion + noise {even:.2g}): {ADVICE[worst]}")
+
+
+def std_limit_statement(G_std_noise, G_std_nonlinear, identified) -> str:
+    """One line naming the larger part of ``G_std`` where no line report says it (a
+    transient record with white noise measured above its band): medians over the
+    ``identified`` values, and what to change."""
+    noise = float(np.median(G_std_noise[identified]))
+    other = float(np.median(G_std_nonlinear[identified]))
+    worst = "noise" if noise >= other else "distortion"
+    return (f"limited by {worst} (median G_std: white noise {noise:.2g}, the rest of the "
+            f"residual {other:.2g}): {ADVICE[worst]}")

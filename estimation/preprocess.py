@@ -51,18 +51,33 @@ def default_bands(record: Record):
     return detected, None, None
 
 
-def input_noise_floor(record: Record) -> float:
-    """Variance (per sample, u's units squared) of white noise on ``u``, from the upper
-    half band of its spectrum.
+def white_noise_floor(x) -> float:
+    """Variance per sample of white noise on the signal ``x``, from the upper half band of
+    its spectrum.
 
-    White noise of variance ``s^2`` gives ``|DFT(u)|^2`` of mean ``N s^2`` in
+    White noise of variance ``s^2`` gives ``|DFT(x)|^2`` of mean ``N s^2`` in
     every bin of an ``N``-sample DFT, exponentially distributed; the median
-    of an exponential variable is ``ln 2`` times its mean. An input that is
+    of an exponential variable is ``ln 2`` times its mean. A signal that is
     exactly zero there (a simulated, noise-free one) gives 0.
     """
-    P = np.abs(np.fft.rfft(record.u)) ** 2
+    P = np.abs(np.fft.rfft(x)) ** 2
     upper = P[len(P) // 2:]
-    return float(np.median(upper) / np.log(2) / len(record.u)) if len(upper) else 0.0
+    return float(np.median(upper) / np.log(2) / len(x)) if len(upper) else 0.0
+
+
+def input_noise_floor(record: Record) -> float:
+    """Variance (per sample, u's units squared) of white noise on ``u``
+    (:func:`white_noise_floor`): an identification input has no energy in its upper half
+    band."""
+    return white_noise_floor(record.u)
+
+
+def output_noise_floor(record: Record) -> float:
+    """Variance (per sample, y's units squared) of white noise on ``y``
+    (:func:`white_noise_floor`); its response is read there too, so it means noise only
+    where the model's output lines stay below a quarter of the sample rate."""
+    return white_noise_floor(record.y)
+
 
 def check_same_system(records: Sequence[Record]):
     """Refuse records that disagree in period or sample rate (names both values)."""

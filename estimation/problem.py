@@ -23,6 +23,7 @@ SCHUR_CUTOFF = 1e-9  # eigenvalues of an indefinite Schur complement left out, r
 # the most negative eigenvalue rounding leaves it, relative to its largest (seen: -1.3e-6;
 # an input-noise correction larger than the input: -0.078)
 SCHUR_ROUNDING = 1e-4
+KEEP_COUPLING_BYTES = 2 ** 28  # Kgc of residue columns kept across factors up to this size
 RESIDUE_MARGIN_HZ = 1.0  # poles this far outside a harmonic's band still get a residue column
 
 
@@ -126,7 +127,7 @@ class HTFProblem:
                     noise_rows = ~excited & (odd if odd_design else True)
                     noise_rows[0] = False
             self.windows.append(Window(U, Yw[:m], j, frac, L, steady, excited, noise_rows,
-                                       kind, reach, group))
+                                       kind, reach, group, float(rec.t[a])))
         self._drop_unmeasured_segments()
         self._unfit_out_of_band_lines()
         self.fine_index = bin_major_index(self.active)
@@ -380,6 +381,7 @@ class HTFProblem:
             self.Ac = self._free
             self._dense_coupling = self.Ac.nnz > 0.5 * self.n_rows * self.n_free
         self.n_c = self.Ac.shape[1]
+        self._kgc = None
         if self.n_c:
             K = self.Ac.conj().T @ self.Ac
             self.Kcc = real_form_dense(K if isinstance(K, np.ndarray) else K.toarray())
@@ -390,8 +392,18 @@ class HTFProblem:
         return cr[2 * self.n_free::2] + 1j * cr[2 * self.n_free + 1::2]
 
     def coupling(self):
-        """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c): made afresh for each
-        factor rather than kept (381 MB for a 30-minute record at n_h 41)."""
+        """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c), a new array: made afresh
+        for each factor rather than kept (381 MB for a 30-minute record at n_h 41), except
+        for residue columns of at most ``KEEP_COUPLING_BYTES``, whose product (a dense
+        ``Ac``) costs 0.1-0.3 s a factor and GCV makes a dozen factors."""
+        if self._kgc is not None:
+            return self._kgc.copy()
+        out = self._coupling()
+        if self.n_res and out.nbytes <= KEEP_COUPLING_BYTES:
+            self._kgc = out.copy()
+        return out
+
+    def _coupling(self):
         # one transient window fills its columns: a dense product is twice as fast
         Ac = self.Ac.toarray() if self._dense_coupling and sp.issparse(self.Ac) else self.Ac
 

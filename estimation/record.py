@@ -6,6 +6,7 @@ columns ``t,u,y`` (the period given separately).
 """
 from __future__ import annotations
 
+import io
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -150,13 +151,21 @@ class Record:
             text = path.read_text()
             if not text.strip():
                 raise RecordError(f"{path} is empty: expected a header row t,u,y and data rows")
-            try:
-                data = np.atleast_1d(np.genfromtxt(path, delimiter=",", names=True))
-                t, u, y = data["t"], data["u"], data["y"]
-            except (ValueError, KeyError, IndexError, TypeError) as err:
-                raise RecordError(f"{path}: expected a header row with columns t,u,y ({err})") from None
-            if len(t) == 0:
+            head, _, body = text.lstrip().partition("\n")
+            names = [c.strip() for c in head.split(",")]
+            missing = [c for c in ("t", "u", "y") if c not in names]
+            if missing:
+                raise RecordError(f"{path}: expected a header row with columns t,u,y, got "
+                                  f"{','.join(names)!r} (no {', '.join(missing)})")
+            if not body.strip():
                 raise RecordError(f"{path} has a header but no data rows")
+            try:
+                data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2,
+                                  usecols=[names.index(c) for c in ("t", "u", "y")])
+            except ValueError as err:
+                raise RecordError(f"{path}: rows of numbers under the header t,u,y expected "
+                                  f"({err})") from None
+            t, u, y = data.T.copy()
             return cls(t, u, y, period, {"source": str(path)})
         if path.suffix != ".npz":
             raise RecordError(f"{path}: a record is a .npz or a .csv file")

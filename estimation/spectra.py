@@ -110,3 +110,4 @@ class Window:
     kind: np.ndarray = None  # (m,) int: FIT, TRUNCATED, DETECTION, EVEN, DC or OUT_OF_BAND (steady only)
     reach: np.ndarray = None  # (m,) int: the harmonic that reaches each line (steady only)
     group: tuple = (0, 0)  # (record, realisation): windows of one group repeat one input
+    t0: float = 0.0  # s, the record's time at the window's first sample

@@ -12,7 +12,15 @@ cannot, as the best-linear-approximation school does (SPEC 11):
   noise probes are independent per block.
 
 A transient record (chirps) has one residual: its ``G_std`` lumps noise and
-distortion, and ``G_std_noise`` / ``G_std_nonlinear`` are None.
+distortion, and ``G_std_noise`` / ``G_std_nonlinear`` are None. Where the
+record's input carries white noise (measured above the band,
+:func:`~estimation.preprocess.input_noise_floor`), that noise reaches the
+residual through the estimate itself, ``G u_noise``: the same input bin in
+every harmonic's output line. Its probes are drawn as input noise and sent
+through the estimate, so that they carry that correlation; independent probes
+of the same level per line overstate ``G_std`` of the low harmonics 1.5-3
+times (the reproduction's chirps at input SNR 12.5). The residual less that
+part is the output's noise and distortion, probed as before.
 """
 from __future__ import annotations
 
@@ -23,6 +31,9 @@ import numpy as np
 from .problem import HTFProblem
 from .record import RecordError
 from .regularisation import hat_applied, noise_probes
+from .spectra import modulated_spectra
+
+NOISE_SHARE = 1e-2  # of the residual's power: white noise below it is left out (under 10 % of G_std)
 
 
 @dataclass
@@ -126,6 +137,135 @@ def _shared_probes(prob: HTFProblem, n: int, seed: int):
     return z
 
 
+def window_gains(prob: HTFProblem, g, w):
+    """``G`` of the values ``g`` at the bins of window ``w`` as its design reads it:
+    (n_h, m), row ``i`` multiplying harmonic ``i``'s input value of each bin."""
+    n_g = len(prob.omega)
+    Gw = np.zeros((len(prob.harmonics), len(w.Y)), complex)
+    for a, coef in ((0, 1 - w.frac), (1, w.frac)):
+        jj = w.j + a
+        ok = (coef > 0) & (jj < n_g)
+        for i in range(len(prob.harmonics)):
+            idx = np.where(ok, prob.fine_index[i, np.minimum(jj, n_g - 1)], -1)
+            sel = idx >= 0
+            Gw[i, sel] += coef[sel] * g[idx[sel]] / prob.prior[jj[sel]]
+    return Gw
+
+
+def white_spectra(rng, w, harmonics, wp: float, fs: float, m: int) -> np.ndarray:
+    """The modulated spectra (:func:`modulated_spectra`) of one draw of unit white noise on
+    window ``w``'s samples, (n_h, m). On a whole number of periods the DFT bins of white
+    noise are drawn directly (independent, variance ``L``, ``N[-q] = conj N[q]``): only
+    the bins the shift reads, not an FFT of the window."""
+    L = w.L
+    P = L * wp / (fs * 2 * np.pi)
+    if abs(P - round(P)) >= 1e-9 * max(1.0, P):
+        t = w.t0 + np.arange(L) / fs
+        return modulated_spectra(rng.standard_normal(L), t, harmonics, wp, m)
+    q = (np.arange(m)[None, :] - np.asarray(harmonics)[:, None] * int(round(P))) % L
+    q = np.where(q > L // 2, q - L, q)  # the bin's signed frequency index
+    n_pos = int(np.abs(q).max()) + 1
+    N = np.sqrt(L / 2) * (rng.standard_normal(n_pos) + 1j * rng.standard_normal(n_pos))
+    N[0] = np.sqrt(L) * rng.standard_normal()
+    if L % 2 == 0 and n_pos > L // 2:
+        N[L // 2] = np.sqrt(L) * rng.standard_normal()
+    U = np.where(q >= 0, N[np.abs(q)], np.conj(N[np.abs(q)]))
+    return np.exp(1j * np.asarray(harmonics) * wp * w.t0)[:, None] * U
+
+
+def input_noise_response(prob: HTFProblem, g, variances, n: int, seed: int) -> np.ndarray:
+    """The estimate's response on the window bins (scaled, n_rows x n) to ``n`` draws of
+    white input noise.
+
+    Parameters
+    ----------
+    prob : HTFProblem
+    g : ndarray (n_values,)
+        The estimate's ``Gt`` (:meth:`HTFProblem.values`).
+    variances : sequence of float
+        Per record, the input noise variance per sample (input units squared).
+    n : int
+        Draws.
+    seed : int
+
+    Returns
+    -------
+    ndarray (n_rows, n)
+        ``A_noise Gt`` in the scaled units of ``prob.Ys``: for each draw, white
+        noise of each record's variance on its windows' samples, its modulated
+        spectra (as the input's) through the estimate; 0 on steady windows.
+    """
+    rng = np.random.default_rng(seed)
+    wp = 2 * np.pi / prob.period
+    out = np.zeros((prob.n_rows, n), complex)
+    offset = 0
+    for w in prob.windows:
+        m, var = len(w.Y), float(variances[w.group[0]])
+        if var > 0 and not w.steady:
+            Gw = window_gains(prob, g, w)
+            scale = np.sqrt(var * prob.norm)
+            for p in range(n):
+                U = white_spectra(rng, w, prob.harmonics, wp, prob.fs, m)
+                out[offset:offset + m, p] = scale * np.einsum("im,im->m", U, Gw)
+        offset += m
+    return out
+
+
+def input_noise_level(prob: HTFProblem, g, variances) -> np.ndarray:
+    """The expected ``|.|^2`` of :func:`input_noise_response` per row (n_rows,):
+    ``s^2 L norm sum_i |G_i|^2``, the harmonics' input bins being independent."""
+    out = np.zeros(prob.n_rows)
+    offset = 0
+    for w in prob.windows:
+        m, var = len(w.Y), float(variances[w.group[0]])
+        if var > 0 and not w.steady:
+            Gw = window_gains(prob, g, w)
+            out[offset:offset + m] = var * w.L * prob.norm * np.sum(np.abs(Gw) ** 2, axis=0)
+        offset += m
+    return out
+
+
+def white_noise_parts(prob: HTFProblem, g, s2, input_variances, output_variances, n: int,
+                      seed: int):
+    """The white noise's part of a transient record's residual level ``s2`` (n_rows,),
+    or None where it is below ``NOISE_SHARE`` of it.
+
+    Returns
+    -------
+    e_in : ndarray (n_rows, n) or None
+        Input-noise probes through the estimate ``g`` (:func:`input_noise_response`).
+    s2_in, s2_out : ndarray (n_rows,)
+        Per-row variance (scaled bin units) of the input noise's response
+        (:func:`input_noise_level`) and of the
+        white output noise (``L s^2`` per bin of an ``L``-sample window); the output
+        floor only where the model's lines stay below a quarter of the sample rate
+        (above, the floor holds response too).
+    """
+    fit = prob.fit_rows
+    zero = np.zeros(prob.n_rows)
+    s2_in = zero
+    if input_variances is not None and max(input_variances) > 0:
+        # smoothed as the residual's level is, which it is taken from
+        s2_in = prob.smooth_rows(input_noise_level(prob, g, input_variances)) * fit
+    s2_out = zero.copy()
+    if output_variances is not None and prob.omega[-1] / (2 * np.pi) < prob.fs / 4:
+        offset = 0
+        for w in prob.windows:
+            s2_out[offset:offset + len(w.Y)] = w.L * float(output_variances[w.group[0]]) * prob.norm
+            offset += len(w.Y)
+        s2_out *= fit
+    level = np.mean(s2[fit])
+    if np.mean(s2_in[fit]) < NOISE_SHARE * level:
+        s2_in = zero
+    if np.mean(s2_out[fit]) < NOISE_SHARE * level:
+        s2_out = zero
+    if not (s2_in.any() or s2_out.any()):
+        return None
+    e_in = (input_noise_response(prob, g, input_variances, n, seed) * fit[:, None]
+            if s2_in.any() else None)
+    return e_in, s2_in, s2_out
+
+
 PROBE_CHUNK = 8  # probes pushed through at a time: their solutions are n_unknowns long
 
 
@@ -143,12 +283,16 @@ def _propagate(prob, alpha, z, scale):
 
 
 def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32, seed: int = 0,
-) -> Uncertainty:
+                input_variances=None, output_variances=None) -> Uncertainty:
     """The standard deviations of the estimate ``theta`` (see the module docstring).
 
     The noise level of transient windows comes from the residual, divided
     by the fraction of a pure-noise record the fit leaves; the spread from
-    random bin noise of that level pushed through the solver.
+    random bin noise of that level pushed through the solver. With
+    ``input_variances`` and ``output_variances`` (per record, white noise per
+    sample on ``u`` and ``y``, their units squared; see
+    :func:`white_noise_parts`) a transient record's noise and distortion are
+    told apart.
     """
     fit = prob.fit_rows
     probes = noise_probes(prob, max(8, n_probes // 4), seed + 1) * fit[:, None]
@@ -163,7 +307,29 @@ def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32
         s2_noise = period_noise(prob) if not (~prob.steady_rows & fit).any() else None
     s2 = np.where(fit & np.isfinite(s2), s2, 0.0)
     z = noise_probes(prob, n_probes, seed + 2)
-    if s2_noise is None:
+    floors = (None if steady else
+              white_noise_parts(prob, prob.values(theta, cr), s2, input_variances,
+                                output_variances, n_probes, seed + 4))
+    if floors is not None:
+        e_in, s2_in, s2_out = floors
+        s2_noise = s2_in + s2_out
+        V_n = np.zeros(prob.active.shape)
+        var_n = np.zeros(prob.n_values)
+        if e_in is not None:
+            V, v = _propagate(prob, alpha, e_in, np.ones(prob.n_rows))
+            V_n, var_n = V_n + V, var_n + v
+        if s2_out.any():
+            V, v = _propagate(prob, alpha, z, np.sqrt(s2_out))
+            V_n, var_n = V_n + V, var_n + v
+        V_nl, var_nl = _propagate(prob, alpha, noise_probes(prob, n_probes, seed + 3),
+                                  np.sqrt(np.maximum(s2 - s2_noise, 0.0)))
+        G_noise, G_nl = np.sqrt(V_n), np.sqrt(V_nl)
+        G_std, var = np.sqrt(V_n + V_nl), var_n + var_nl
+        s2_noise = np.minimum(s2_noise, s2)
+        separation = ("transient record: white noise measured above the band (input noise "
+                      "probed through the estimate, output noise), the rest of the residual "
+                      "taken for distortion")
+    elif s2_noise is None:
         V, var = _propagate(prob, alpha, z, np.sqrt(s2))
         G_std, G_noise, G_nl = np.sqrt(V), None, None
         separation = ("steady blocks, one per realisation: noise and odd distortion measured "

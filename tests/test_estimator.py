@@ -35,9 +35,11 @@ def test_invariances(ltp_record):
     kw = dict(alpha=1e-6, band_hz=8.0, floquet_multipliers=[MU])
     base, _ = estimate_htf(ltp_record, 5, **kw)
     r = ltp_record
-    # a delay of exactly one period: exp(j k wp T) = 1
+    # a delay of exactly one period: exp(j k wp T) = 1. The design matrices then agree to
+    # 2e-15 of their largest entry (t + T rounds); the normal matrix at alpha 1e-6 amplifies
+    # that to 1.5e-9 of max |G| where k = -2 is 1e-3 of it (numpy 2.4, scipy 1.17)
     delayed, _ = estimate_htf(Record(r.t + L.T, r.u, r.y, L.T), 5, **kw)
-    np.testing.assert_allclose(delayed.G, base.G, rtol=0, atol=1e-9 * np.abs(base.G).max())
+    np.testing.assert_allclose(delayed.G, base.G, rtol=0, atol=1e-8 * np.abs(base.G).max())
     same, _ = estimate_htf(Record(r.t, 3.0 * r.u, 3.0 * r.y, L.T), 5, **kw)
     np.testing.assert_allclose(same.G, base.G, rtol=0, atol=1e-9 * np.abs(base.G).max())
     scaled, _ = estimate_htf(Record(r.t, r.u, 7.0 * r.y, L.T), 5, **kw)
@@ -175,7 +177,8 @@ def test_delay_by_a_fraction_of_a_period(ltp_record):
     r = ltp_record
     shifted, _ = estimate_htf(Record(r.t + tau, r.u, r.y, L.T), 5, **kw)
     phase = np.exp(-1j * base.harmonics[:, None] * L.WP * tau)
-    np.testing.assert_allclose(shifted.G, base.G * phase, rtol=0, atol=1e-9 * np.abs(base.G).max())
+    # to rounding amplified as in test_invariances
+    np.testing.assert_allclose(shifted.G, base.G * phase, rtol=0, atol=1e-8 * np.abs(base.G).max())
 
 
 def test_windows_given_as_a_list(ltp_record):

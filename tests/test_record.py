@@ -60,6 +60,9 @@ def test_load_refuses_files_that_are_not_records(tmp_path):
     (tmp_path / "head.csv").write_text("t,u,y\n")
     with pytest.raises(RecordError, match="no data rows"):
         Record.load(tmp_path / "head.csv", period=0.33)
+    (tmp_path / "text.csv").write_text("t,u,y\n0,0,0\n0.1,abc,0\n")
+    with pytest.raises(RecordError, match="rows of numbers under the header t,u,y"):
+        Record.load(tmp_path / "text.csv", period=0.33)
     path = _rec().save(tmp_path / "r.npz")
     with pytest.raises(RecordError, match="recorded with period 0.33 s, not the 0.5 s"):
         Record.load(path, period=0.5)

@@ -55,6 +55,83 @@ def test_two_sigma_band_covers_the_model_based_htf(clean_record, model_htf):
     assert 0.80 <= coverage <= 0.995, coverage
 
 
+def test_white_noise_bins_drawn_directly_match_the_fft_of_white_noise():
+    # the input-noise probes draw the DFT bins of white noise (variance L, N[-q] = conj N[q])
+    # instead of an FFT of a time series: the same second moments as the modulated spectra
+    # of time-domain draws, for the pairs that read one bin (covariance) and mirror bins
+    # (pseudo-covariance), to the Monte Carlo error of 4000 draws (1.6 %, here 4 sigma)
+    from types import SimpleNamespace
+    from estimation.spectra import modulated_spectra
+    from estimation.uncertainty import white_spectra
+
+    fs, T, L, m = 100.0, 0.5, 400, 60  # 8 bins per harmonic
+    wp, h = 2 * np.pi / T, np.arange(-2, 3)
+    w = SimpleNamespace(L=L, t0=0.37)
+    rng = np.random.default_rng(0)
+    direct = np.array([white_spectra(rng, w, h, wp, fs, m) for _ in range(4000)])
+    t = w.t0 + np.arange(L) / fs
+    fft = np.array([modulated_spectra(rng.standard_normal(L), t, h, wp, m) for _ in range(4000)])
+    for X in (direct, fft):
+        assert abs(np.mean(np.abs(X) ** 2) / L - 1) < 0.02
+    for moment in (lambda X: X[:, 2, 10] * np.conj(X[:, 3, 18]),  # both read bin 10
+                   lambda X: X[:, 2, 8] * X[:, 4, 8]):  # bins 8 and -8
+        a, b = (np.mean(moment(X)) / L for X in (direct, fft))
+        assert abs(a) > 0.9 and abs(a - b) < 0.065, (a, b)
+
+
+def test_input_noise_level_is_the_response_of_a_noise_record():
+    # the expected power of the estimate's response to white input noise, against the
+    # design HTFProblem builds from a record whose input is white noise (averaged over
+    # 200 rows a band: 7 % of Monte Carlo error)
+    import ltp_reference as L
+    from estimation import chirp_train
+    from estimation.problem import HTFProblem
+    from estimation.uncertainty import input_noise_level, input_noise_response
+
+    c = chirp_train(period=L.T, f1_hz=2.0, duration_s=20.0, n_copies=10, fs=50.0)
+    rec = Record(c.t, c.u, L.simulate(c.t, c.u), L.T)
+    prob = HTFProblem([rec], 3, 3.0)
+    g = prob.values(*prob.solve(1e-6))
+    level = input_noise_level(prob, g, [0.01])
+    noise = np.random.default_rng(1).normal(0, 0.1, len(c.u))
+    other = HTFProblem([Record(c.t, noise, rec.y, L.T)], 3, 3.0)
+    direct = np.abs(other.A @ g) ** 2 * prob.norm / other.norm
+    n = len(level) // 200 * 200
+    ratio = direct[:n].reshape(-1, 200).mean(1) / level[:n].reshape(-1, 200).mean(1)
+    assert np.all(np.abs(ratio - 1) < 0.3) and abs(np.median(ratio) - 1) < 0.1, ratio
+    drawn = np.mean(np.abs(input_noise_response(prob, g, [0.01], 64, 0)) ** 2, axis=1)
+    assert abs(drawn.sum() / level.sum() - 1) < 0.05
+
+
+def input_noisy(rec, seed):
+    rng = np.random.default_rng(seed)
+    sigma = np.sqrt(np.mean(rec.u ** 2) / SNR)
+    return Record(rec.t, rec.u + rng.normal(0, sigma, rec.u.shape), rec.y, rec.period)
+
+
+def test_input_noise_band_covers_the_model_based_htf(clean_record, model_htf):
+    # White noise on the measured input at SNR 12.5, none on the output: the noise part of
+    # G_std (the input noise above the band, probed through the estimate) covers the
+    # model-based G_k in [80 %, 99.5 %] over 10 seeds, as the output noise's band does;
+    # the rest of the residual (the hopper's distortion) is the other part
+    hits, n, shares = 0, 0, []
+    for seed in range(10):
+        htf, info, _ = identify(dataclasses.replace(CFG, seed=seed),
+                                record=input_noisy(clean_record, seed))
+        assert "white noise measured above the band" in info.separation
+        for k in range(-2, 3):
+            i = k + htf.n_harmonics // 2
+            g, _, r = values(htf, model_htf, k)
+            nu = np.abs(htf.omega - k * htf.omega_p) / (2 * np.pi)
+            sel = (nu >= 0.3) & (nu <= 4.5) & htf.identified[i]
+            hits += int(np.sum(np.abs(g - r) <= 2 * htf.G_std_noise[i, sel]))
+            n += len(g)
+        shares.append(np.median(htf.G_std_noise[htf.identified] / htf.G_std[htf.identified]))
+    coverage = hits / n
+    assert 0.80 <= coverage <= 0.995, coverage
+    assert 0.1 < np.median(shares) < 1.0, shares
+
+
 def test_two_records_beat_either_alone(clean_record, model_htf):
     a, b = noisy(clean_record, 100), noisy(clean_record, 101)
     kw = dict(alpha=1e-4, band_hz=CFG.band, floquet_multipliers=[0.16034901 + 0.83261486j])

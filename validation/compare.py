@@ -86,20 +86,26 @@ def plot_comparison(identified: HTF, reference: HTF, *, band_hz: float, harmonic
 
 
 def band_coverage(identified: HTF, reference: HTF, *, k_max: int = 2, f_lo_hz: float = 0.3,
-                  f_hi_hz: float = 4.5, sigmas: float = 2.0) -> float:
+                  f_hi_hz: float = 4.5, sigmas: float = 2.0, std: str = "total") -> float:
     """Fraction of ``reference`` values within ``sigmas G_std`` of ``identified``.
 
     Over the identified grid points of harmonics ``|k| <= k_max`` whose input
     frequency ``|w - k wp| / 2 pi`` lies in ``[f_lo_hz, f_hi_hz]``. For a
     complex Gaussian error of that std, 2 sigma covers ``1 - exp(-4) = 98.2 %``.
+    ``std="noise"`` takes the noise's part ``G_std_noise`` instead of the total.
     """
+    if std not in ("total", "noise"):
+        raise ValueError(f"std={std!r} must be 'total' or 'noise'")
+    G_std = identified.G_std if std == "total" else identified.G_std_noise
+    if G_std is None:
+        raise ValueError(f"the identified HTF has no G_std{'' if std == 'total' else '_noise'}")
     hits, n = 0, 0
     for k in range(-k_max, k_max + 1):
         i = k + identified.n_harmonics // 2
         nu = np.abs(identified.omega - k * identified.omega_p) / (2 * np.pi)
         sel = (nu >= f_lo_hz) & (nu <= f_hi_hz) & identified.identified[i]
         err = np.abs(identified.G[i, sel] - reference.evaluate(k, identified.omega[sel]))
-        hits += int(np.sum(err <= sigmas * identified.G_std[i, sel]))
+        hits += int(np.sum(err <= sigmas * G_std[i, sel]))
         n += int(sel.sum())
     if n == 0:
         raise ValueError(f"no identified value of |k| <= {k_max} in {f_lo_hz}-{f_hi_hz} Hz")

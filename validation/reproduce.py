@@ -433,6 +433,12 @@ def _summarise_multisine(rows, noise_rows) -> dict:
             out["uncertainty"][case] = {"coverage_2sigma_median": float(np.median(cov)),
                                         "coverage_2sigma_min": float(np.min(cov)),
                                         "coverage_2sigma_max": float(np.max(cov))}
+            cov_n = [r["coverage_2sigma_noise"] for r in noise_rows + rows
+                     if r["case"] == case and "coverage_2sigma_noise" in r]
+            if cov_n:
+                out["uncertainty"][case].update(coverage_2sigma_noise_median=float(np.median(cov_n)),
+                                                coverage_2sigma_noise_min=float(np.min(cov_n)),
+                                                coverage_2sigma_noise_max=float(np.max(cov_n)))
     return out
 
 
@@ -476,10 +482,19 @@ def summary_markdown(summary: dict) -> str:
         L += [""] + [f"- {case}: {r['limit']}" for case, r in summary["multisine"].items()
                      if r.get("limit")]
         L += ["", "## Uncertainty: model-based G_k (|k| <= 2, 0.3-4.5 Hz) within 2 G_std "
-              "(complex Gaussian: 98.2 %)", "", "| case | median | min | max |", "|---|---|---|---|"]
+              "(complex Gaussian: 98.2 %)", "",
+              "G_std is the total; its noise part is G_std_noise where the record tells "
+              "noise from distortion (a chirp record: by the white noise above the band).", "",
+              "| case | median | min | max | noise part: median (min-max) |",
+              "|---|---|---|---|---|"]
         for case, r in summary["uncertainty"].items():
+            noise = (f"{100 * r['coverage_2sigma_noise_median']:.1f} % "
+                     f"({100 * r['coverage_2sigma_noise_min']:.1f}-"
+                     f"{100 * r['coverage_2sigma_noise_max']:.1f} %)"
+                     if "coverage_2sigma_noise_median" in r else "-")
             L.append(f"| {case} | {100 * r['coverage_2sigma_median']:.1f} % | "
-                     f"{100 * r['coverage_2sigma_min']:.1f} % | {100 * r['coverage_2sigma_max']:.1f} % |")
+                     f"{100 * r['coverage_2sigma_min']:.1f} % | {100 * r['coverage_2sigma_max']:.1f} % "
+                     f"| {noise} |")
     L += ["", "## Identified against model-based G_k (median relative error over |nu| <= 5 Hz)", ""]
     for name, cmp_ in th["identified_vs_model"].items():
         cells = ", ".join(f"k={r['k']}: {100 * r['median_relative_error']:.1f} %" for r in cmp_["per_harmonic"]

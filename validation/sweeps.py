@@ -52,7 +52,7 @@ def sinusoid_sweep(htf_paths: dict, freqs_hz, *, executor: Executor | None = Non
 def ident_rows(task: dict) -> list:
     """Worker: one task of :func:`ident_tasks`: identify (noise as the config says), then
     predict sinusoids; rows ``{"case", "seed", "f_hz", "e_rms_percent", "alpha"[,
-    "coverage_2sigma"]}``."""
+    "coverage_2sigma"[, "coverage_2sigma_noise"]]}``."""
     cfg = IdentConfig(**task["config"])
     htf, info, _ = identify(cfg)
     if task.get("htf_path"):
@@ -60,7 +60,10 @@ def ident_rows(task: dict) -> list:
     extra = {"alpha": info.alpha, "n_harmonics": htf.n_harmonics, "limit": info.limit}
     if task.get("theory"):
         from .compare import band_coverage
-        extra["coverage_2sigma"] = band_coverage(htf, _load_htf(task["theory"]))
+        theory = _load_htf(task["theory"])
+        extra["coverage_2sigma"] = band_coverage(htf, theory)
+        if htf.G_std_noise is not None:
+            extra["coverage_2sigma_noise"] = band_coverage(htf, theory, std="noise")
     return [{"case": task["case"], "seed": cfg.seed, "f_hz": float(f),
              "e_rms_percent": sinusoid_test(htf, f).e_rms_percent, **extra} for f in task["freqs_hz"]]
 
