@@ -56,8 +56,8 @@ def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
     """The ``alpha`` of least generalised cross-validation score.
 
     ``alphas``: a list of candidates, all scored; or None for a search over
-    1e-9..1e-1 (every second decade, then around the best at one and half a
-    decade). Returns ``(alpha, scored alphas, their scores)`` in the order tried.
+    1e-9..1e-1 (every second decade, walking downhill from 1e-5, then around the best
+    at one decade). Returns ``(alpha, scored alphas, their scores)`` in the order tried.
     With ``extend``, a best candidate at either end of ``alphas`` is
     followed outwards by half decades (at most four steps).
     """
@@ -82,8 +82,14 @@ def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
             else:
                 break
     else:
-        for e in range(-9, 0, 2):
-            score(10.0 ** e)
+        # downhill from the middle of the grid: GCV is unimodal in log alpha on these
+        # problems, and each score is a factor and a solve (0.3-0.8 s on a 440 s record)
+        grid = [10.0 ** e for e in range(-9, 0, 2)]
+        i = len(grid) // 2
+        step = 1 if score(grid[i + 1]) < score(grid[i]) else -1
+        i += step if step == 1 else 0
+        while 0 <= i + step < len(grid) and score(grid[i + step]) < score(grid[i]):
+            i += step
         best = min(tried, key=tried.get)
         for a in (best / 10, best * 10):
             score(float(a))
