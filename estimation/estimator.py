@@ -64,7 +64,8 @@ from typing import Literal, Sequence, get_args
 import numpy as np
 
 from .floquet import floquet_poles
-from .harmonics import N_HARMONICS_MAX, estimate_significance, line_significance, max_harmonics
+from .harmonics import (N_HARMONICS_MAX, estimate_significance, line_significance, max_harmonics,
+                        significance_weights)
 from .htf import HTF, check_n_harmonics
 from .lines import line_report, std_limit_statement
 from .multiplier import (AUTO_MU_ALPHA, MU_HARMONICS, MU_HARMONICS_WIDE,
@@ -118,7 +119,7 @@ class EstimateInfo:
 
 def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options, smoothness,
                     input_noise, n_probes, wide_band_hz=None, wide_output_hz=None,
-                    grid_step="auto", residues="auto") -> tuple:
+                    grid_step="auto", residues="auto", shrink=True) -> tuple:
     """Refuse bad arguments of :func:`estimate_htf`; returns the bands (Hz) and grid step
     to use, ``(band_hz, wide_band_hz, wide_output_hz, grid_step)``."""
     if not records or not all(isinstance(r, Record) for r in records):
@@ -139,6 +140,8 @@ def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options
         raise ValueError(f"alpha={alpha} must be >= 0")
     if residues not in (True, False, "auto"):
         raise ValueError(f"residues={residues!r} must be True, False or 'auto'")
+    if shrink not in (True, False):
+        raise ValueError(f"shrink={shrink!r} must be True or False")
     if not (isinstance(n_probes, (int, np.integer)) and n_probes >= 4):
         raise ValueError(f"n_probes={n_probes} must be an integer >= 4")
     check_same_system(records)
@@ -203,7 +206,8 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                  smoothness: Smoothness = "relative",
                  n_probes: int = 32, seed: int = 0, n_harmonics_max: int = N_HARMONICS_MAX,
                  wide_band_hz: float | None = None, wide_output_hz: float | None = None,
-                 grid_step: int | str = "auto", residues: bool | str = "auto"):
+                 grid_step: int | str = "auto", residues: bool | str = "auto",
+                 shrink: bool = True):
     """Estimate the HTF from one record or several (see the module docstring).
 
     Parameters
@@ -255,7 +259,8 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         ``"correct"`` estimates white input noise from the input's upper
         half band (:func:`input_noise_floor`) and takes its expected
         contribution off the normal matrix, which removes the bias of least
-        squares towards zero where the input is weak.
+        squares towards zero where the input is weak (``shrink`` is a bias
+        towards zero of its own: ``shrink=False`` for the unbiased estimate).
     smoothness : {"relative", "uniform"}
         ``"relative"``: after a first estimate, the penalty of each harmonic
         is weighted by ``1 / |Gt_k|^2`` (:func:`relative_weight`) and, with
@@ -300,6 +305,14 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         the reproduction's chirps with input and output noise, the 2-sigma
         band covered 100 % of the model-based HTF (99.3 % without), wider than
         the 99.5 % it may.
+    shrink : bool
+        Shrink each ``G_k(w)`` towards 0 where it stands below its own noise
+        (:func:`~estimation.harmonics.significance_weights`): a value noise
+        dominates costs a prediction more than it brings. The noise is
+        ``G_std_noise`` where the record separates it, else a steady record's
+        ``G_std``; a transient record without white noise found is left as
+        estimated (its residual is distortion, whose spread ``G_std`` overstates).
+        ``G_std`` stays the unshrunk estimate's.
     n_probes : int
         Random noise vectors for ``G_std`` (its relative error is about
         ``1 / (2 sqrt(n_probes))``).
@@ -315,14 +328,14 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     records = [records] if isinstance(records, Record) else list(records)
     band_hz, wide_band_hz, wide_output_hz, grid_step = check_arguments(
         records, n_harmonics, alpha, band_hz, solver, solver_options, smoothness, input_noise,
-        n_probes, wide_band_hz, wide_output_hz, grid_step, residues)
+        n_probes, wide_band_hz, wide_output_hz, grid_step, residues, shrink)
     options = dict(alpha=alpha, band_hz=band_hz, windows=windows, solver=solver,
                    solver_options=solver_options,
                    alphas=alphas, floquet_multipliers=floquet_multipliers, transient=transient,
                    peak_prior=peak_prior, transient_harmonics=transient_harmonics,
                    input_noise=input_noise, smoothness=smoothness, n_probes=n_probes, seed=seed,
                    wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step,
-                   residues=residues)
+                   residues=residues, shrink=shrink)
     if n_harmonics != "auto":
         return _estimate(records, int(n_harmonics), **options)
     if not (isinstance(n_harmonics_max, (int, np.integer)) and n_harmonics_max >= 1
@@ -344,7 +357,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
             options.update(floquet_multipliers=[mu], from_records=True)
         # the trial tests the harmonics without the residue columns (their dense
         # columns grow with n_h)
-        htf, info = _estimate(records, n_cap, **{**options, "residues": False})
+        htf, info = _estimate(records, n_cap, **{**options, "residues": False, "shrink": False})
         N, ratios = estimate_significance(htf)
         method = "estimate"
         if 2 * N + 1 < n_cap or residues is not False:
@@ -357,7 +370,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
 
 def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, solver_options, alphas,
               floquet_multipliers, transient, peak_prior, transient_harmonics, input_noise,
-              smoothness, n_probes, seed, wide_band_hz, wide_output_hz, grid_step, residues,
+              smoothness, n_probes, seed, wide_band_hz, wide_output_hz, grid_step, residues, shrink,
               from_records=False):
     """:func:`estimate_htf` with ``n_harmonics`` fixed and the arguments checked;
     ``from_records``: the given ``floquet_multipliers`` are the records' own (from
@@ -435,6 +448,13 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
     unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed,
                       input_variances=[input_noise_floor(r) for r in records],
                       output_variances=[output_noise_floor(r) for r in records])
+    # the noise's part where the record tells it apart; a transient record's lumped residual
+    # is mostly deterministic where no white noise is found, and overstates the spread it
+    # gives (the reproduction's noise-free chirps: mean |error|^2 / G_std^2 0.02-0.09)
+    spread = (unc.G_std_noise if unc.G_std_noise is not None
+              else unc.G_std if prob.steady_rows.any() else None)
+    if shrink and spread is not None:
+        G = G * significance_weights(G, spread, prob.active, prob.df_hz)
     s2 = unc.total_variance[prob.fit_rows] / prob.norm
     lines = (line_report(prob, unc.noise_variance, band_hz=band_hz)
              if prob.steady_rows.any() else None)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import ltp_reference as L
-from estimation import Record, chirp_train, estimate_htf
+from estimation import HTF, Record, chirp_train, estimate_htf
 from estimation.record import RecordError
 
 MU = np.exp(-L.A0 * L.T)  # Floquet multiplier of the scalar test system
@@ -211,8 +211,10 @@ def test_detect_band_hz_ignores_white_input_noise(ltp_record):
 def test_input_noise_correction_removes_the_bias(ltp_record):
     # white noise on the measured input only (the system was driven by the clean input),
     # at 0.3 of the input's power: least squares shrinks G towards zero, by about 3 % here
+    # (the significance shrinkage, a bias of its own, is off: shrink=False)
     r = ltp_record
-    kw = dict(alpha=1e-6, band_hz=8.0, floquet_multipliers=[MU], smoothness="uniform")
+    kw = dict(alpha=1e-6, band_hz=8.0, floquet_multipliers=[MU], smoothness="uniform",
+              shrink=False)
     clean, _ = estimate_htf(r, 5, **kw)
     sigma2 = np.mean(r.u ** 2) / 0.3
     u = r.u + np.random.default_rng(1).normal(0, np.sqrt(sigma2), r.u.shape)
@@ -277,12 +279,52 @@ def test_residues_on_the_refined_pole_halve_the_noise_error(ltp_record):
         return np.sqrt(np.mean([np.mean(np.abs(htf.evaluate(k, nu + k * L.WP) - r) ** 2)
                                 / np.mean(np.abs(r) ** 2) for k, r in ref.items()]))
 
-    plain, _ = estimate_htf(rec, 5, band_hz=10.0, floquet_multipliers="auto", residues=False)
-    htf, info = estimate_htf(rec, 5, band_hz=10.0, floquet_multipliers="auto")
+    kw = dict(band_hz=10.0, floquet_multipliers="auto", shrink=False)
+    plain, _ = estimate_htf(rec, 5, residues=False, **kw)
+    htf, info = estimate_htf(rec, 5, **kw)
     assert info.n_residues > 0
     (re, im), = info.floquet_multipliers
     assert abs(complex(re, im) - MU) < 0.01
     assert rms_error(htf) < 0.6 * rms_error(plain), (rms_error(htf), rms_error(plain))
+    # and the values that stand below their noise, shrunk towards 0 (the default), cost
+    # less than they bring: the error of sum_k G_k (what a prediction sees) falls by 10 %
+    from estimation.harmonics import significance_weights
+
+    def total_error(G):
+        h = HTF(htf.harmonics, htf.omega, G, htf.period, htf.identified)
+        return np.sqrt(sum(np.mean(np.abs(h.evaluate(k, nu + k * L.WP) - r) ** 2) for k, r in ref.items())
+                       / sum(np.mean(np.abs(r) ** 2) for r in ref.values()))
+
+    df = (htf.omega[1] - htf.omega[0]) / (2 * np.pi)
+    shrunk = htf.G * significance_weights(htf.G, htf.G_std_noise, htf.identified, df)
+    assert total_error(shrunk) < 0.95 * total_error(htf.G), (total_error(shrunk), total_error(htf.G))
+
+
+def test_significance_weights_are_the_positive_part_james_stein_factor():
+    from estimation.harmonics import significance_weights
+    G = np.full((2, 50), 2.0 + 0j)
+    std = np.array([np.full(50, 1.0), np.full(50, 3.0)])
+    identified = np.ones((2, 50), bool)
+    identified[0, 40:] = False
+    f = significance_weights(G, std, identified, df_hz=0.01, width_hz=0.05)
+    assert np.allclose(f[0, :40], 1 - 1 / 4) and np.all(f[0, 40:] == 0)
+    assert np.all(f[1] == 0)  # |G| below its std: noise alone explains it
+
+
+def test_the_default_estimate_is_the_shrunk_one(ltp_record):
+    from estimation.harmonics import significance_weights
+    rng = np.random.default_rng(1)
+    y = ltp_record.y + rng.normal(0, np.sqrt(np.mean(ltp_record.y ** 2) / 12.5), len(ltp_record.y))
+    rec = Record(ltp_record.t, ltp_record.u, y, L.T)
+    kw = dict(alpha=1e-4, band_hz=8.0, floquet_multipliers=[MU])
+    raw, _ = estimate_htf(rec, 5, shrink=False, **kw)
+    default, info = estimate_htf(rec, 5, **kw)
+    assert "white noise measured above the band" in info.separation
+    df = (raw.omega[1] - raw.omega[0]) / (2 * np.pi)
+    w = significance_weights(raw.G, raw.G_std_noise, raw.identified, df)
+    assert np.all((w >= 0) & (w < 1)) and np.median(w[raw.identified]) > 0.5
+    np.testing.assert_allclose(default.G, raw.G * w, rtol=0, atol=1e-12 * np.abs(raw.G).max())
+    np.testing.assert_array_equal(default.G_std, raw.G_std)
 
 
 def test_an_indefinite_schur_complement_gets_the_minimum_norm_solution():

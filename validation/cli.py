@@ -460,7 +460,7 @@ def cmd_identify(args) -> int:
         htf, info = estimate_htf(recs, args.n_harmonics, alpha=alpha, band_hz=args.band_hz,
                                  floquet_multipliers=None if mus == "none" else mus,
                                  transient=not args.no_transient, seed=args.seed,
-                                 residues=RESIDUES[args.residues])
+                                 residues=RESIDUES[args.residues], shrink=not args.no_shrink)
         rec = recs[0]
         if info.floquet_multipliers:
             print("free-response multipliers: " + ", ".join(
@@ -488,7 +488,8 @@ def cmd_identify(args) -> int:
                           duration_s_total=args.duration_s or IdentConfig.duration_s_total,
                           multisine_realisations=args.realisations, multisine_periods=args.periods,
                           multisine_rms=args.rms or IdentConfig.multisine_rms,
-                          multipliers_from="data", residues=RESIDUES[args.residues])
+                          multipliers_from="data", residues=RESIDUES[args.residues],
+                          shrink=not args.no_shrink)
         # the estimator of --data: GCV alpha, relative smoothness, peak prior, the
         # multiplier from the record itself
         cfg = cfg.robust()
@@ -691,6 +692,9 @@ def build_parser():
     p.add_argument("--residues", choices=list(RESIDUES), default="auto",
                    help="free residues on the Floquet poles (SPEC 11): 'auto' (default) with the "
                    "record's own multiplier where their columns fit in 256 MB, 'on', 'off'")
+    p.add_argument("--no-shrink", action="store_true",
+                   help="keep every G_k(w) as estimated (default: shrunk towards 0 where it "
+                   "stands below its own G_std)")
     p.add_argument("--floquet-multipliers", type=_multipliers,
                    help="for --data: multipliers of the free-response term, e.g. 0.16+0.83j; "
                    "'auto' (default) estimates the slow one from the record, 'none' drops the term")

@@ -82,10 +82,13 @@ class IdentConfig:
     multisine_realisations: int = 1
     multisine_periods: int = 1
     residues: bool | str = "auto"
+    shrink: bool = True
 
     def __post_init__(self):
         if self.residues not in (True, False, "auto"):
             raise ValueError(f"residues={self.residues!r} must be True, False or 'auto'")
+        if self.shrink not in (True, False):
+            raise ValueError(f"shrink={self.shrink!r} must be True or False")
         for name, allowed in (("layout", LAYOUTS), ("excitation", EXCITATIONS),
                               ("multipliers_from", MULTIPLIERS_FROM), ("smoothness", SMOOTHNESS),
                               ("input_noise", INPUT_NOISE)):
@@ -135,7 +138,7 @@ def _noisy(x, snr, rng):
 
 # IdentConfig fields that do not change the record
 ESTIMATOR_FIELDS = ("n_harmonics", "alpha", "smoothness", "peak_prior", "band_hz", "transient",
-                    "multipliers_from", "windows", "input_noise")
+                    "multipliers_from", "windows", "input_noise", "residues", "shrink")
 
 
 def identification_record(cfg: IdentConfig, params: VhopParams | None = None) -> Record:
@@ -205,7 +208,8 @@ def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record 
                              band_hz=None if cfg.wide and cfg.band_hz is None else cfg.band,
                              floquet_multipliers=mu, windows=cfg.windows, transient=cfg.transient,
                              smoothness=cfg.smoothness, peak_prior=cfg.peak_prior,
-                             input_noise=cfg.input_noise, seed=cfg.seed, residues=cfg.residues)
+                             input_noise=cfg.input_noise, seed=cfg.seed, residues=cfg.residues,
+                             shrink=cfg.shrink)
     htf.metadata["ident"] = cfg.to_dict()
     return htf, info, rec
 
