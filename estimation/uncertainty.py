@@ -11,16 +11,22 @@ cannot, as the best-linear-approximation school does (SPEC 11):
   input, so its probes are shared by the blocks of one realisation, while
   noise probes are independent per block.
 
-A transient record (chirps) has one residual: its ``G_std`` lumps noise and
-distortion, and ``G_std_noise`` / ``G_std_nonlinear`` are None. Where the
-record's input carries white noise (measured above the band,
-:func:`~estimation.preprocess.input_noise_floor`), that noise reaches the
-residual through the estimate itself, ``G u_noise``: the same input bin in
-every harmonic's output line. Its probes are drawn as input noise and sent
-through the estimate, so that they carry that correlation; independent probes
-of the same level per line overstate ``G_std`` of the low harmonics 1.5-3
-times (the reproduction's chirps at input SNR 12.5). The residual less that
-part is the output's noise and distortion, probed as before.
+A transient record (chirps) has one residual. Its white noise is measured
+above the band, where neither the input nor the response has anything
+(:func:`~estimation.preprocess.white_noise_floor` of ``u`` and ``y``):
+
+- input noise reaches the residual through the estimate itself,
+  ``G u_noise``, one input bin in every harmonic's output line; its probes
+  are drawn as input noise and sent through the estimate, so that they carry
+  that correlation (on the reproduction's chirps at input SNR 12.5 they
+  predict the estimate's spread to 0.97-1.8 of its mean square);
+- output noise is probed as white bin noise;
+- the rest of the residual is taken for distortion (``G_std_nonlinear``).
+  It is deterministic, and probing it as noise overstates its effect (the
+  reproduction's noise-free chirps: mean ``|error|^2 / G_std^2`` 0.02-0.09).
+
+Where the white noise found is below ``NOISE_SHARE`` of the residual, the
+residual stays lumped and ``G_std_noise`` / ``G_std_nonlinear`` are None.
 """
 from __future__ import annotations
 
@@ -236,10 +242,10 @@ def white_noise_parts(prob: HTFProblem, g, s2, input_variances, output_variances
         Input-noise probes through the estimate ``g`` (:func:`input_noise_response`).
     s2_in, s2_out : ndarray (n_rows,)
         Per-row variance (scaled bin units) of the input noise's response
-        (:func:`input_noise_level`) and of the
-        white output noise (``L s^2`` per bin of an ``L``-sample window); the output
-        floor only where the model's lines stay below a quarter of the sample rate
-        (above, the floor holds response too).
+        (:func:`input_noise_level`) and of the white output noise (``L s^2`` per
+        bin of an ``L``-sample window); the output floor only where the model's
+        lines stay below a quarter of the sample rate (above, the floor holds
+        response too).
     """
     fit = prob.fit_rows
     zero = np.zeros(prob.n_rows)

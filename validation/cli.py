@@ -694,7 +694,7 @@ def build_parser():
                    "record's own multiplier where their columns fit in 256 MB, 'on', 'off'")
     p.add_argument("--no-shrink", action="store_true",
                    help="keep every G_k(w) as estimated (default: shrunk towards 0 where it "
-                   "stands below its own G_std)")
+                   "stands below its noise)")
     p.add_argument("--floquet-multipliers", type=_multipliers,
                    help="for --data: multipliers of the free-response term, e.g. 0.16+0.83j; "
                    "'auto' (default) estimates the slow one from the record, 'none' drops the term")
