@@ -423,7 +423,8 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
         if peak_prior:
             prior_exp = floquet_poles(floquet_multipliers, period,
                                       n_harmonics // 2 + int(np.ceil(band_hz * period)) + 1)
-    s_u = float(np.mean([input_noise_floor(r) for r in records])) if input_noise == "correct" else 0.0
+    input_floors = [input_noise_floor(r) for r in records]
+    s_u = float(np.mean(input_floors)) if input_noise == "correct" else 0.0
     prob = HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior_exp,
                       input_noise_variance=s_u, solver=solver, solver_options=solver_options,
                       wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step)
@@ -446,7 +447,7 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
     alpha, theta, cr = fit.alpha, fit.theta, fit.cr
     G = prob.to_grid(prob.values(theta, cr))
     unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed,
-                      input_variances=[input_noise_floor(r) for r in records],
+                      input_variances=input_floors,
                       output_variances=[output_noise_floor(r) for r in records])
     # the noise's part where the record tells it apart; a transient record's lumped residual
     # is mostly deterministic where no white noise is found, and overstates the spread it

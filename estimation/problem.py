@@ -224,6 +224,22 @@ class HTFProblem:
             w.excited[out] = False
             w.kind[out] = OUT_OF_BAND
 
+    def window_reads(self, w):
+        """How window ``w``'s bins read the grid values: per harmonic ``i`` and
+        interpolation end, ``(i, sel, idx, coef, c)``: the bins ``sel`` (bool, m) that
+        read value ``idx``, with weight ``coef`` and ``c = coef / prior`` (the
+        coefficient of that harmonic's input value on ``Gt``)."""
+        n_g = len(self.omega)
+        for a, coef in ((0, 1 - w.frac), (1, w.frac)):
+            jj = w.j + a
+            ok = (coef > 0) & (jj < n_g)
+            if not ok.any():
+                continue
+            for i in range(len(self.harmonics)):
+                idx = np.where(ok, self.fine_index[i, np.minimum(jj, n_g - 1)], -1)
+                sel = idx >= 0
+                yield i, sel, idx[sel], coef[sel], coef[sel] / self.prior[jj[sel]]
+
     def _design(self, noise_design: bool = False):
         """Complex sparse ``A`` (window bins x grid values), scaled by ``sqrt(1/(R s))``.
 
@@ -237,24 +253,15 @@ class HTFProblem:
         rows, cols, vals, ones, raw, noise_rows = [], [], [], [], [], []
         n_h = len(self.harmonics)
         offset = 0
-        n_g = len(self.omega)
         for w in self.windows:
             m = np.arange(len(w.Y))
-            for a, coef in ((0, 1 - w.frac), (1, w.frac)):
-                jj = w.j + a
-                ok = (coef > 0) & (jj < n_g)
-                if not ok.any():
-                    continue
-                for i in range(len(self.harmonics)):
-                    idx = np.where(ok, self.fine_index[i, np.minimum(jj, n_g - 1)], -1)
-                    sel = idx >= 0
-                    c = coef[sel] / self.prior[jj[sel]]
-                    rows.append(offset + m[sel])
-                    cols.append(idx[sel])
-                    vals.append(w.U[i, sel] * c)
-                    ones.append(c * np.sqrt(w.L))
-                    noise_rows.append((offset + m[sel]) * n_h + i)
-                    raw.append(w.U[i, sel] * coef[sel])
+            for i, sel, idx, coef, c in self.window_reads(w):
+                rows.append(offset + m[sel])
+                cols.append(idx)
+                vals.append(w.U[i, sel] * c)
+                ones.append(c * np.sqrt(w.L))
+                noise_rows.append((offset + m[sel]) * n_h + i)
+                raw.append(w.U[i, sel] * coef)
             offset += len(w.Y)
         rows, cols = np.concatenate(rows), np.concatenate(cols)
         vals, ones = np.concatenate(vals), np.concatenate(ones)

@@ -87,7 +87,6 @@ def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
         grid = [10.0 ** e for e in range(-9, 0, 2)]
         i = len(grid) // 2
         step = 1 if score(grid[i + 1]) < score(grid[i]) else -1
-        i += step if step == 1 else 0
         while 0 <= i + step < len(grid) and score(grid[i + step]) < score(grid[i]):
             i += step
         best = min(tried, key=tried.get)

@@ -144,17 +144,12 @@ def _shared_probes(prob: HTFProblem, n: int, seed: int):
 
 
 def window_gains(prob: HTFProblem, g, w):
-    """``G`` of the values ``g`` at the bins of window ``w`` as its design reads it:
-    (n_h, m), row ``i`` multiplying harmonic ``i``'s input value of each bin."""
-    n_g = len(prob.omega)
+    """``G`` of the values ``g`` at the bins of window ``w`` as its design reads it
+    (:meth:`HTFProblem.window_reads`): (n_h, m), row ``i`` multiplying harmonic ``i``'s
+    input value of each bin."""
     Gw = np.zeros((len(prob.harmonics), len(w.Y)), complex)
-    for a, coef in ((0, 1 - w.frac), (1, w.frac)):
-        jj = w.j + a
-        ok = (coef > 0) & (jj < n_g)
-        for i in range(len(prob.harmonics)):
-            idx = np.where(ok, prob.fine_index[i, np.minimum(jj, n_g - 1)], -1)
-            sel = idx >= 0
-            Gw[i, sel] += coef[sel] * g[idx[sel]] / prob.prior[jj[sel]]
+    for i, sel, idx, _, c in prob.window_reads(w):
+        Gw[i, sel] += c * g[idx]
     return Gw
 
 
