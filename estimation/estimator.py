@@ -37,9 +37,12 @@ record whose metadata carries ``steady_windows_s``, as
 
 Structure. Every ``G_k`` shares the poles ``lambda + j m wp`` of the orbit's
 Floquet exponents, with a residue per ``(k, m)`` (SPEC 11). With
-``residues`` each pole of each harmonic gets a free, unpenalised residue
-column, eliminated with the free response by the same Schur complement; the
-penalty then acts on a rest without poles and GCV smooths it far more. The
+``residues`` each pole of each harmonic gets an unpenalised residue column,
+eliminated with the free response by the same Schur complement; the penalty
+then acts on a rest without poles and GCV smooths it far more. A Floquet
+mode's residues factor, ``c_m b_(k-m)`` (its output and input couplings'
+Fourier coefficients): the default ``residue_form`` fits them so, with far
+fewer unknowns than one per ``(k, m)``, and without the peak prior. The
 fit needs the pole within about 1e-3 in ``mu``; a multiplier from the records
 is refined for it by variable projection (:func:`refine_multiplier`).
 
@@ -63,6 +66,7 @@ from typing import Literal, Sequence, get_args
 
 import numpy as np
 
+from .factored_residues import factored_residue_map
 from .floquet import floquet_poles
 from .harmonics import (N_HARMONICS_MAX, estimate_significance, line_significance, max_harmonics,
                         significance_weights)
@@ -84,6 +88,8 @@ RESIDUE_BYTES = 2 ** 28  # the residue columns' W (2 n_res x n_theta doubles) ma
 N_HARMONICS_MAX_ESTIMATE = 41  # the largest model auto fits to test a transient record's harmonics
 InputNoise = Literal["ignore", "correct"]
 INPUT_NOISE = get_args(InputNoise)
+ResidueForm = Literal["factored", "free"]
+RESIDUE_FORMS = get_args(ResidueForm)
 
 
 @dataclass
@@ -104,6 +110,7 @@ class EstimateInfo:
     n_records: int = 1
     peak_prior: bool = False
     n_residues: int = 0
+    n_residue_unknowns: int = 0
     noise_rms_per_bin: float = float("nan")
     effective_parameters: float = float("nan")
     bias_over_std: float = float("nan")
@@ -119,7 +126,7 @@ class EstimateInfo:
 
 def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options, smoothness,
                     input_noise, n_probes, wide_band_hz=None, wide_output_hz=None,
-                    grid_step="auto", residues="auto", shrink=True) -> tuple:
+                    grid_step="auto", residues="auto", shrink=True, residue_form="factored") -> tuple:
     """Refuse bad arguments of :func:`estimate_htf`; returns the bands (Hz) and grid step
     to use, ``(band_hz, wide_band_hz, wide_output_hz, grid_step)``."""
     if not records or not all(isinstance(r, Record) for r in records):
@@ -142,6 +149,8 @@ def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options
         raise ValueError(f"residues={residues!r} must be True, False or 'auto'")
     if shrink not in (True, False):
         raise ValueError(f"shrink={shrink!r} must be True or False")
+    if residue_form not in RESIDUE_FORMS:
+        raise ValueError(f"residue_form={residue_form!r} must be one of {RESIDUE_FORMS}")
     if not (isinstance(n_probes, (int, np.integer)) and n_probes >= 4):
         raise ValueError(f"n_probes={n_probes} must be an integer >= 4")
     check_same_system(records)
@@ -207,7 +216,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
                  n_probes: int = 32, seed: int = 0, n_harmonics_max: int = N_HARMONICS_MAX,
                  wide_band_hz: float | None = None, wide_output_hz: float | None = None,
                  grid_step: int | str = "auto", residues: bool | str = "auto",
-                 shrink: bool = True):
+                 shrink: bool = True, residue_form: ResidueForm = "factored"):
     """Estimate the HTF from one record or several (see the module docstring).
 
     Parameters
@@ -305,6 +314,15 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         the reproduction's chirps with input and output noise, the 2-sigma
         band covered 100 % of the model-based HTF (99.3 % without), wider than
         the 99.5 % it may.
+    residue_form : {"factored", "free"}
+        ``"factored"``: the residues as the Floquet modes make them, ``r_km =
+        c_m b_(k-m)`` per exponent (:mod:`estimation.factored_residues`), fitted
+        to the free ones and solved again with one side held; the peak prior is
+        then left out, since its zeros at the poles let the penalised rest take a
+        part of each pole. ``"free"``: one residue per harmonic and pole, with
+        the prior. With ``vhop excite``'s 440 s multisine at output SNR 12.5 (and
+        its design), E_rms at 0.2 / 0.5 / 1 Hz is 1.4 / 2.8 / 1.6 % factored,
+        2.1 / 4.3 / 1.9 % free.
     shrink : bool
         Shrink each ``G_k(w)`` towards 0 where it stands below its own noise
         (:func:`~estimation.harmonics.significance_weights`): a value noise
@@ -328,14 +346,14 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
     records = [records] if isinstance(records, Record) else list(records)
     band_hz, wide_band_hz, wide_output_hz, grid_step = check_arguments(
         records, n_harmonics, alpha, band_hz, solver, solver_options, smoothness, input_noise,
-        n_probes, wide_band_hz, wide_output_hz, grid_step, residues, shrink)
+        n_probes, wide_band_hz, wide_output_hz, grid_step, residues, shrink, residue_form)
     options = dict(alpha=alpha, band_hz=band_hz, windows=windows, solver=solver,
                    solver_options=solver_options,
                    alphas=alphas, floquet_multipliers=floquet_multipliers, transient=transient,
                    peak_prior=peak_prior, transient_harmonics=transient_harmonics,
                    input_noise=input_noise, smoothness=smoothness, n_probes=n_probes, seed=seed,
                    wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step,
-                   residues=residues, shrink=shrink)
+                   residues=residues, shrink=shrink, residue_form=residue_form)
     if n_harmonics != "auto":
         return _estimate(records, int(n_harmonics), **options)
     if not (isinstance(n_harmonics_max, (int, np.integer)) and n_harmonics_max >= 1
@@ -371,7 +389,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
 def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, solver_options, alphas,
               floquet_multipliers, transient, peak_prior, transient_harmonics, input_noise,
               smoothness, n_probes, seed, wide_band_hz, wide_output_hz, grid_step, residues, shrink,
-              from_records=False):
+              residue_form, from_records=False):
     """:func:`estimate_htf` with ``n_harmonics`` fixed and the arguments checked;
     ``from_records``: the given ``floquet_multipliers`` are the records' own (from
     :func:`record_multiplier`), to be refined where the residue columns are used."""
@@ -387,6 +405,7 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
             solver_options=solver_options, transient_harmonics=transient_harmonics,
             wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step)]
         from_records = True
+    residues_expected = residues is True and floquet_multipliers is not None
     if from_records and residues is not False and wide_band_hz is None:
         # the pole on a small model, when the estimate's residue columns fit
         mu = floquet_multipliers[0]
@@ -399,8 +418,9 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                               solver=solver, solver_options=solver_options)
 
         pilot = pilot_at(mu)
-        if residues is True or (residue_bytes(pilot, [mu]) * (n_harmonics / n_r) ** 2
-                                <= RESIDUE_BYTES):
+        residues_expected = residues is True or (residue_bytes(pilot, [mu]) * (n_harmonics / n_r) ** 2
+                                                 <= RESIDUE_BYTES)
+        if residues_expected:
             if not all(w.steady for w in pilot.windows) and complex(mu).imag != 0:
                 # the free response's multiplier is 0.02-0.5 off: the peaks of a pilot with
                 # that free response start the refinement 5-40 times closer (a real
@@ -425,12 +445,26 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                                       n_harmonics // 2 + int(np.ceil(band_hz * period)) + 1)
     input_floors = [input_noise_floor(r) for r in records]
     s_u = float(np.mean(input_floors)) if input_noise == "correct" else 0.0
-    prob = HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior_exp,
-                      input_noise_variance=s_u, solver=solver, solver_options=solver_options,
-                      wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step)
+
+    def problem(prior):
+        return HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior,
+                          input_noise_variance=s_u, solver=solver, solver_options=solver_options,
+                          wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz,
+                          grid_step=grid_step)
+
+    # factored residues need residues that are the poles' own: the peak prior's zeros
+    # would let the penalised rest take part of each pole (on the VHOP multisine the free
+    # residues then miss the rank-one form by 2-26 %, against 0.1 % without the prior)
+    no_prior = residue_form == "factored" and residues_expected
+    prob = problem(None if no_prior else prior_exp)
     use_residues = floquet_multipliers is not None and (residues is True or (
         residues == "auto" and from_records and prob.grid_step == 1 and wide_band_hz is None
         and residue_bytes(prob, floquet_multipliers) <= RESIDUE_BYTES))
+    if no_prior and not use_residues and prior_exp is not None:
+        del prob  # the pilot's guess of the columns' size was short: the prior goes back
+        prob = problem(prior_exp)
+    elif no_prior:
+        prior_exp = None
     if use_residues or (transient and poles is not None):
         prob.set_dense_columns(poles if transient else None,
                                floquet_poles(floquet_multipliers, period, 0) if use_residues else None)
@@ -445,6 +479,12 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                           "band_hz to where the input stands above its noise, or use "
                           "input_noise='ignore'") from None
     alpha, theta, cr = fit.alpha, fit.theta, fit.cr
+    if use_residues and residue_form == "factored":
+        T = factored_residue_map(prob.residue_labels, prob.residues(cr),
+                                 prob.residue_covariance(alpha), prob.residue_exponents)
+        if T is not None:  # the same alpha: the rest the penalty smooths is the same
+            prob.set_residue_map(T)
+            theta, cr = prob.solve(alpha)
     G = prob.to_grid(prob.values(theta, cr))
     unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed,
                       input_variances=input_floors,
@@ -469,6 +509,8 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                         floquet_multipliers=[[m.real, m.imag] for m in mus],
                         n_records=len(records), peak_prior=prior_exp is not None,
                         n_residues=prob.n_res,
+                        n_residue_unknowns=(prob.n_res if prob.residue_map is None
+                                            else prob.residue_map.shape[1]),
                         noise_rms_per_bin=float(np.sqrt(np.median(s2))),
                         effective_parameters=unc.trace_hat, bias_over_std=unc.bias_over_std,
                         input_noise_variance=s_u, separation=unc.separation,

@@ -358,22 +358,34 @@ class HTFProblem:
 
     def _residue_blocks(self, exponents):
         """Per harmonic with residue columns: ``(value indices, values (n_on, n_poles))``."""
+        self.residue_labels, self.residue_exponents = np.zeros((0, 4), int), np.zeros(0, complex)
         if exponents is None:
             return []
         if self.grid_step != 1:
             raise ValueError(f"residue columns need grid_step 1, not {self.grid_step}")
-        blocks = []
+        lam = np.atleast_1d(np.asarray(exponents, complex))
+        lam = np.unique(np.round(np.concatenate([lam, np.conj(lam)]), 12))  # as residue_poles
+        wp = 2 * np.pi / self.period
+        blocks, labels = [], []
         for i, poles in enumerate(self.residue_poles(exponents)):
             if len(poles):
                 on = np.flatnonzero(self.active[i])
                 blocks.append((self.fine_index[i, on],
                                self.prior[on, None] / (1j * self.omega[on, None] - poles[None, :])))
+                shift = (poles[:, None] - lam[None, :]) / (1j * wp)  # m where the exponent fits
+                e = np.argmin(np.abs(shift - np.round(shift.real)), axis=1)
+                inside = (poles.imag >= self.omega[on[0]]) & (poles.imag <= self.omega[on[-1]])
+                labels += [(int(self.harmonics[i]), int(ee), int(round(shift[j, ee].real)), int(ins))
+                           for j, (ee, ins) in enumerate(zip(e, inside))]
+        self.residue_labels = np.array(labels, int).reshape(-1, 4)
+        self.residue_exponents = lam
         return blocks
 
     def _set_columns(self):
         """The dense columns: the free response's, then the residues' (``Ac``, ``Kcc``)."""
         self.n_free = self._free.shape[1]
         self.n_res = sum(v.shape[1] for _, v in self._residues)
+        self.residue_map = None
         if self.n_res:
             if self._A_columns is None:
                 self._A_columns = self.A.tocsc()  # column slices per harmonic
@@ -396,7 +408,31 @@ class HTFProblem:
 
     def residues(self, cr):
         """The complex residue coefficients (n_res[, n]) in the Schur unknowns ``cr``."""
-        return cr[2 * self.n_free::2] + 1j * cr[2 * self.n_free + 1::2]
+        p = cr[2 * self.n_free::2] + 1j * cr[2 * self.n_free + 1::2]
+        return p if self.residue_map is None else self.residue_map @ p
+
+    def residue_covariance(self, alpha: float):
+        """The covariance of the residues' (Re, Im) pairs (2 n_res, 2 n_res) in the estimate
+        with ``alpha``, under white bin noise of unit variance: the residues' block of the
+        inverse Schur complement."""
+        f = 2 * self.n_free
+        return self.schur(alpha)[2](np.eye(2 * self.n_c)[:, f:])[f:]
+
+    def set_residue_map(self, T):
+        """Residues ``r = T p`` (``T`` complex, n_res x n_p) with the ``p`` as unknowns
+        in place of the free residues (see :mod:`estimation.factored_residues`)."""
+        T = np.asarray(T, complex)
+        if self.residue_map is not None or T.ndim != 2 or T.shape[0] != self.n_res:
+            raise ValueError(f"a residue map must be ({self.n_res}, n) and set once, not {T.shape}")
+        self.residue_map = T
+        f = self.n_free
+        self.Ac = np.concatenate([self.Ac[:, :f], self.Ac[:, f:] @ T], axis=1)
+        self.n_c = self.Ac.shape[1]
+        if self._kgc is not None:  # the model is linear in p: Kgc maps through T's real form
+            self._kgc = np.concatenate([self._kgc[:, :2 * f], self._kgc[:, 2 * f:] @ real_form_dense(T)],
+                                       axis=1)
+        self._schur = {}
+        self.Kcc = real_form_dense(self.Ac.conj().T @ self.Ac)
 
     def coupling(self):
         """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c), a new array: made afresh
@@ -590,19 +626,24 @@ class HTFProblem:
         F = self.factor(alpha)
         if not self.n_c:
             return F(b, overwrite=own), np.zeros((0,) + b.shape[1:])
-        key = float(alpha)
-        if key not in self._schur:
-            Kgc = self.coupling()
-            right = F.forward(Kgc, overwrite=True)
-            left = right if F.halves else Kgc
-            S = self.Kcc - left.T @ right
-            self._schur[key] = (left, right, schur_factor(S))
-        left, right, Sf = self._schur[key]
+        left, right, Sf = self.schur(alpha)
         y = F.forward(b, overwrite=own)
         cr = Sf(bc - left.T @ y)
         for a in range(0, len(y), ROW_BLOCK):  # y is the solve's own; no n x m temporary
             y[a:a + ROW_BLOCK] -= right[a:a + ROW_BLOCK] @ cr
         return F.backward(y, overwrite=True), cr
+
+    def schur(self, alpha: float):
+        """``(left, right, S^-1)`` of the dense columns for ``alpha`` (cached with its factor):
+        ``K^-1 Kgc = U^-1 right`` and ``S = Kcc - left^T right`` (see :meth:`solve`)."""
+        F = self.factor(alpha)
+        key = float(alpha)
+        if key not in self._schur:
+            Kgc = self.coupling()
+            right = F.forward(Kgc, overwrite=True)
+            left = right if F.halves else Kgc
+            self._schur[key] = (left, right, schur_factor(self.Kcc - left.T @ right))
+        return self._schur[key]
 
     def unknowns(self, theta):
         """Complex ``Gt`` at the nodes (n_unknowns[, n]) from the reduced real ``theta``."""

@@ -98,12 +98,13 @@ def test_identify_and_predict_on_a_csv_record(tmp_path, capsys):
         assert np.all(f["yhat_std"] >= 0) and np.mean(f["yhat_std"]) < 0.1 * np.std(f["y"])
     # n_h = 3 leaves out harmonics |k| >= 2 (~1 % of this output)
     assert e < 3.0
-    # --residues on: the given multiplier's poles get free residues, and the fit stays
+    # --residues on: the given multiplier's poles get residues, factored by default (the
+    # scalar system's one mode), and the fit stays
     assert main(["identify", "--data", str(csv), "--period", str(L.T), "--n-harmonics", "3",
                  "--alpha", "1e-6", "--band-hz", "4", "--floquet-multipliers", mu,
                  "--residues", "on", "--out", str(htf), "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "free residues on the Floquet poles" in out
+    assert "residues on the Floquet poles, factored as c_m b_(k-m)" in out, out
     assert float(out.split("training fit E_rms = ")[1].split(" %")[0]) < 3.0
     # --window: E_rms over t in [10, 20) s only, 1000 samples at 100 Hz
     assert main(["predict", "--htf", str(htf), "--data", str(csv), "--period", str(L.T),

@@ -281,13 +281,20 @@ def test_residues_on_the_refined_pole_halve_the_noise_error(ltp_record):
 
     kw = dict(band_hz=10.0, floquet_multipliers="auto", shrink=False)
     plain, _ = estimate_htf(rec, 5, residues=False, **kw)
-    htf, info = estimate_htf(rec, 5, **kw)
-    assert info.n_residues > 0
+    htf, info = estimate_htf(rec, 5, residue_form="free", **kw)
+    assert info.n_residues > 0 and info.n_residue_unknowns == info.n_residues
     (re, im), = info.floquet_multipliers
     assert abs(complex(re, im) - MU) < 0.01
     assert rms_error(htf) < 0.6 * rms_error(plain), (rms_error(htf), rms_error(plain))
-    # and the values that stand below their noise, shrunk towards 0 (the default), cost
-    # less than they bring: the error of sum_k G_k (what a prediction sees) falls by 10 %
+    # the residues as the one Floquet mode makes them, c_m b_(k-m) (the default): 0.082
+    # against 0.104 free; the multiplier's estimate is 0.001 off the real axis, so its pole
+    # and mirror image are one pole, fitted as their sum
+    factored, finfo = estimate_htf(rec, 5, **kw)
+    assert finfo.n_residue_unknowns < 0.5 * finfo.n_residues
+    assert rms_error(factored) < 0.9 * rms_error(htf), (rms_error(factored), rms_error(htf))
+    # and the values that stand below their noise, shrunk towards 0, cost less than they
+    # bring: the error of sum_k G_k (what a prediction sees) of the free residues' estimate
+    # falls by 10 %
     from estimation.harmonics import significance_weights
 
     def total_error(G):

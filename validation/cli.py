@@ -460,7 +460,8 @@ def cmd_identify(args) -> int:
         htf, info = estimate_htf(recs, args.n_harmonics, alpha=alpha, band_hz=args.band_hz,
                                  floquet_multipliers=None if mus == "none" else mus,
                                  transient=not args.no_transient, seed=args.seed,
-                                 residues=RESIDUES[args.residues], shrink=not args.no_shrink)
+                                 residues=RESIDUES[args.residues], shrink=not args.no_shrink,
+                                 residue_form=args.residue_form)
         rec = recs[0]
         if info.floquet_multipliers:
             print("free-response multipliers: " + ", ".join(
@@ -489,7 +490,7 @@ def cmd_identify(args) -> int:
                           multisine_realisations=args.realisations, multisine_periods=args.periods,
                           multisine_rms=args.rms or IdentConfig.multisine_rms,
                           multipliers_from="data", residues=RESIDUES[args.residues],
-                          shrink=not args.no_shrink)
+                          shrink=not args.no_shrink, residue_form=args.residue_form)
         # the estimator of --data: GCV alpha, relative smoothness, peak prior, the
         # multiplier from the record itself
         cfg = cfg.robust()
@@ -520,7 +521,9 @@ def cmd_identify(args) -> int:
         print(f"n_h chosen from the data ({a['method']}): {a['n_harmonics']} of at most "
               f"{a['n_harmonics_max']}")
     if info.n_residues:
-        print(f"structure: {info.n_residues} free residues on the Floquet poles "
+        form = ("free" if info.n_residue_unknowns == info.n_residues else
+                f"factored as c_m b_(k-m) into {info.n_residue_unknowns} unknowns")
+        print(f"structure: {info.n_residues} residues on the Floquet poles, {form} "
               f"(multiplier {complex(*info.floquet_multipliers[0]):.5f})")
     if info.separation:
         print(f"uncertainty: {info.separation}")
@@ -692,6 +695,9 @@ def build_parser():
     p.add_argument("--residues", choices=list(RESIDUES), default="auto",
                    help="free residues on the Floquet poles (SPEC 11): 'auto' (default) with the "
                    "record's own multiplier where their columns fit in 256 MB, 'on', 'off'")
+    p.add_argument("--residue-form", choices=["factored", "free"], default="factored",
+                   help="the residues: 'factored' (default) as the Floquet modes make them, "
+                   "r_km = c_m b_(k-m) per exponent, or 'free', one per harmonic and pole")
     p.add_argument("--no-shrink", action="store_true",
                    help="keep every G_k(w) as estimated (default: shrunk towards 0 where it "
                    "stands below its noise)")

@@ -19,7 +19,7 @@ import numpy as np
 
 from estimation import HTF, Record, chirp_train, e_rms, estimate_htf
 from estimation.atomic import atomic_write
-from estimation.estimator import INPUT_NOISE, InputNoise
+from estimation.estimator import INPUT_NOISE, RESIDUE_FORMS, InputNoise, ResidueForm
 from estimation.regularisation import SMOOTHNESS, Smoothness
 from estimation.signals import LAYOUTS, WIDE_ABOVE_HZ, Layout, multisine, sinusoid, step
 from vhop_casadi import VhopParams
@@ -83,12 +83,15 @@ class IdentConfig:
     multisine_periods: int = 1
     residues: bool | str = "auto"
     shrink: bool = True
+    residue_form: ResidueForm = "factored"
 
     def __post_init__(self):
         if self.residues not in (True, False, "auto"):
             raise ValueError(f"residues={self.residues!r} must be True, False or 'auto'")
         if self.shrink not in (True, False):
             raise ValueError(f"shrink={self.shrink!r} must be True or False")
+        if self.residue_form not in RESIDUE_FORMS:
+            raise ValueError(f"residue_form={self.residue_form!r} must be one of {RESIDUE_FORMS}")
         for name, allowed in (("layout", LAYOUTS), ("excitation", EXCITATIONS),
                               ("multipliers_from", MULTIPLIERS_FROM), ("smoothness", SMOOTHNESS),
                               ("input_noise", INPUT_NOISE)):
@@ -138,7 +141,8 @@ def _noisy(x, snr, rng):
 
 # IdentConfig fields that do not change the record
 ESTIMATOR_FIELDS = ("n_harmonics", "alpha", "smoothness", "peak_prior", "band_hz", "transient",
-                    "multipliers_from", "windows", "input_noise", "residues", "shrink")
+                    "multipliers_from", "windows", "input_noise", "residues", "shrink",
+                    "residue_form")
 
 
 def identification_record(cfg: IdentConfig, params: VhopParams | None = None) -> Record:
@@ -209,7 +213,7 @@ def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record 
                              floquet_multipliers=mu, windows=cfg.windows, transient=cfg.transient,
                              smoothness=cfg.smoothness, peak_prior=cfg.peak_prior,
                              input_noise=cfg.input_noise, seed=cfg.seed, residues=cfg.residues,
-                             shrink=cfg.shrink)
+                             shrink=cfg.shrink, residue_form=cfg.residue_form)
     htf.metadata["ident"] = cfg.to_dict()
     return htf, info, rec
 
