@@ -312,3 +312,31 @@ def test_pole_from_peaks_recovers_an_analytic_pole():
     identified = np.abs(omega[None, :] - harmonics[:, None] * wp) <= 2 * np.pi * 5.1
     found = pole_from_peaks(omega, G, identified, harmonics, T)
     assert abs(found - lam) < 2e-3 * abs(lam), found
+
+
+def test_factored_residue_band_covers_harmonic_balance():
+    # the residue path (the multiplier from the record, its residues factored c_m b_(k-m))
+    # over 10 seeds at output SNR 12.5 on the scalar LTP system, whose HTF harmonic
+    # balance gives: the 2-sigma band covers 80-99.5 % of G_k, |k| <= 2, input 0.3-4.5 Hz
+    # (measured 93.9 %). G_std leaves out the error of the held factor b, fitted to the
+    # free residues; here that leaves the band within range.
+    import ltp_reference as L
+    from estimation import chirp_train
+
+    c = chirp_train(period=L.T, f1_hz=5.0, n_copies=7)
+    y = L.simulate(c.t, c.u)
+    nu = 2 * np.pi * np.linspace(0.3, 4.5, 300)
+    hits = n = 0
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        rec = Record(c.t, c.u, y + rng.normal(0, np.sqrt(np.mean(y ** 2) / SNR), len(y)), L.T)
+        htf, info = estimate_htf(rec, 5, band_hz=5.0, floquet_multipliers="auto", shrink=False)
+        assert 0 < info.n_residue_unknowns < info.n_residues
+        for k in range(-2, 3):
+            for sign in (1, -1):
+                w = sign * nu + k * L.WP
+                w = w[w >= 0]
+                err = np.abs(htf.evaluate(k, w) - L.htf_harmonic_balance(k, w))
+                hits += int(np.sum(err <= 2 * htf.evaluate_std(k, w)))
+                n += len(w)
+    assert 0.80 <= hits / n <= 0.995, hits / n
