@@ -479,16 +479,17 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                           "band_hz to where the input stands above its noise, or use "
                           "input_noise='ignore'") from None
     alpha, theta, cr = fit.alpha, fit.theta, fit.cr
+    prob.keep_only_factor(alpha)
     if use_residues and residue_form == "factored":
         T = factored_residue_map(prob.residue_labels, prob.residues(cr),
                                  prob.residue_covariance(alpha), prob.residue_exponents)
         if T is not None:  # the same alpha: the rest the penalty smooths is the same
             prob.set_residue_map(T)
             theta, cr = prob.solve(alpha)
-    G = prob.to_grid(prob.values(theta, cr))
     unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed,
                       input_variances=input_floors,
                       output_variances=[output_noise_floor(r) for r in records])
+    G = prob.to_grid(prob.values(theta, cr))  # after the probes: not beside their peak
     # the noise's part where the record tells it apart; a transient record's lumped residual
     # is mostly deterministic where no white noise is found, and overstates the spread it
     # gives (the reproduction's noise-free chirps: mean |error|^2 / G_std^2 0.02-0.09)

@@ -499,6 +499,9 @@ class HTFProblem:
         self._set_penalty(self._curvature())
 
     def _set_penalty(self, penalty):
+        if self.data_band is None:
+            raise RuntimeError(f"this problem kept only the factor of alpha={self._final_alpha:g} "
+                               "(keep_only_factor); a new penalty needs a new problem")
         c = sp.triu(penalty).tocoo()
         c.sum_duplicates()
         # flat positions in the F-ordered band, ascending: one pass through memory
@@ -508,9 +511,21 @@ class HTFProblem:
         self._penalty_at = (at[order], c.data[order])
         self._factors, self._schur = {}, {}
 
+    def keep_only_factor(self, alpha: float):
+        """Make the factor of ``alpha`` and let go of what only another ``alpha``'s factor
+        needs: the data's band and the penalty's positions in it (254 MB of a 2.2 GB peak
+        on a 30-minute record at n_h 41). Solves with ``alpha`` go on; a factor of any other
+        ``alpha`` (or a new penalty weight) is refused after this."""
+        self.factor(alpha)
+        self._final_alpha = float(alpha)
+        self.data_band = self._penalty_at = None
+
     def normal_band(self, alpha: float, out=None) -> np.ndarray:
         """``K = A^H A + alpha D^T D`` (reduced real form) in upper band storage: a new
         array, or written into ``out`` (an F-ordered array of the band's shape)."""
+        if self.data_band is None:
+            raise RuntimeError(f"this problem kept only the factor of alpha={self._final_alpha:g} "
+                               f"(keep_only_factor); alpha={alpha:g} needs a new problem")
         if out is None or out.shape != self.data_band.shape or not out.flags.f_contiguous:
             out = np.empty(self.data_band.shape, order="F")
         at, v = self._penalty_at

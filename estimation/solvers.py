@@ -120,7 +120,7 @@ def cholesky_banded_solve(cb, rhs, which: int = FORWARD | BACKWARD, overwrite: b
     """``x`` with ``U^T U x = rhs`` for the upper banded Cholesky factor ``cb``, or one
     triangle of it (``which``: ``FORWARD``, ``U^T y = rhs``; ``BACKWARD``, ``U x = rhs``).
     With ``overwrite`` the compiled solve works in ``rhs`` itself where its layout allows
-    (float, C-ordered, columns a multiple of the block): no copy of the right-hand sides.
+    (float, C-ordered): no copy of the right-hand sides.
 
     LAPACK's pbtrs streams the whole band from memory once per right-hand
     side and per triangle. Here the band is cut into panels that stay in
@@ -150,21 +150,17 @@ def cholesky_banded_solve(cb, rhs, which: int = FORWARD | BACKWARD, overwrite: b
         return x[:, 0] if one else x
     compiled = compiled_band_solve()
     if compiled is not None and x.shape[1]:
-        fn, w = compiled
-        r = x.shape[1]
-        n_chunks = -(-r // w)
-        if overwrite and r == n_chunks * w and x.dtype == float and x.flags.c_contiguous:
-            xc = x
-        else:
-            xc = np.zeros((n, n_chunks * w))
-            xc[:, :r] = x
+        fn, _ = compiled
+        # in place where it may; else one copy (the last block takes the columns left over,
+        # so nothing is padded: the 30-minute record's GCV solves held 3 copies of 5 columns)
+        if not (overwrite and x.dtype == float and x.flags.c_contiguous):
+            x = np.array(x, dtype=float, order="C")
         cb = np.asfortranarray(cb, dtype=float)
         panel = max(2 * u, PANEL_BYTES // (8 * (u + 1)))
         ptr = ctypes.POINTER(ctypes.c_double)
-        if fn(n, u, cb.ctypes.data_as(ptr), xc.ctypes.data_as(ptr), n_chunks, n_chunks * w,
+        if fn(n, u, cb.ctypes.data_as(ptr), x.ctypes.data_as(ptr), x.shape[1], x.shape[1],
               which, panel):
             raise ValueError(f"band_solve.c refused n={n}, u={u}, which={which}")
-        x = xc if r == xc.shape[1] else xc[:, :r].copy()  # no padding kept alive
         return x[:, 0] if one else x
     x = np.array(x, order="F")
     panel = max(PANEL, 4 * u)

@@ -86,8 +86,10 @@ def test_panel_solve_equals_lapack_pbtrs(monkeypatch, path):
         ab[u] = u + 2.0
         cb = np.asfortranarray(scipy.linalg.cholesky_banded(ab))
         U = np.triu(_dense(cb))
+        # the compiled solve goes 8 columns at a time, then 4, 2 and 1 for the rest
         for b in (rng.standard_normal(n), rng.standard_normal((n, 3)),
-                  rng.standard_normal((n, 8)), rng.standard_normal((n, 11))):
+                  rng.standard_normal((n, 7)), rng.standard_normal((n, 8)),
+                  rng.standard_normal((n, 13))):
             ref = scipy.linalg.cho_solve_banded((cb, False), b)
             tol = 1e-13 * np.abs(ref).max()
             np.testing.assert_allclose(solvers.cholesky_banded_solve(cb, b), ref, rtol=0, atol=tol)
@@ -96,12 +98,13 @@ def test_panel_solve_equals_lapack_pbtrs(monkeypatch, path):
                                        rtol=0, atol=1e-13 * np.abs(y).max())
             np.testing.assert_allclose(solvers.cholesky_banded_solve(cb, y, solvers.BACKWARD),
                                        ref, rtol=0, atol=tol)
-            # in the right-hand sides' own memory where the layout allows (8 columns)
+            # in the right-hand sides' own memory where the layout allows (a C-ordered
+            # block of columns; one column goes to LAPACK's pbtrs)
             work = np.array(b)
             x = solvers.cholesky_banded_solve(cb, work, overwrite=True)
             np.testing.assert_allclose(x, ref, rtol=0, atol=tol)
             assert (np.shares_memory(x, work) == (path == "compiled" and np.ndim(b) == 2
-                                                  and b.shape[1] == 8 and u > 0))
+                                                  and u > 0))
 
 
 @pytest.mark.parametrize("path", ["compiled", "numpy"])

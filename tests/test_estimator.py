@@ -351,3 +351,17 @@ def test_an_indefinite_schur_complement_gets_the_minimum_norm_solution():
     # a positive definite S is solved as before (Cholesky)
     S1 = S0 + np.eye(6)
     assert np.allclose(schur_factor(S1)(b), np.linalg.solve(S1, b), rtol=1e-10)
+
+
+def test_a_problem_that_kept_only_its_factor_solves_that_alpha_alone(ltp_record):
+    # the estimate lets the data's band go once alpha is chosen (a 30-minute record's peak
+    # then fits in 2 GiB): solves with that alpha are unchanged, any other is refused
+    from estimation.problem import HTFProblem
+    prob = HTFProblem([ltp_record], 3, 3.0)
+    before = prob.solve(1e-6)[0]
+    prob.keep_only_factor(1e-6)
+    assert np.array_equal(prob.solve(1e-6)[0], before)
+    with pytest.raises(RuntimeError, match="kept only the factor of alpha=1e-06"):
+        prob.solve(1e-5)
+    with pytest.raises(RuntimeError, match="a new penalty needs a new problem"):
+        prob.set_penalty_weight(None)
