@@ -48,7 +48,7 @@ def main():
     ap.add_argument("--baseline", help="a checkout of the commit to compare against")
     ap.add_argument("--quick", action="store_true", help="the 443 s, n_h 21 and 41 cases only")
     args = ap.parse_args()
-    cases = [(21, 21), (21, 41), (21, 81), (42, 41), (84, 41)]
+    cases = [(21, 21), (21, 41), (21, 81), (42, 41), (90, 41)]  # 90 copies: 1812 s, 30 minutes
     if args.quick:
         cases = cases[:2]
     for n_copies, n_h in cases:

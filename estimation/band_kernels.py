@@ -23,8 +23,9 @@ def band_library():
 
 def scatter_add(B, at, values, alpha: float):
     """``B.flat[at] += alpha * values`` for the F-ordered band ``B`` and distinct flat
-    positions ``at`` (int64), in place; in C where it is built (numpy's fancy indexing
-    takes 30 ns an entry, 0.09 s for the 3M entries of an n_h 81 penalty)."""
+    positions ``at`` (integers, passed to C as int64), in place; in C where it is built
+    (numpy's fancy indexing takes 30 ns an entry, 0.09 s for the 3M entries of an n_h 81
+    penalty)."""
     flat = B.reshape(-1, order="F")
     at = np.ascontiguousarray(at, dtype=np.int64)
     values = np.ascontiguousarray(values, dtype=float)

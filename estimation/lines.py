@@ -176,7 +176,7 @@ def limit_statement(rep: LineReport) -> str:
         return "no detection or truncation lines: nothing to say what limits the estimate"
     worst = max(cands, key=cands.get)
     parts = ", ".join(f"{k} {v:.2g}" for k, v in cands.items())
-    return (f"limited by {worst} (median line rms below {rep.band_hz:g} Hz: linear {lin:.2g}, "
+    return (f"limited by {worst} (median line rms below {rep.band_hz:.3g} Hz: linear {lin:.2g}, "
             f"{parts}, even distortion + noise {even:.2g}): {ADVICE[worst]}")
 
 

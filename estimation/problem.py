@@ -159,7 +159,6 @@ class HTFProblem:
             raise RecordError("the input has no energy in the band asked for")
         self.AH = self.A.conj().T.tocsr()  # A^H, kept: every right-hand side needs it
         self.P = self._symmetry_map()
-        self._stencil, self._stencil_node = self._stencils()
         self._weight = None
         penalty = self._curvature()
         Bc = complex_gram_band(self.A)
@@ -508,12 +507,14 @@ class HTFProblem:
         u1 = self.data_band.shape[0]
         at = (u1 - 1 + c.row - c.col) + c.col.astype(np.int64) * u1
         order = np.argsort(at)
-        self._penalty_at = (at[order], c.data[order])
+        # int32 where the band allows (a quarter of the pair's memory, kept through every solve)
+        kind = np.int32 if u1 * self.data_band.shape[1] < 2 ** 31 else np.int64
+        self._penalty_at = (at[order].astype(kind), c.data[order])
         self._factors, self._schur = {}, {}
 
     def keep_only_factor(self, alpha: float):
         """Make the factor of ``alpha`` and let go of what only another ``alpha``'s factor
-        needs: the data's band and the penalty's positions in it (254 MB of a 2.2 GB peak
+        needs: the data's band and the penalty's positions in it (230 MB of a 2.2 GB peak
         on a 30-minute record at n_h 41). Solves with ``alpha`` go on; a factor of any other
         ``alpha`` (or a new penalty weight) is refused after this."""
         self.factor(alpha)
@@ -538,42 +539,49 @@ class HTFProblem:
     def _stencils(self):
         """``(S, node)``: the second differences ``D2 P`` of the reduced real unknowns, one
         row per harmonic, stencil and part (Re, Im), stencils crossing w = 0 through the
-        mirror; ``node`` the flat (harmonic, node) index of each row's weight."""
+        mirror; ``node`` the flat (harmonic, node) index of each row's weight. Made for
+        each use, not kept: 100 MB on a 30-minute record at n_h 41, for 0.3 s a use, and
+        the solves' peak memory is without them."""
         n_h = len(self.harmonics)
         n_bins = self.node_active.shape[1]
-        rows, cols, vals, nodes = [], [], [], []
-        r = 0
+        # three entries a row, written straight in CSR order (a COO of the same holds
+        # twice the memory at its peak, in the uncertainty's last solve)
+        kind = np.int32 if 2 * self.n_unknowns < 2 ** 31 else np.int64
+        cols, vals, nodes = [], [], []
         for i in range(n_h):
             # value of harmonic i at bin m < 0 is conj of harmonic n_h-1-i at -m
             ext = np.concatenate([self.index[n_h - 1 - i, 2:0:-1], self.index[i]])
             sgn = np.concatenate([-np.ones(2), np.ones(n_bins)])
             ok = (ext[:-2] >= 0) & (ext[1:-1] >= 0) & (ext[2:] >= 0)
             n = np.flatnonzero(ok)
-            m = len(n)
             for part in (0, 1):
-                rr = r + np.arange(m)
-                for off, coef in ((0, 1.0), (1, -2.0), (2, 1.0)):
-                    rows.append(rr)
-                    cols.append(2 * ext[n + off] + part)
-                    vals.append(coef * (sgn[n + off] if part else np.ones(m)))
+                c, v = np.empty((len(n), 3), kind), np.empty((len(n), 3))
+                for j, (off, coef) in enumerate(((0, 1.0), (1, -2.0), (2, 1.0))):
+                    c[:, j] = 2 * ext[n + off] + part
+                    v[:, j] = coef * (sgn[n + off] if part else 1.0)
+                cols.append(c)
+                vals.append(v)
                 # the stencil centred on bin n - 1 (bin 0 for the one centred on the mirror)
                 nodes.append(i * n_bins + np.maximum(n - 1, 0))
-                r += m
-        D2 = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        cols, vals = np.concatenate(cols).ravel(), np.concatenate(vals).ravel()
+        r = len(vals) // 3
+        D2 = sp.csr_matrix((vals, cols, np.arange(0, 3 * r + 1, 3, dtype=kind)),
                            shape=(r, 2 * self.n_unknowns))
+        D2.sum_duplicates()  # the stencils through the mirror at w = 0 meet one unknown twice
         return (D2 @ self.P).tocsr(), np.concatenate(nodes)
 
     def _curvature(self):
         """``P^T D2^T W D2 P / df^4``: the reduced real penalty, ``W`` the weights (n_h,
         n_nodes) of :meth:`set_penalty_weight` (None: 1)."""
-        w, S = self._stencil_weights(), self._stencil
+        S, node = self._stencils()
+        w = self._stencil_weights(node)
         if w is not None:
             S = sp.diags(np.sqrt(w)) @ S
         return (S.T @ S).tocsr() * self._curvature_scale()
 
-    def _stencil_weights(self):
-        """The weight of each stencil row (None: all 1)."""
-        return None if self._weight is None else np.ravel(self._weight)[self._stencil_node]
+    def _stencil_weights(self, node):
+        """The weight of each stencil row, ``node`` its (harmonic, node) index (None: all 1)."""
+        return None if self._weight is None else np.ravel(self._weight)[node]
 
     def _curvature_scale(self):
         # sum |D2 g|^2 / h^4 times h / df: the integral of |Gt''|^2 over df, the same on
@@ -583,10 +591,11 @@ class HTFProblem:
     def penalty_times(self, theta):
         """``D^T D theta``, the penalty's matrix (see :meth:`_curvature`) times ``theta``,
         by its stencils (the matrix is not kept)."""
-        r, w = self._stencil @ theta, self._stencil_weights()
+        S, node = self._stencils()
+        r, w = S @ theta, self._stencil_weights(node)
         if w is not None:
             r = r * (w if r.ndim == 1 else w[:, None])
-        return (self._stencil.T @ r) * self._curvature_scale()
+        return (S.T @ r) * self._curvature_scale()
 
     def rhs(self, Ys):
         """``(A^H Y, Ac^H Y)`` in the reduced real form, for scaled bin data ``Ys`` (n_rows[, n])."""
@@ -745,7 +754,8 @@ class HTFProblem:
         out = np.empty((self.n_rows, theta.shape[1]), complex)
         for a in range(0, theta.shape[1], COLUMN_BLOCK):  # the complex unknowns a block at a time
             out[:, a:a + COLUMN_BLOCK] = self.A @ self.unknowns(theta[:, a:a + COLUMN_BLOCK])
-        return out + free
+        out += free
+        return out
 
     def residual_power(self, alpha):
         """``sum |Y - A Gt - Ac c|^2 / sum |Y|^2`` of the estimate with ``alpha``."""
