@@ -30,29 +30,23 @@ def hat_applied(prob: HTFProblem, alpha: float, probes, rows):
 
 def hutchinson_trace(z, Hz) -> float:
     """``mean z^H H z`` over the probe columns of ``z`` and ``Hz = H z``."""
-    return float(np.mean([np.vdot(z[:, i], Hz[:, i]).real for i in range(z.shape[1])]))
+    return float(np.mean(np.sum(np.conj(z) * Hz, axis=0).real))
 
 
-def gcv_rows(prob: HTFProblem) -> np.ndarray:
-    """The rows GCV scores: the fitted rows and, for steady-state windows, the
-    unexcited lines that measure the noise (without them every line of a multisine
-    is fitted exactly and GCV cannot tell noise from signal)."""
-    return prob.fit_rows | prob.noise_rows
+def gcv_score(prob: HTFProblem, alpha: float, probes):
+    """``(score, tr H)`` of ``alpha`` over the fitted rows, ``tr H`` by Hutchinson.
 
-
-def gcv_score(prob: HTFProblem, alpha: float, z):
-    """``(score, tr H)`` of ``alpha`` over :func:`gcv_rows`, ``tr H`` by Hutchinson.
-
-    Generalised cross-validation ``n |r|^2 / (n - tr H)^2``. ``z``: the probe
-    columns (n_rows, n), 0 off those rows (one masked copy serves every alpha).
-    The data and the probes are solved together.
+    Generalised cross-validation ``n |r|^2 / (n - tr H)^2`` over the fitted
+    rows and, for steady-state windows, the unexcited lines that measure the
+    noise (without them every line of a multisine is fitted exactly and GCV
+    cannot tell noise from signal). The data and the probes are solved together.
     """
-    fit = gcv_rows(prob)
+    fit = prob.fit_rows | prob.noise_rows
+    z = probes * fit[:, None]
     th, ch = prob.solve(alpha, prob.rhs(np.column_stack([prob.Ys, z])), overwrite_rhs=True)
     f = prob.fitted(th, ch)
-    del th
     r = (prob.Ys - f[:, 0])[fit]
-    tr = hutchinson_trace(z, f[:, 1:])  # z is 0 off the scored rows: no mask on H z
+    tr = hutchinson_trace(z, f[:, 1:] * fit[:, None])
     n = int(fit.sum())
     return float(n * np.vdot(r, r).real / (n - tr) ** 2), tr
 
@@ -68,7 +62,6 @@ def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
     followed outwards by half decades (at most four steps).
     """
     probes = noise_probes(prob, n_probes, seed)
-    probes *= gcv_rows(prob)[:, None]
     tried = {}
 
     def score(a):
