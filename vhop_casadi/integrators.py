@@ -1,4 +1,6 @@
-"""The one CVODES builder of the package: a mode's flow over one segment, clock in absolute time.
+"""A mode's flow over one segment, clock in absolute time: the package's one CVODES
+builder (:func:`segment_integrator`), and the closed form of an affine mode's flow
+(:func:`affine_segment_flow`, which the shooting equations use where they can).
 
 Every caller (the simulator's general modes, the shooting equations, the
 monodromy, the orbit states of the linearisation) integrates
@@ -12,8 +14,10 @@ option are the caller's to set through ``options``.
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
+import scipy.linalg
 
-from .hybrid import HybridModel
+from .hybrid import HybridModel, affine_mode
 
 
 def segment_integrator(model: HybridModel, mode_name: str, *, tol: float = 1e-12,
@@ -47,3 +51,58 @@ def segment_integrator(model: HybridModel, mode_name: str, *, tol: float = 1e-12
     out = 1.0 if grid is None else [float(g) for g in grid]
     return ca.integrator("seg_" + mode_name, "cvodes", {"x": x, "t": tau, "p": par, "ode": ode},
                          0.0, out, opts)
+
+
+TAYLOR_ORDER = 12  # terms of the scaled exponential: 2e-18 at the scaled norm 1/4
+
+
+def affine_segment_flow(model: HybridModel, mode_name: str, dt_max: float):
+    """``(x0, p=[t_a, dt, u_a, sigma]) -> xf`` in closed form for an affine mode, or None.
+
+    The same map as :func:`segment_integrator` where ``mode_name``'s flow is
+    affine, ``x' = A x + b_u uc + B_c c + f0``: with the clock, the input ramp
+    and 1 as states the segment is the linear system ``z' = M z`` (``M``
+    numeric), so ``xf`` is ``expm(M dt) z0``, made symbolic in ``dt`` by
+    scaling and squaring: the balanced ``M`` scaled by ``2^-s`` so that
+    ``|M| dt_max 2^-s <= 1/4``, a Taylor polynomial of ``TAYLOR_ORDER`` terms,
+    ``s`` squarings. Exact to rounding for ``|dt| <= dt_max`` (s), and
+    differentiable by CasADi in every input (the shooting's Newton steps need it).
+    """
+    aff = affine_mode(model.mode(mode_name), model.n_x)
+    if aff is None:
+        return None
+    if not dt_max > 0:
+        raise ValueError(f"dt_max={dt_max} must be > 0 (s)")
+    n = model.n_x
+    wp = model.omega_p
+    # z = [x, cos(wp t), sin(wp t), 1, u_a, sigma, sigma (t - t_a)]
+    m = n + 6
+    M = np.zeros((m, m))
+    M[:n, :n] = aff.A
+    M[:n, n:n + 2] = aff.B_c
+    M[:n, n + 2] = aff.f0
+    M[:n, n + 3] = aff.b_u
+    M[:n, n + 5] = aff.b_u
+    M[n, n + 1], M[n + 1, n] = -wp, wp
+    M[n + 5, n + 4] = 1.0
+    Mb, (scale, _) = scipy.linalg.matrix_balance(M, permute=False, separate=True)
+    norm = np.abs(Mb).sum(axis=0).max() * dt_max
+    s = max(0, int(np.ceil(np.log2(max(norm, 1e-300) / 0.25))))
+    N = Mb / 2.0 ** s
+    dt = ca.SX.sym("dt")
+    # the Taylor polynomial of expm(N dt): numeric coefficients, one Horner sum per entry
+    coef, term = [], np.eye(m)
+    for k in range(TAYLOR_ORDER + 1):
+        coef.append(term)
+        term = term @ N / (k + 1)
+    E = ca.SX(ca.DM(coef[-1]))
+    for C in reversed(coef[:-1]):
+        E = ca.DM(C) + dt * E
+    for _ in range(s):
+        E = ca.mtimes(E, E)
+    x0 = ca.SX.sym("x0", n)
+    p = ca.SX.sym("p", 4)
+    z0 = ca.vertcat(x0, ca.cos(wp * p[0]), ca.sin(wp * p[0]), 1.0, p[2], p[3], 0.0)
+    flow = ca.Function("step", [dt], [E])
+    zf = ca.mtimes(flow(p[1]), ca.DM(1.0 / scale) * z0) * ca.DM(scale)
+    return ca.Function("flow_" + mode_name, [x0, p], [zf[:n]], ["x0", "p"], ["xf"])

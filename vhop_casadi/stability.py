@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+import scipy.linalg
 
+from .hybrid import affine_mode
 from .integrators import segment_integrator
 from .limit_cycle import LimitCycle
 from .linearize import orbit_event_jumps
@@ -55,12 +57,18 @@ class Stability:
 
 def segment_transition_matrices(lc: LimitCycle, tol: float = 1e-13,
                                 integrator_options: dict | None = None) -> list:
-    """``Phi_j = d x(t_{j+1}-) / d x(t_j+)`` of each segment, by CVODES sensitivities."""
+    """``Phi_j = d x(t_{j+1}-) / d x(t_j+)`` of each segment: ``expm(A (t_{j+1} - t_j))``
+    for an affine mode (exact; unless ``integrator_options`` asks for CVODES), by CVODES
+    sensitivities otherwise."""
     model = lc.model
     out = []
     x = ca.MX.sym("x", model.n_x)
     for j, mode in enumerate(lc.modes):
         ta, tb = lc.segment_bounds[j]
+        aff = affine_mode(model.mode(mode), model.n_x) if integrator_options is None else None
+        if aff is not None:
+            out.append(scipy.linalg.expm(aff.A * (tb - ta)))
+            continue
         F = segment_integrator(model, mode, tol=tol, options=integrator_options)
         xf = F(x0=x, p=ca.vertcat(ta, tb - ta, 0.0, 0.0))["xf"]
         jac = ca.Function("phi", [x], [ca.jacobian(xf, x)])
