@@ -1,6 +1,7 @@
 """A mode's flow over one segment, clock in absolute time: the package's one CVODES
 builder (:func:`segment_integrator`), and the closed form of an affine mode's flow
-(:func:`affine_segment_flow`, which the shooting equations use where they can).
+(:func:`affine_segment_flow`, which the shooting equations, the monodromy and the
+Lyapunov exponent use where a mode is affine).
 
 Every caller (the simulator's general modes, the shooting equations, the
 monodromy, the orbit states of the linearisation) integrates

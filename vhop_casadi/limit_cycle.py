@@ -223,11 +223,13 @@ class Shooting:
                             for a, b in zip(self.modes[:-1], self.modes[1:])]
         n, K = model.n_x, len(self.modes) - 1
         self.n_unknowns = n * (K + 1) + K
-        closed = {} if integrator_options is not None else {
-            m: affine_segment_flow(model, m, 2 * self.periods * model.period) for m in set(self.modes)}
-        self.integrators = {m: closed.get(m) or segment_integrator(model, m, tol=tol,
-                                                                    options=integrator_options)
-                            for m in set(self.modes)}
+        def flow(m):
+            f = (None if integrator_options is not None
+                 else affine_segment_flow(model, m, 2 * self.periods * model.period))
+            return f if f is not None else segment_integrator(model, m, tol=tol,
+                                                              options=integrator_options)
+
+        self.integrators = {m: flow(m) for m in set(self.modes)}
         w = ca.MX.sym("w", self.n_unknowns)
         X = [w[j * n:(j + 1) * n] for j in range(K + 1)]
         times = ([ca.MX(self.start)] + [w[n * (K + 1) + j] for j in range(K)]

@@ -84,8 +84,9 @@ def lyapunov_exponent(model: HybridModel, x0, mode: str, *, n_settle: int = 100,
         clock period), one call of an affine mode's closed-form flow or of CVODES (the
         Function is built once per mode)."""
         if mode_name not in phi:
-            flow = (affine_segment_flow(model, mode_name, T)
-                    or segment_integrator(model, mode_name, tol=1e-11))
+            flow = affine_segment_flow(model, mode_name, T)
+            if flow is None:
+                flow = segment_integrator(model, mode_name, tol=1e-11)
             xf = flow(x0=xs, p=ps)["xf"]
             phi[mode_name] = ca.Function("phi", [xs, ps], [xf, ca.jacobian(xf, xs)])
         xb, P = phi[mode_name](x_a, [ta, tb - ta, 0.0, 0.0])

@@ -77,7 +77,9 @@ def segment_transition_matrices(lc: LimitCycle, tol: float = 1e-13,
 
 
 def stability(lc: LimitCycle, tol: float = 1e-13, integrator_options: dict | None = None) -> Stability:
-    """Monodromy and Floquet multipliers of ``lc`` (CVODES at ``tol``, ``integrator_options``).
+    """Monodromy and Floquet multipliers of ``lc``: an affine segment's transition matrix
+    exact (``expm``), others by CVODES at ``tol`` (all of them when ``integrator_options``
+    are given).
 
     States pinned by the mode at ``t = 0`` (``Mode.pinned``) are projected
     out, so their multipliers are zero: a perturbation of the VHOP's toe in
