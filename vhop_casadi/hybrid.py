@@ -79,6 +79,20 @@ class AffineMode:
     B_c: np.ndarray
     f0: np.ndarray
 
+    def clock_input_matrix(self, omega_p: float) -> np.ndarray:
+        """``M`` with ``zeta' = M zeta`` for ``zeta = [x, cos(wp t), sin(wp t), 1, v, sigma]``:
+        the flow with the clock (``wp = omega_p``, rad/s) and a linear input ``v`` of slope
+        ``sigma`` as states, a linear time-invariant system (n_x + 5 square)."""
+        n = len(self.f0)
+        M = np.zeros((n + 5, n + 5))
+        M[:n, :n] = self.A
+        M[:n, n:n + 2] = self.B_c
+        M[:n, n + 2] = self.f0
+        M[:n, n + 3] = self.b_u
+        M[n, n + 1], M[n + 1, n] = -omega_p, omega_p
+        M[n + 3, n + 4] = 1.0
+        return M
+
 
 @dataclass(frozen=True)
 class AffineGuard:

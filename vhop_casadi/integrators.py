@@ -62,9 +62,9 @@ def affine_segment_flow(model: HybridModel, mode_name: str, dt_max: float):
 
     The same map as :func:`segment_integrator` where ``mode_name``'s flow is
     affine, ``x' = A x + b_u uc + B_c c + f0``: with the clock, the input ramp
-    and 1 as states the segment is the linear system ``z' = M z`` (``M``
-    numeric), so ``xf`` is ``expm(M dt) z0``, made symbolic in ``dt`` by
-    scaling and squaring: the balanced ``M`` scaled by ``2^-s`` so that
+    and 1 as states the segment is the linear system ``z' = M z``
+    (:meth:`~vhop_casadi.hybrid.AffineMode.clock_input_matrix`), so ``xf`` is
+    ``expm(M dt) z0``, made symbolic in ``dt`` by scaling and squaring: the balanced ``M`` scaled by ``2^-s`` so that
     ``|M| dt_max 2^-s <= 1/4``, a Taylor polynomial of ``TAYLOR_ORDER`` terms,
     ``s`` squarings. Exact to rounding for ``|dt| <= dt_max`` (s), and
     differentiable by CasADi in every input (the shooting's Newton steps need it).
@@ -76,16 +76,8 @@ def affine_segment_flow(model: HybridModel, mode_name: str, dt_max: float):
         raise ValueError(f"dt_max={dt_max} must be > 0 (s)")
     n = model.n_x
     wp = model.omega_p
-    # z = [x, cos(wp t), sin(wp t), 1, u_a, sigma, sigma (t - t_a)]
-    m = n + 6
-    M = np.zeros((m, m))
-    M[:n, :n] = aff.A
-    M[:n, n:n + 2] = aff.B_c
-    M[:n, n + 2] = aff.f0
-    M[:n, n + 3] = aff.b_u
-    M[:n, n + 5] = aff.b_u
-    M[n, n + 1], M[n + 1, n] = -wp, wp
-    M[n + 5, n + 4] = 1.0
+    M = aff.clock_input_matrix(wp)  # zeta = [x, cos, sin, 1, v, sigma]
+    m = len(M)
     Mb, (scale, _) = scipy.linalg.matrix_balance(M, permute=False, separate=True)
     norm = np.abs(Mb).sum(axis=0).max() * dt_max
     s = max(0, int(np.ceil(np.log2(max(norm, 1e-300) / 0.25))))
@@ -103,7 +95,7 @@ def affine_segment_flow(model: HybridModel, mode_name: str, dt_max: float):
         E = ca.mtimes(E, E)
     x0 = ca.SX.sym("x0", n)
     p = ca.SX.sym("p", 4)
-    z0 = ca.vertcat(x0, ca.cos(wp * p[0]), ca.sin(wp * p[0]), 1.0, p[2], p[3], 0.0)
+    z0 = ca.vertcat(x0, ca.cos(wp * p[0]), ca.sin(wp * p[0]), 1.0, p[2], p[3])
     flow = ca.Function("step", [dt], [E])
     zf = ca.mtimes(flow(p[1]), ca.DM(1.0 / scale) * z0) * ca.DM(scale)
     return ca.Function("flow_" + mode_name, [x0, p], [zf[:n]], ["x0", "p"], ["xf"])
