@@ -489,6 +489,7 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
     unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed,
                       input_variances=input_floors,
                       output_variances=[output_noise_floor(r) for r in records])
+    prob.release_factor()  # the last solve: the grid's arrays are made without the factor
     G = prob.to_grid(prob.values(theta, cr))  # after the probes: not beside their peak
     # the noise's part where the record tells it apart; a transient record's lumped residual
     # is mostly deterministic where no white noise is found, and overstates the spread it

@@ -140,7 +140,8 @@ class HTFProblem:
         q = np.arange(n_nodes) * c
         self.node_active = (near[:, q + 2 * c - 1] - near[:, q]) > 0
         self.node_df_hz = c * self.df_hz
-        self.index = bin_major_index(self.node_active)
+        # on every bin the nodes are the bins: one index (n_h x n_bins int32) serves both
+        self.index = self.fine_index if c == 1 else bin_major_index(self.node_active)
         self.n_unknowns = int(self.node_active.sum())
         self.interpolation = None if c == 1 else self._interpolation()
         self.n_windows = len(self.windows)
@@ -521,6 +522,12 @@ class HTFProblem:
         self._final_alpha = float(alpha)
         self.data_band = self._penalty_at = None
 
+    def release_factor(self):
+        """Let the factor and the Schur complement's columns go (the band and ``n_theta x 2
+        n_c``: 510 MB at n_h 81 on a 423 s record) once the last solve is done; values,
+        residuals and fitted rows go on, a solve after :meth:`keep_only_factor` is refused."""
+        self._factors, self._schur = {}, {}
+
     def normal_band(self, alpha: float, out=None) -> np.ndarray:
         """``K = A^H A + alpha D^T D`` (reduced real form) in upper band storage: a new
         array, or written into ``out`` (an F-ordered array of the band's shape)."""
@@ -536,12 +543,13 @@ class HTFProblem:
         """``K`` of :meth:`normal_band` as a sparse matrix."""
         return band_to_sparse(self.normal_band(alpha))
 
-    def _stencils(self):
+    def _stencils(self, reduced: bool = True):
         """``(S, node)``: the second differences ``D2 P`` of the reduced real unknowns, one
         row per harmonic, stencil and part (Re, Im), stencils crossing w = 0 through the
-        mirror; ``node`` the flat (harmonic, node) index of each row's weight. Made for
-        each use, not kept: 100 MB on a 30-minute record at n_h 41, for 0.3 s a use, and
-        the solves' peak memory is without them."""
+        mirror (without ``reduced``: ``D2`` of the real form ``z = P theta``); ``node`` the
+        flat (harmonic, node) index of each row's weight. Made for each use, not kept: 100
+        MB on a 30-minute record at n_h 41, for 0.3 s a use, and the solves' peak memory is
+        without them."""
         n_h = len(self.harmonics)
         n_bins = self.node_active.shape[1]
         # three entries a row, written straight in CSR order (a COO of the same holds
@@ -568,7 +576,7 @@ class HTFProblem:
         D2 = sp.csr_matrix((vals, cols, np.arange(0, 3 * r + 1, 3, dtype=kind)),
                            shape=(r, 2 * self.n_unknowns))
         D2.sum_duplicates()  # the stencils through the mirror at w = 0 meet one unknown twice
-        return (D2 @ self.P).tocsr(), np.concatenate(nodes)
+        return (D2 @ self.P).tocsr() if reduced else D2, np.concatenate(nodes)
 
     def _curvature(self):
         """``P^T D2^T W D2 P / df^4``: the reduced real penalty, ``W`` the weights (n_h,
@@ -590,12 +598,13 @@ class HTFProblem:
 
     def penalty_times(self, theta):
         """``D^T D theta``, the penalty's matrix (see :meth:`_curvature`) times ``theta``,
-        by its stencils (the matrix is not kept)."""
-        S, node = self._stencils()
-        r, w = S @ theta, self._stencil_weights(node)
+        by its stencils on ``P theta`` (neither the matrix nor ``D2 P`` is made: the
+        product was the peak of an n_h 81 estimate, in the uncertainty's bias solve)."""
+        S, node = self._stencils(reduced=False)
+        r, w = S @ (self.P @ theta), self._stencil_weights(node)
         if w is not None:
             r = r * (w if r.ndim == 1 else w[:, None])
-        return (S.T @ r) * self._curvature_scale()
+        return (self.P.T @ (S.T @ r)) * self._curvature_scale()
 
     def rhs(self, Ys):
         """``(A^H Y, Ac^H Y)`` in the reduced real form, for scaled bin data ``Ys`` (n_rows[, n])."""

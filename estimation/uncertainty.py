@@ -295,10 +295,17 @@ def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32
     :func:`white_noise_parts`) a transient record's noise and distortion are
     told apart.
     """
+    # plug-in size of the penalty's bias: alpha K^-1 D^T D theta, the dense columns
+    # eliminated; first, before the grid's variances (n_h x n_bins each) are made
+    th_b, c_b = prob.solve(alpha, (alpha * prob.penalty_times(theta), np.zeros(2 * prob.n_c)),
+                           overwrite_rhs=True)
+    bias = prob.values(th_b, c_b)
+    del th_b
     fit = prob.fit_rows
     probes = noise_probes(prob, max(8, n_probes // 4), seed + 1) * fit[:, None]
     Hz, tr = hat_applied(prob, alpha, probes, fit)
     leave = np.mean(np.abs(probes - Hz) ** 2, axis=1)  # diag (I - H)(I - H)^H
+    del probes, Hz  # each set of probes goes once used: the solves' peak is without them
     r = (prob.Ys - prob.fitted(theta, cr)) * fit
     s2 = prob.smooth_rows(np.abs(r) ** 2) / np.maximum(prob.smooth_rows(leave), 1e-12)
     s2_noise = None
@@ -318,21 +325,24 @@ def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32
         var_n = np.zeros(prob.n_values)
         if e_in is not None:
             V, v = _propagate(prob, alpha, e_in, np.ones(prob.n_rows))
-            V_n, var_n = V_n + V, var_n + v
+            V_n += V
+            var_n, V, e_in = var_n + v, None, None
         if s2_out.any():
             V, v = _propagate(prob, alpha, z, np.sqrt(s2_out))
-            V_n, var_n = V_n + V, var_n + v
+            V_n += V
+            var_n, V = var_n + v, None
+        z = None
         V_nl, var_nl = _propagate(prob, alpha, noise_probes(prob, n_probes, seed + 3),
                                   np.sqrt(np.maximum(s2 - s2_noise, 0.0)))
-        G_noise, G_nl = np.sqrt(V_n), np.sqrt(V_nl)
         G_std, var = np.sqrt(V_n + V_nl), var_n + var_nl
+        G_noise, G_nl = np.sqrt(V_n, out=V_n), np.sqrt(V_nl, out=V_nl)  # the grid's size each
         s2_noise = np.minimum(s2_noise, s2)
         separation = ("transient record: white noise measured above the band (input noise "
                       "probed through the estimate, output noise), the rest of the residual "
                       "taken for distortion")
     elif s2_noise is None:
         V, var = _propagate(prob, alpha, z, np.sqrt(s2))
-        G_std, G_noise, G_nl = np.sqrt(V), None, None
+        G_std, G_noise, G_nl = np.sqrt(V, out=V), None, None
         separation = ("steady blocks, one per realisation: noise and odd distortion measured "
                       "together on the detection lines, not apart (P >= 2 blocks separate them)"
                       if steady else "transient record: noise and distortion lumped in one residual")
@@ -342,14 +352,10 @@ def uncertainty(prob: HTFProblem, alpha: float, theta, cr, *, n_probes: int = 32
         s2_nl = np.maximum(s2 - s2_noise, 0.0)
         zs = _shared_probes(prob, n_probes, seed + 3)
         V_nl, var_nl = _propagate(prob, alpha, zs, np.sqrt(s2_nl))
-        G_noise, G_nl = np.sqrt(V_n), np.sqrt(V_nl)
         G_std, var = np.sqrt(V_n + V_nl), var_n + var_nl
+        G_noise, G_nl = np.sqrt(V_n, out=V_n), np.sqrt(V_nl, out=V_nl)
         separation = ("steady blocks with P >= 2 per realisation: noise from block-to-block "
                       "differences, odd distortion from the detection lines less the noise")
-    # plug-in size of the penalty's bias: alpha K^-1 D^T D theta, the dense columns eliminated
-    th_b, c_b = prob.solve(alpha, (alpha * prob.penalty_times(theta), np.zeros(2 * prob.n_c)),
-                           overwrite_rhs=True)
-    bias = prob.values(th_b, c_b)
     ok = var > 0
     bias_over_std = float(np.median(np.abs(bias[ok]) / np.sqrt(var[ok]))) if ok.any() else float("nan")
     return Uncertainty(G_std, G_noise, G_nl, s2, s2_noise, tr, bias_over_std, separation)
