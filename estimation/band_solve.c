@@ -1,6 +1,7 @@
-/* Triangular solves with an upper banded Cholesky factor U, eight right-hand sides at a
- * time, the factor's panel in cache for all of them (see estimation/solvers.py); and the
- * scatter of a penalty's entries into the band.
+/* The banded Cholesky factor of a narrow band (four rows at a time); triangular solves with
+ * an upper banded Cholesky factor U, eight right-hand sides at a time, the factor's panel in
+ * cache for all of them (see estimation/solvers.py); and the scatter of a penalty's entries
+ * into the band.
  *
  * cb: U in LAPACK's upper band storage, (u + 1) x n, column-major: U[i, j] at
  * cb[u + i - j + j (u + 1)] for j - u <= i <= j. x: n x n_cols right-hand sides, row-major
@@ -12,6 +13,7 @@
  * CPU's best is picked at load time (on the 520k-unknown benchmark, 32 right-hand sides:
  * 5 ms per right-hand side against 12 ms for plain x86-64 and 38 ms for LAPACK's tbtrs).
  */
+#include <math.h>
 #include <stddef.h>
 
 #if defined(__x86_64__) && ((defined(__clang__) && __clang_major__ >= 14) || \
@@ -135,6 +137,75 @@ int band_solve(int n, int u, const double *cb, double *x, int n_cols, int ld, in
 }
 
 int band_solve_width(void) { return W; }
+
+/* Upper banded Cholesky K = U^T U in place (cb as above, K's upper band in, U out), four
+ * rows of U at a time: the rows of a block, each with the updates of the block's earlier
+ * rows, then one pass over the trailing triangle with all four (a load and a store of each
+ * entry per four multiply-adds). LAPACK's pbtrf makes many small BLAS calls per block on a
+ * band this narrow: 2-3 times slower for u <= 80 (benchmarks/bench_factor.py); from u ~ 160
+ * on it is as fast or faster, and solvers.py calls it there. Returns 0, or j + 1 when the
+ * pivot of row j is not positive (LAPACK's info), or -1 for u > BAND_CHOLESKY_MAX_U. */
+#define BAND_CHOLESKY_MAX_U 512
+#define NB 4
+
+#pragma GCC push_options
+#pragma GCC optimize("O3")  /* the loops vectorise; no reassociation (no -ffast-math) */
+
+/* rows j0 .. j0 + nb - 1 of U; r[q][t] = U[j0 + q, j0 + q + t], 0 past the band's end */
+static inline __attribute__((always_inline)) int block_rows(int n, int u, double *cb, size_t ld,
+                                                             int j0, int nb,
+                                                             double r[NB][BAND_CHOLESKY_MAX_U + NB])
+{
+    for (int q = 0; q < nb; q++) {
+        int jq = j0 + q;
+        int m = n - 1 - jq < u ? n - 1 - jq : u;
+        for (int t = 0; t <= m; t++) {  /* A[jq, jq + t] less the block's earlier rows */
+            double acc = 0.0;
+            for (int p = 0; p < q; p++) acc += r[p][q - p] * r[p][q - p + t];
+            cb[(size_t)(jq + t) * ld + u - t] -= acc;
+        }
+        double a = cb[(size_t)jq * ld + u];
+        if (!(a > 0.0)) return jq + 1;
+        double d = sqrt(a), inv = 1.0 / d;
+        cb[(size_t)jq * ld + u] = d;
+        r[q][0] = d;
+        for (int t = 1; t <= m; t++) {
+            double *p = cb + (size_t)(jq + t) * ld + u - t;
+            *p *= inv;
+            r[q][t] = *p;
+        }
+        for (int t = m + 1; t < u + NB; t++) r[q][t] = 0.0;
+    }
+    return 0;
+}
+
+CLONES int band_cholesky(int n, int u, double *cb)
+{
+    double r[NB][BAND_CHOLESKY_MAX_U + NB];
+    if (n < 0 || u < 0 || u > BAND_CHOLESKY_MAX_U) return -1;
+    size_t ld = (size_t)u + 1;
+    for (int j = 0; j < n; j += NB) {
+        int nb = n - j < NB ? n - j : NB;
+        int info = block_rows(n, u, cb, ld, j, nb, r);
+        if (info || nb < NB) return info;  /* nothing trails the last rows */
+        /* A[i, k] -= sum_q U[j + q, i] U[j + q, k] for j + NB <= i <= k, k - i <= u */
+        int k1 = j + NB - 1 + u < n - 1 ? j + NB - 1 + u : n - 1;
+        const double *r0 = r[0] - j, *r1 = r[1] - (j + 1), *r2 = r[2] - (j + 2),
+                     *r3 = r[3] - (j + 3);
+        for (int k = j + NB; k <= k1; k++) {
+            double *ck = cb + (size_t)k * ld + u - k;  /* ck[i] = A[i, k] */
+            double u0 = r0[k], u1 = r1[k], u2 = r2[k], u3 = r3[k];
+            int top = k - u > j + NB ? k - u : j + NB;
+            for (int i = top; i <= k; i++)
+                ck[i] -= ((r0[i] * u0 + r1[i] * u1) + r2[i] * u2) + r3[i] * u3;
+        }
+    }
+    return 0;
+}
+
+#pragma GCC pop_options
+
+int band_cholesky_max_u(void) { return BAND_CHOLESKY_MAX_U; }
 
 /* flat[at[i]] += alpha v[i]: a penalty's entries added into the band (positions distinct) */
 void band_scatter_add(double *flat, const long long *at, const double *v, double alpha, long long n)

@@ -20,7 +20,7 @@ def banded_cholesky(normal_band, ridge: float = 0.0):
     upper band (LAPACK storage, see :mod:`estimation.band`) ``normal_band()`` returns afresh.
 
     In bin-major order the bandwidth is a few bins of unknowns, so a banded
-    Cholesky (LAPACK pbtrf, in place) beats a general sparse LU by several
+    Cholesky (in place: :func:`cholesky_band`) beats a general sparse LU by several
     times. A matrix that is singular to working precision is factored again
     with ``ridge`` added to its diagonal; SuperLU is the last resort.
     """
@@ -28,11 +28,38 @@ def banded_cholesky(normal_band, ridge: float = 0.0):
         ab = normal_band()
         ab[-1] += add
         try:
-            cb = scipy.linalg.cholesky_banded(ab, lower=False, overwrite_ab=True, check_finite=False)
+            cb = cholesky_band(ab)
         except np.linalg.LinAlgError:
             continue
         return BandedFactor(cb)
     return Factor(spla.splu(band_to_sparse(normal_band())).solve)
+
+
+COMPILED_CHOLESKY_MAX_U = 128  # wider bands go to LAPACK's pbtrf, as fast there (bench_factor)
+
+
+def cholesky_band(ab):
+    """The upper banded Cholesky factor ``U`` (``K = U^T U``) of the symmetric positive
+    definite ``K`` whose upper band is ``ab`` ((u + 1, n), LAPACK storage), in ``ab``'s
+    memory where it is F-ordered float. Bands up to ``COMPILED_CHOLESKY_MAX_U`` wide are
+    factored by ``band_solve.c`` (2-3 times faster than pbtrf there; the same to
+    rounding), wider ones and those without a compiler by LAPACK's pbtrf. Raises
+    ``numpy.linalg.LinAlgError`` where ``K`` is not positive definite."""
+    u, n = ab.shape[0] - 1, ab.shape[1]
+    lib = band_library()
+    if lib is None or u > COMPILED_CHOLESKY_MAX_U:
+        return scipy.linalg.cholesky_banded(ab, lower=False, overwrite_ab=True, check_finite=False)
+    cb = np.asfortranarray(ab, dtype=float)
+    fn = lib.band_cholesky
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(ctypes.c_double)]
+    info = fn(n, u, cb.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+    if info < 0:
+        raise ValueError(f"band_solve.c refused a band of n={n}, u={u}")
+    if info:
+        raise np.linalg.LinAlgError(f"the band is not positive definite: pivot {info - 1} of {n} "
+                                    f"(band_solve.c band_cholesky info {info})")
+    return cb
 
 
 class Factor:

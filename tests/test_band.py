@@ -120,3 +120,28 @@ def test_scatter_add_equals_fancy_indexing(monkeypatch, path):
     np.testing.assert_array_equal(band_kernels.scatter_add(B, at, v, 0.3), ref)
     with pytest.raises(ValueError, match="outside a band of 350 entries"):
         band_kernels.scatter_add(B, np.array([350]), np.ones(1), 1.0)
+
+
+def test_compiled_cholesky_equals_lapack_and_refuses_an_indefinite_band():
+    # LAPACK's pbtrf is the reference, on bands of every width the compiled factor takes
+    # (four rows a block: lengths that leave 0-3 rows over, a band wider than the matrix);
+    # a well-conditioned K (diagonally dominant), so rounding alone separates the two
+    assert band_kernels.band_library() is not None, "no C compiler: see README"
+    rng = np.random.default_rng(5)
+    for n, u in ((1, 0), (9, 0), (10, 1), (11, 3), (50, 7), (403, 40), (30, 40), (1001, 128)):
+        ab = np.asfortranarray(rng.standard_normal((u + 1, n)) * 0.1)
+        ab[u] = 1.0 + 0.2 * u
+        ref = scipy.linalg.cholesky_banded(ab)
+        cb = solvers.cholesky_band(ab.copy(order="F"))
+        np.testing.assert_allclose(cb, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+        work = ab.copy(order="F")
+        assert np.shares_memory(solvers.cholesky_band(work), work)  # in place
+    # a K with a negative pivot at row 37: LinAlgError, as pbtrf's, naming the pivot
+    n, u = 60, 5
+    ab = np.asfortranarray(rng.standard_normal((u + 1, n)) * 0.01)
+    ab[u] = 1.0
+    ab[u, 37] = -1.0
+    with pytest.raises(np.linalg.LinAlgError, match="pivot 37 of 60"):
+        solvers.cholesky_band(ab.copy(order="F"))
+    with pytest.raises(np.linalg.LinAlgError):
+        scipy.linalg.cholesky_banded(ab)
