@@ -493,7 +493,12 @@ class HTFProblem:
                              shape=(2 * self.n_unknowns, int(free.sum())))
 
     def set_penalty_weight(self, weight=None):
-        """Weight the curvature penalty per harmonic and node (``weight`` (n_h, n_nodes) > 0)."""
+        """Weight the curvature penalty per harmonic and node (``weight`` (n_h, n_nodes) > 0;
+        kept at the unknowns' nodes only: a ninth of the grid at n_h 81)."""
+        if weight is not None:
+            kept = np.empty(self.n_unknowns)
+            kept[self.index[self.node_active]] = np.asarray(weight, dtype=float)[self.node_active]
+            weight = kept
         self._weight = weight
         self._factors, self._schur = {}, {}  # the factors' memory goes before the penalty's
         self._set_penalty(self._curvature())
@@ -589,7 +594,8 @@ class HTFProblem:
 
     def _stencil_weights(self, node):
         """The weight of each stencil row, ``node`` its (harmonic, node) index (None: all 1)."""
-        return None if self._weight is None else np.ravel(self._weight)[node]
+        # every stencil's centre is a node of an unknown
+        return None if self._weight is None else self._weight[np.ravel(self.index)[node]]
 
     def _curvature_scale(self):
         # sum |D2 g|^2 / h^4 times h / df: the integral of |Gt''|^2 over df, the same on
@@ -645,6 +651,13 @@ class HTFProblem:
             self._factors = {key: linear_solver(lambda: self.normal_band(key, out), self.solver,
                                                 self.solver_options, ridge=self.ridge)}
         return self._factors[key]
+
+    def prepare(self, alpha: float):
+        """Make what a solve with ``alpha`` needs (the factor and, with dense columns, the
+        Schur complement), so that a caller can make it before its right-hand sides."""
+        self.factor(alpha)
+        if self.n_c:
+            self.schur(alpha)
 
     def solve(self, alpha: float, rhs=None, overwrite_rhs: bool = False):
         """``(theta, c)`` for ``rhs = (b, bc)`` (default: the record's own); columns allowed.

@@ -42,6 +42,7 @@ def gcv_score(prob: HTFProblem, alpha: float, probes):
     cannot tell noise from signal). The data and the probes are solved together.
     """
     fit = prob.fit_rows | prob.noise_rows
+    prob.prepare(alpha)  # before the right-hand sides: the factor's peak is without them
     z = probes * fit[:, None]
     th, ch = prob.solve(alpha, prob.rhs(np.column_stack([prob.Ys, z])), overwrite_rhs=True)
     f = prob.fitted(th, ch)
@@ -104,13 +105,18 @@ def relative_weight(prob: HTFProblem, theta, floor: float = 1e-3) -> np.ndarray:
     weight is capped at ``1 / floor^2`` of the largest harmonic and scaled to
     a median of 1 over the unknowns.
     """
-    G = np.zeros(prob.node_active.shape, complex)
-    G[prob.node_active] = prob.unknowns(theta)[prob.index[prob.node_active]]
+    Gt = prob.unknowns(theta)
     n_s = max(1, int(round(1.0 / prob.node_df_hz)))
-    mag = np.array([moving_average(np.abs(g) ** 2, n_s) for g in G])
-    mag = np.maximum(mag, floor ** 2 * mag.max())
-    w = 1.0 / mag
-    return w / np.median(w[prob.node_active])
+    # a harmonic at a time, in place: one grid-sized array (36 MB at n_h 81 on a 423 s
+    # record), made beside the factor of the last alpha tried
+    w = np.zeros(prob.node_active.shape)
+    for i, on in enumerate(prob.node_active):
+        w[i, on] = np.abs(Gt[prob.index[i, on]]) ** 2
+        w[i] = moving_average(w[i], n_s)
+    np.maximum(w, floor ** 2 * w.max(), out=w)
+    np.divide(1.0, w, out=w)
+    w /= np.median(w[prob.node_active])
+    return w
 
 
 @dataclass
