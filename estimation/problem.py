@@ -404,7 +404,17 @@ class HTFProblem:
         if self.n_c:
             K = self.Ac.conj().T @ self.Ac
             self.Kcc = real_form_dense(K if isinstance(K, np.ndarray) else K.toarray())
+        self._keep_spare_columns()
         self._schur = {}
+
+    def _keep_spare_columns(self):
+        """Keep the Schur columns' array (``U^-T Kgc``) of the factor about to go, where the
+        next one has its shape, as storage for the next coupling: a fresh array of that
+        size costs its page faults each time (0.1 s for the 188 MB of an n_h 81 estimate,
+        at each of GCV's factors and each pole a multiplier search tries)."""
+        shape = (self.P.shape[1], 2 * self.n_c)
+        old = [v[1] for v in self._schur.values() if v[1].shape == shape and v[1].flags.c_contiguous]
+        self._spare_columns = old[0] if old else None
 
     def residues(self, cr):
         """The complex residue coefficients (n_res[, n]) in the Schur unknowns ``cr``."""
@@ -434,19 +444,22 @@ class HTFProblem:
         self._schur = {}
         self.Kcc = real_form_dense(self.Ac.conj().T @ self.Ac)
 
-    def coupling(self):
+    def coupling(self, out=None):
         """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c), a new array: made afresh
         for each factor rather than kept (381 MB for a 30-minute record at n_h 41), except
         for residue columns of at most ``KEEP_COUPLING_BYTES``, whose product (a dense
         ``Ac``) costs 0.1-0.3 s a factor and GCV makes a dozen factors."""
         if self._kgc is not None:
-            return self._kgc.copy()
-        out = self._coupling()
+            if out is None or out.shape != self._kgc.shape:
+                return self._kgc.copy()
+            out[...] = self._kgc
+            return out
+        out = self._coupling(out)
         if self.n_res and out.nbytes <= KEEP_COUPLING_BYTES:
             self._kgc = out.copy()
         return out
 
-    def _coupling(self):
+    def _coupling(self, out=None):
         # one transient window fills its columns: a dense product is twice as fast
         Ac = self.Ac.toarray() if self._dense_coupling and sp.issparse(self.Ac) else self.Ac
 
@@ -456,7 +469,9 @@ class HTFProblem:
 
         n0, d, Pc = self._corner
         h = n0 // 2
-        out = np.empty((self.P.shape[1], 2 * self.n_c))
+        shape = (self.P.shape[1], 2 * self.n_c)
+        if out is None or out.shape != shape or not out.flags.c_contiguous:
+            out = np.empty(shape)
         corner = real_form_into(np.empty((n0, 2 * self.n_c)), product(slice(0, h)), True)
         out[:n0 - d] = Pc.T @ corner
         # beyond the corner P is a shifted identity: the complex product a block of rows
@@ -500,7 +515,8 @@ class HTFProblem:
             kept[self.index[self.node_active]] = np.asarray(weight, dtype=float)[self.node_active]
             weight = kept
         self._weight = weight
-        self._factors, self._schur = {}, {}  # the factors' memory goes before the penalty's
+        # the factors' memory goes before the penalty's
+        self._factors, self._schur, self._spare_columns = {}, {}, None
         self._set_penalty(self._curvature())
 
     def _set_penalty(self, penalty):
@@ -516,7 +532,7 @@ class HTFProblem:
         # int32 where the band allows (a quarter of the pair's memory, kept through every solve)
         kind = np.int32 if u1 * self.data_band.shape[1] < 2 ** 31 else np.int64
         self._penalty_at = (at[order].astype(kind), c.data[order])
-        self._factors, self._schur = {}, {}
+        self._factors, self._schur, self._spare_columns = {}, {}, None
 
     def keep_only_factor(self, alpha: float):
         """Make the factor of ``alpha`` and let go of what only another ``alpha``'s factor
@@ -531,7 +547,7 @@ class HTFProblem:
         """Let the factor and the Schur complement's columns go (the band and ``n_theta x 2
         n_c``: 510 MB at n_h 81 on a 423 s record) once the last solve is done; values,
         residuals and fitted rows go on, a solve after :meth:`keep_only_factor` is refused."""
-        self._factors, self._schur = {}, {}
+        self._factors, self._schur, self._spare_columns = {}, {}, None
 
     def normal_band(self, alpha: float, out=None) -> np.ndarray:
         """``K = A^H A + alpha D^T D`` (reduced real form) in upper band storage: a new
@@ -646,6 +662,7 @@ class HTFProblem:
         key = float(alpha)
         if key not in self._factors:
             spare = [f.release() for f in self._factors.values() if isinstance(f, BandedFactor)]
+            self._keep_spare_columns()
             self._factors, self._schur = {}, {}  # the old memory goes before the new is made
             out = spare[0] if spare else None
             self._factors = {key: linear_solver(lambda: self.normal_band(key, out), self.solver,
@@ -685,7 +702,7 @@ class HTFProblem:
         F = self.factor(alpha)
         key = float(alpha)
         if key not in self._schur:
-            Kgc = self.coupling()
+            Kgc, self._spare_columns = self.coupling(self._spare_columns), None
             right = F.forward(Kgc, overwrite=True)
             left = right if F.halves else Kgc
             self._schur[key] = (left, right, schur_factor(self.Kcc - left.T @ right))
