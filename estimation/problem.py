@@ -441,14 +441,15 @@ class HTFProblem:
         if self._kgc is not None:  # the model is linear in p: Kgc maps through T's real form
             self._kgc = np.concatenate([self._kgc[:, :2 * f], self._kgc[:, 2 * f:] @ real_form_dense(T)],
                                        axis=1)
-        self._schur = {}
+        self._schur, self._spare_columns = {}, None  # n_c changed: no storage to reuse
         self.Kcc = real_form_dense(self.Ac.conj().T @ self.Ac)
 
     def coupling(self, out=None):
-        """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c), a new array: made afresh
-        for each factor rather than kept (381 MB for a 30-minute record at n_h 41), except
-        for residue columns of at most ``KEEP_COUPLING_BYTES``, whose product (a dense
-        ``Ac``) costs 0.1-0.3 s a factor and GCV makes a dozen factors."""
+        """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c), a new array or written into
+        ``out`` (of that shape, C-ordered): made afresh for each factor rather than kept (381
+        MB for a 30-minute record at n_h 41), except for residue columns of at most
+        ``KEEP_COUPLING_BYTES``, whose product (a dense ``Ac``) costs 0.1-0.3 s a factor and
+        GCV makes a dozen factors."""
         if self._kgc is not None:
             if out is None or out.shape != self._kgc.shape:
                 return self._kgc.copy()
@@ -545,8 +546,9 @@ class HTFProblem:
 
     def release_factor(self):
         """Let the factor and the Schur complement's columns go (the band and ``n_theta x 2
-        n_c``: 510 MB at n_h 81 on a 423 s record) once the last solve is done; values,
-        residuals and fitted rows go on, a solve after :meth:`keep_only_factor` is refused."""
+        n_c``: 510 MB at n_h 81 on a 423 s record) once the last solve is done. Values,
+        residuals and fitted rows go on; a solve makes the factor again, which a problem
+        that :meth:`keep_only_factor` thinned refuses."""
         self._factors, self._schur, self._spare_columns = {}, {}, None
 
     def normal_band(self, alpha: float, out=None) -> np.ndarray:
