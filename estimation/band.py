@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .band_kernels import unfold_complex_band
+from .band_kernels import gram_band_add, unfold_complex_band
 
 
 def row_spans(A):
@@ -28,8 +28,10 @@ def row_spans(A):
 def complex_gram_band(A) -> np.ndarray:
     """``A^H A`` (Hermitian) of the complex sparse ``A`` in upper band storage.
 
-    Rows are taken in chunks whose first columns lie within half the widest
-    row span of each other; each chunk adds ``D^H D`` of its dense block ``D``.
+    In C where it is built (:func:`~estimation.band_kernels.gram_band_add`: every row's
+    products, rows in order); else rows are taken in chunks whose first columns lie within
+    half the widest row span of each other, each chunk adding ``D^H D`` of its dense block
+    ``D`` (23k chunks for the n_h 31 estimate of ``benchmarks/bench_estimate.py``).
     """
     A = sp.csr_matrix(A)
     A.sum_duplicates()
@@ -39,7 +41,7 @@ def complex_gram_band(A) -> np.ndarray:
     rows = np.flatnonzero(nz)
     u = int(np.max(hi[rows] - lo[rows])) - 1 if rows.size else 0
     B = np.zeros((u + 1, n), complex, order="F")
-    if not rows.size:
+    if not rows.size or gram_band_add(B, A):
         return B
     step = max(1, (u + 1) // 2)
     rows = rows[np.argsort(lo[rows] // step, kind="stable")]

@@ -79,3 +79,28 @@ def unfold_complex_band(out, Bc, top: int, d: int):
                    ctypes.c_longlong]
     fn(out.ctypes.data_as(_DOUBLE), Bc.ctypes.data_as(_DOUBLE), u, uc, int(top), n_t, int(d))
     return out
+
+
+def gram_band_add(B, A) -> bool:
+    """``B += A^H A`` for the complex CSR ``A`` (sorted indices, no duplicates) into its
+    complex upper band ``B`` ((u + 1, n), F-ordered), in C; False (``B`` untouched) where
+    the library cannot be built. A row wider than the band is refused."""
+    lib = band_library()
+    if lib is None or A.shape[1] >= 2 ** 31:  # column indices go to C as int32
+        return False
+    if not (B.flags.f_contiguous and B.dtype == complex and A.dtype == complex
+            and A.has_sorted_indices and B.shape[1] == A.shape[1]):
+        raise ValueError("gram_band_add takes an F-ordered complex band of A's columns and a "
+                         "complex CSR A with sorted indices")
+    indptr = np.ascontiguousarray(A.indptr, dtype=np.int64)
+    indices = np.ascontiguousarray(A.indices, dtype=np.int32)
+    data = np.ascontiguousarray(A.data)
+    fn = lib.gram_band
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_longlong, ctypes.POINTER(ctypes.c_longlong),
+                   ctypes.POINTER(ctypes.c_int), _DOUBLE, ctypes.c_int, _DOUBLE]
+    if fn(A.shape[0], indptr.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
+          indices.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), data.ctypes.data_as(_DOUBLE),
+          B.shape[0] - 1, B.ctypes.data_as(_DOUBLE)):
+        raise ValueError(f"a row of A spans more than the band's {B.shape[0]} columns")
+    return True

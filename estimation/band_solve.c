@@ -237,3 +237,29 @@ void band_unfold(double *out, const double *bc, int u, int uc, int top, long lon
         }
     }
 }
+
+/* B += A^H A in complex upper band storage (uc + 1 rows, column-major, re and im
+ * interleaved: K[i, j] at b[2 (uc + i - j + j (uc + 1))]) for the complex CSR matrix A of
+ * n_rows rows (indptr, indices sorted within each row, data interleaved): each row adds
+ * conj(a_p) a_q at (c_p, c_q) for its entries p <= q, rows in order. Returns 0, or 1 when a
+ * row spans more than uc + 1 columns. */
+int gram_band(long long n_rows, const long long *indptr, const int *indices, const double *data,
+              int uc, double *b)
+{
+    for (long long r = 0; r < n_rows; r++) {
+        long long p0 = indptr[r], p1 = indptr[r + 1];
+        if (p1 > p0 && indices[p1 - 1] - indices[p0] > uc) return 1;
+        for (long long q = p0; q < p1; q++) {
+            double qr = data[2 * q], qi = data[2 * q + 1];
+            long long cq = indices[q];
+            double *col = b + 2 * ((long long)uc - cq + cq * (uc + 1LL));  /* col[2 c] = K[c, cq] */
+            for (long long p = p0; p <= q; p++) {
+                double pr = data[2 * p], pi = data[2 * p + 1];
+                long long c = indices[p];
+                col[2 * c] += pr * qr + pi * qi;
+                col[2 * c + 1] += pr * qi - pi * qr;
+            }
+        }
+    }
+    return 0;
+}

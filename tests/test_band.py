@@ -35,7 +35,14 @@ def _real_form(M):
     return out
 
 
-def test_gram_band_is_a_h_a():
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
+def test_gram_band_is_a_h_a(monkeypatch, path):
+    # scipy's sparse product is the reference; rows in random order, as several windows'
+    # rows are
+    if path == "numpy":
+        monkeypatch.setattr(band_kernels, "band_library", lambda: None)
+    else:
+        assert band_kernels.band_library() is not None, "no C compiler: see README"
     rng = np.random.default_rng(0)
     for width in (1, 3, 7):
         A = _banded_complex(rng, 200, 60, width)
