@@ -1,7 +1,8 @@
-/* The banded Cholesky factor of a narrow band (four rows at a time); triangular solves with
- * an upper banded Cholesky factor U, eight right-hand sides at a time, the factor's panel in
- * cache for all of them (see estimation/solvers.py); and the scatter of a penalty's entries
- * into the band.
+/* The estimator's band routines (see estimation/solvers.py and estimation/band_kernels.py):
+ * triangular solves with an upper banded Cholesky factor U, eight right-hand sides at a
+ * time, the factor's panel in cache for all of them; the scatter of a penalty's entries into
+ * the band; the real band unfolded from the complex one; the banded Cholesky factor of a
+ * narrow band (four rows at a time); the complex Gram band A^H A of a sparse A.
  *
  * cb: U in LAPACK's upper band storage, (u + 1) x n, column-major: U[i, j] at
  * cb[u + i - j + j (u + 1)] for j - u <= i <= j. x: n x n_cols right-hand sides, row-major
