@@ -14,7 +14,6 @@ fold sit on the same grid as the others.
 """
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
 
 from .limit_cycle import LimitCycle, LimitCycleError, Shooting, recut
@@ -52,8 +51,9 @@ class _Branch:
     def shooting(self, lam: float) -> Shooting:
         if lam not in self._cache:
             sh = Shooting(self.family(lam), self.modes, periods=self.periods, start=self.start)
-            z = ca.MX.sym("z", sh.n_unknowns)
-            jac = ca.Function("J", [z], [ca.jacobian(sh.residual(z), z)])
+            # the residual Function's own Jacobian (the same matrix as ca.jacobian of its
+            # call, 25-31 ms against 36-50 ms to make on the VHOP: one per Newton iterate)
+            jac = sh.residual.factory("J", ["i0"], ["jac:o0:i0"])
             self._cache = {lam: (sh, jac)}  # the last one only: each step moves lam
         return self._cache[lam]
 
