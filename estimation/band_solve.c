@@ -143,9 +143,10 @@ int band_solve_width(void) { return W; }
  * rows of U at a time: the rows of a block, each with the updates of the block's earlier
  * rows, then one pass over the trailing triangle with all four (a load and a store of each
  * entry per four multiply-adds). LAPACK's pbtrf makes many small BLAS calls per block on a
- * band this narrow: 2-3 times slower for u <= 80 (benchmarks/bench_factor.py); from u ~ 160
- * on it is as fast or faster, and solvers.py calls it there. Returns 0, or j + 1 when the
- * pivot of row j is not positive (LAPACK's info), or -1 for u > BAND_CHOLESKY_MAX_U. */
+ * band this narrow: about twice as slow at the estimator's u 40 (benchmarks/bench_factor.py);
+ * from u ~ 160 on it is as fast or faster, and solvers.py calls it above u 128. Returns 0,
+ * or j + 1 when the pivot of row j is not positive (LAPACK's info), or -1 for u >
+ * BAND_CHOLESKY_MAX_U. */
 #define BAND_CHOLESKY_MAX_U 512
 #define NB 4
 
@@ -206,7 +207,6 @@ CLONES int band_cholesky(int n, int u, double *cb)
 
 #pragma GCC pop_options
 
-int band_cholesky_max_u(void) { return BAND_CHOLESKY_MAX_U; }
 
 /* flat[at[i]] += alpha v[i]: a penalty's entries added into the band (positions distinct) */
 void band_scatter_add(double *flat, const long long *at, const double *v, double alpha, long long n)

@@ -42,7 +42,7 @@ def cholesky_band(ab):
     """The upper banded Cholesky factor ``U`` (``K = U^T U``) of the symmetric positive
     definite ``K`` whose upper band is ``ab`` ((u + 1, n), LAPACK storage), in ``ab``'s
     memory where it is F-ordered float. Bands up to ``COMPILED_CHOLESKY_MAX_U`` wide are
-    factored by ``band_solve.c`` (2-3 times faster than pbtrf there; the same to
+    factored by ``band_solve.c`` (about twice as fast as pbtrf there; the same to
     rounding), wider ones and those without a compiler by LAPACK's pbtrf. Raises
     ``numpy.linalg.LinAlgError`` where ``K`` is not positive definite."""
     u, n = ab.shape[0] - 1, ab.shape[1]
