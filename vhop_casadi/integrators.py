@@ -64,9 +64,9 @@ def affine_segment_flow(model: HybridModel, mode_name: str, dt_max: float):
     affine, ``x' = A x + b_u uc + B_c c + f0``: with the clock, the input ramp
     and 1 as states the segment is the linear system ``z' = M z``
     (:meth:`~vhop_casadi.hybrid.AffineMode.clock_input_matrix`), so ``xf`` is
-    ``expm(M dt) z0``, made symbolic in ``dt`` by scaling and squaring: the balanced ``M`` scaled by ``2^-s`` so that
-    ``|M| dt_max 2^-s <= 1/4``, a Taylor polynomial of ``TAYLOR_ORDER`` terms,
-    ``s`` squarings. Exact to rounding for ``|dt| <= dt_max`` (s), and
+    ``expm(M dt) z0``, made symbolic in ``dt`` by scaling and squaring: the
+    balanced ``M`` scaled by ``2^-s`` so that ``|M| dt_max 2^-s <= 1/4``, a
+    Taylor polynomial of ``TAYLOR_ORDER`` terms, ``s`` squarings. Exact to rounding for ``|dt| <= dt_max`` (s), and
     differentiable by CasADi in every input (the shooting's Newton steps need it).
     """
     aff = affine_mode(model.mode(mode_name), model.n_x)
@@ -99,3 +99,13 @@ def affine_segment_flow(model: HybridModel, mode_name: str, dt_max: float):
     flow = ca.Function("step", [dt], [E])
     zf = ca.mtimes(flow(p[1]), ca.DM(1.0 / scale) * z0) * ca.DM(scale)
     return ca.Function("flow_" + mode_name, [x0, p], [zf[:n]], ["x0", "p"], ["xf"])
+
+
+def segment_flow(model: HybridModel, mode_name: str, dt_max: float, *, tol: float = 1e-12,
+                 options: dict | None = None):
+    """A mode's segment map ``(x0, p) -> xf``: the closed form of an affine mode
+    (:func:`affine_segment_flow`, segments of at most ``dt_max`` s), else CVODES at ``tol``
+    (:func:`segment_integrator`); CVODES for every mode when ``options`` are given."""
+    flow = None if options is not None else affine_segment_flow(model, mode_name, dt_max)
+    return flow if flow is not None else segment_integrator(model, mode_name, tol=tol,
+                                                            options=options)

@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 
 from .hybrid import HybridModel, symbols
-from .integrators import affine_segment_flow, segment_integrator
+from .integrators import segment_flow, segment_integrator
 from .simulate import Simulator
 
 # the tolerances Shooting.solve sets for each CasADi rootfinder plugin that takes them
@@ -223,13 +223,9 @@ class Shooting:
                             for a, b in zip(self.modes[:-1], self.modes[1:])]
         n, K = model.n_x, len(self.modes) - 1
         self.n_unknowns = n * (K + 1) + K
-        def flow(m):
-            f = (None if integrator_options is not None
-                 else affine_segment_flow(model, m, 2 * self.periods * model.period))
-            return f if f is not None else segment_integrator(model, m, tol=tol,
-                                                              options=integrator_options)
-
-        self.integrators = {m: flow(m) for m in set(self.modes)}
+        self.integrators = {m: segment_flow(model, m, 2 * self.periods * model.period, tol=tol,
+                                            options=integrator_options)
+                            for m in set(self.modes)}
         w = ca.MX.sym("w", self.n_unknowns)
         X = [w[j * n:(j + 1) * n] for j in range(K + 1)]
         times = ([ca.MX(self.start)] + [w[n * (K + 1) + j] for j in range(K)]

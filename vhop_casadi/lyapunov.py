@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from .hybrid import HybridModel
-from .integrators import affine_segment_flow, segment_integrator
+from .integrators import segment_flow
 from .linearize import event_jump
 from .simulate import Simulator
 
@@ -84,10 +84,7 @@ def lyapunov_exponent(model: HybridModel, x0, mode: str, *, n_settle: int = 100,
         clock period), one call of an affine mode's closed-form flow or of CVODES (the
         Function is built once per mode)."""
         if mode_name not in phi:
-            flow = affine_segment_flow(model, mode_name, T)
-            if flow is None:
-                flow = segment_integrator(model, mode_name, tol=1e-11)
-            xf = flow(x0=xs, p=ps)["xf"]
+            xf = segment_flow(model, mode_name, T, tol=1e-11)(x0=xs, p=ps)["xf"]
             phi[mode_name] = ca.Function("phi", [xs, ps], [xf, ca.jacobian(xf, xs)])
         xb, P = phi[mode_name](x_a, [ta, tb - ta, 0.0, 0.0])
         return np.asarray(xb, dtype=float).ravel(), np.asarray(P, dtype=float)
