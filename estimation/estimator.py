@@ -367,7 +367,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         method = "lines"
     else:
         n_cap = min(n_cap, N_HARMONICS_MAX_ESTIMATE)
-        if floquet_multipliers == "auto":  # found once, for the trial and the final estimate
+        if isinstance(floquet_multipliers, str) and floquet_multipliers == "auto":  # found once, for the trial and the final estimate
             n_mu = min(n_cap, MU_HARMONICS if wide_band_hz is None else MU_HARMONICS_WIDE)
             mu = record_multiplier(records, n_mu, **{k: options[k] for k in (
                 "alpha", "band_hz", "windows", "solver", "solver_options", "transient_harmonics",

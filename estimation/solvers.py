@@ -6,7 +6,6 @@ from typing import Literal, get_args
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse.linalg as spla
 
 from .band import band_to_sparse
 from .band_kernels import band_library
@@ -22,17 +21,21 @@ def banded_cholesky(normal_band, ridge: float = 0.0):
     In bin-major order the bandwidth is a few bins of unknowns, so a banded
     Cholesky (in place: :func:`cholesky_band`) beats a general sparse LU by several
     times. A matrix that is singular to working precision is factored again
-    with ``ridge`` added to its diagonal; SuperLU is the last resort.
+    with ``ridge`` added to its diagonal. One that is still not positive definite
+    raises ``numpy.linalg.LinAlgError``: the normal equations of a least-squares
+    problem are never indefinite, so such a matrix is a defect upstream (or input
+    noise taken off beyond the data, ``input_noise="correct"``), which a general
+    solver would hide in a wrong estimate.
     """
     for add in (0.0, ridge) if ridge > 0 else (0.0,):
         ab = normal_band()
         ab[-1] += add
         try:
-            cb = cholesky_band(ab)
-        except np.linalg.LinAlgError:
-            continue
-        return BandedFactor(cb)
-    return Factor(spla.splu(band_to_sparse(normal_band())).solve)
+            return BandedFactor(cholesky_band(ab))
+        except np.linalg.LinAlgError as err:
+            why = err
+    raise np.linalg.LinAlgError(f"the normal matrix is not positive definite ({why}), "
+                                f"also with a ridge of {ridge:.3g} on its diagonal")
 
 
 COMPILED_CHOLESKY_MAX_U = 128  # wider bands go to LAPACK's pbtrf, as fast there (bench_factor)

@@ -1,7 +1,7 @@
 
 # Tiny matrix products in Python loops run far slower with a multithreaded BLAS
 # on a shared 2-core machine.
-from vhop_cli import process_defaults  # noqa: E402
+from vhop_env import process_defaults  # noqa: E402
 
 process_defaults()  # before numpy loads
 

@@ -152,3 +152,21 @@ def test_compiled_cholesky_equals_lapack_and_refuses_an_indefinite_band():
         solvers.cholesky_band(ab.copy(order="F"))
     with pytest.raises(np.linalg.LinAlgError):
         scipy.linalg.cholesky_banded(ab)
+
+
+def test_an_indefinite_normal_matrix_raises_instead_of_a_silent_lu():
+    # a least-squares normal matrix is never indefinite: one that is, also with the
+    # ridge, is a defect upstream and must not be solved by another method unannounced
+    from estimation.solvers import banded_cholesky
+
+    n, u = 40, 2
+    ab = np.zeros((u + 1, n))
+    ab[-1] = 2.0
+    ab[-2, 1:] = -1.0  # the second-difference matrix: positive definite ...
+    ab[-1, 17] = -5.0  # ... until one diagonal entry turns it indefinite
+    with pytest.raises(np.linalg.LinAlgError, match="not positive definite.*ridge of 1e-06"):
+        banded_cholesky(lambda: ab.copy(), ridge=1e-6)
+    ab[-1, 17] = 2.0
+    x = banded_cholesky(lambda: ab.copy(), ridge=1e-6)(np.ones(n))
+    K = np.diag(np.full(n, 2.0)) - np.diag(np.ones(n - 1), 1) - np.diag(np.ones(n - 1), -1)
+    assert np.allclose(K @ x, 1.0, atol=1e-12)

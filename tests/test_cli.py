@@ -330,3 +330,22 @@ def test_identify_multisine_rms_shows_distortion_above_noise(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["identify", "--excitation", "chirp", "--rms", "0.2", "--out", str(out)])
     assert "--rms apply to --excitation multisine only" in capsys.readouterr().err
+
+
+def test_importing_the_library_leaves_the_process_environment_alone():
+    # a library must not set BLAS or numpy variables in its user's process; the pool's
+    # workers still start with them (one BLAS thread each)
+    import os
+
+    from vhop_env import PROCESS_DEFAULTS
+
+    env = {k: v for k, v in os.environ.items() if k not in PROCESS_DEFAULTS}
+    code = ("import os, validation, estimation, vhop_casadi\n"
+            "from validation.executors import default_executor\n"
+            "ex = default_executor(1)\n"
+            "print(ex.submit(os.getenv, 'OMP_NUM_THREADS').result(),\n"
+            "      ex.submit(os.getenv, 'NUMPY_MADVISE_HUGEPAGE').result(),\n"
+            "      sorted(v for v in os.environ if v in %r))\n"
+            "ex.shutdown()" % (sorted(PROCESS_DEFAULTS),))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.split() == ["1", "0", "[]"], out.stderr

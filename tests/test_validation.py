@@ -179,3 +179,17 @@ def test_same_identifications_run_once():
                                 {"case": "chirp, SNR 12.5", "f_hz": 2.0, "e_rms_percent": 3.0}]
     with pytest.raises(ValueError, match=r"no E_rms at \[2.0\] Hz"):
         rows_of(b, rows[:2])
+
+
+def test_identify_with_auto_harmonics_and_the_models_multipliers():
+    # n_harmonics "auto" with the monodromy's multipliers (an array) used to crash comparing
+    # the array with "auto"; the model it picks predicts as well as the fixed n_h 21 one
+    # (0.5 / 1 / 2 Hz: 4.38 / 1.95 / 0.77 % against 4.33 / 1.93 / 0.85 %)
+    from validation import IdentConfig, identify, sinusoid_test
+
+    base = IdentConfig(layout="jump-free", duration_s=10.0, n_copies=11)
+    auto, info, _ = identify(dataclasses.replace(base, n_harmonics="auto"))
+    fixed, _, _ = identify(base)
+    assert info.n_harmonics_auto["n_harmonics"] == auto.n_harmonics >= 11
+    for f in (0.5, 1.0, 2.0):
+        assert sinusoid_test(auto, f).e_rms_percent < 1.1 * sinusoid_test(fixed, f).e_rms_percent

@@ -110,8 +110,7 @@ def _executor(args):
             from dask.distributed import Client, LocalCluster
         except ImportError:
             raise ValueError("--dask needs the optional extra: pip install 'vhop-htf[dask]'") from None
-        from validation.executors import single_threaded_blas_for_workers
-        single_threaded_blas_for_workers()
+        # the workers inherit the vhop command's process defaults (vhop_cli sets them)
         client = Client(LocalCluster(n_workers=args.workers or 2, threads_per_worker=1)) \
             if args.dask == "local" else Client(args.dask)
         return client.get_executor(), client.close

@@ -6,32 +6,49 @@ process pool or a Dask cluster (``Client.get_executor()``) work alike.
 """
 from __future__ import annotations
 
-import multiprocessing
 import os
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from multiprocessing.context import SpawnContext, SpawnProcess
 from typing import Callable, Iterator, Sequence
 
-from vhop_cli import process_defaults
+from vhop_env import PROCESS_DEFAULTS, process_defaults
 
 
-def single_threaded_blas_for_workers():
-    """Make worker processes started from now on use one BLAS thread each (and the other
-    defaults of :data:`vhop_cli.PROCESS_DEFAULTS`).
+class DefaultsSpawnProcess(SpawnProcess):
+    """A spawned process started with :data:`vhop_env.PROCESS_DEFAULTS` in its environment
+    (a value the user set is kept), the caller's environment left as it was.
 
     Several processes with a multithreaded BLAS each oversubscribe the cores:
     two identifications side by side on 2 cores took 43 s each instead of
-    12 s. The variables are read when a process loads its BLAS, so they are
-    set here, in this process's environment, for the children (a value the
-    user set is kept).
+    12 s. The variables are read when the child loads its BLAS, so they must be
+    in its environment from its start; a spawned child copies the parent's
+    environment when it starts, so they are set for that moment only.
     """
-    process_defaults()
+
+    def start(self):
+        saved = {var: os.environ.get(var) for var in PROCESS_DEFAULTS}
+        process_defaults()
+        try:
+            super().start()
+        finally:
+            for var, value in saved.items():
+                if value is None:
+                    os.environ.pop(var, None)
+                else:
+                    os.environ[var] = value
+
+
+class DefaultsSpawnContext(SpawnContext):
+    """The spawn context whose processes are :class:`DefaultsSpawnProcess`."""
+
+    Process = DefaultsSpawnProcess
 
 
 def default_executor(max_workers: int | None = None) -> Executor:
-    """A local pool of freshly started processes over the machine's cores, one BLAS thread each."""
-    single_threaded_blas_for_workers()
+    """A local pool of freshly started processes over the machine's cores, one BLAS thread
+    each; this process's environment is not changed."""
     return ProcessPoolExecutor(max_workers=max_workers or os.cpu_count() or 1,
-                               mp_context=multiprocessing.get_context("spawn"))
+                               mp_context=DefaultsSpawnContext())
 
 
 def completed(calls: Sequence[tuple], executor: Executor | None = None) -> Iterator[tuple]:
