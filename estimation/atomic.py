@@ -13,6 +13,9 @@ def atomic_write(path, write: Callable[[BinaryIO], None]) -> Path:
     the rename is atomic on one file system (``os.replace``).
     """
     path = Path(path)
+    if not path.parent.is_dir():
+        from .errors import FileError
+        raise FileError(path, f"cannot be written: the directory {path.parent} does not exist")
     tmp = path.with_name(path.name + ".tmp")
     try:
         with open(tmp, "wb") as fh:

@@ -20,7 +20,8 @@ from typing import Literal, get_args
 import numpy as np
 
 from .atomic import atomic_write
-from .record import Record, RecordError
+from .errors import FileError
+from .record import Record, RecordError, read_json
 from .signals import WIDE_DENSE_FRACTION, chirp_train, multisine
 
 ExcitationKind = Literal["multisine", "chirp"]
@@ -121,17 +122,57 @@ def make_excitation(kind: ExcitationKind, *, period: float, fs: float, duration_
     return Excitation(c.t, c.u, design)
 
 
+DESIGN_NUMBERS = ("fs", "period", "n_samples")  # top-level numbers every design holds
+SETTINGS_KEYS = {"multisine": ("period", "duration_s", "f_max_hz", "rms", "fs", "lead_in_s", "odd",
+                               "seed", "realisations", "periods", "detection_every"),
+                 "chirp": ("period", "f1_hz", "fs", "amplitude", "duration_s", "n_copies", "layout",
+                           "gap_s", "taper_s", "alternate_sign", "tail_s")}
+
+
+def check_design(design, source="the design") -> dict:
+    """``design`` if it is an excitation design as :meth:`Excitation.save` writes it, else
+    FileError naming ``source`` (its file) and the field at fault."""
+    if not isinstance(design, dict):
+        raise FileError(source, f"an excitation design is a JSON object, got a "
+                                f"{type(design).__name__} (vhop excite writes it)")
+    if design.get("kind") not in EXCITATIONS:
+        raise FileError(source, f"{design.get('kind')!r} must be one of {EXCITATIONS}: not an "
+                                "excitation design (written by vhop excite)", "kind")
+    for name in DESIGN_NUMBERS:
+        value = design.get(name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            raise FileError(source, f"{value!r} must be a number > 0", name)
+    if not float(design["n_samples"]).is_integer():
+        raise FileError(source, f"{design['n_samples']!r} must be a whole number", "n_samples")
+    settings = design.get("settings")
+    if not isinstance(settings, dict):
+        raise FileError(source, f"{settings!r} must be a JSON object of the design's settings",
+                        "settings")
+    missing = [k for k in SETTINGS_KEYS[design["kind"]] if k not in settings]
+    if missing:
+        raise FileError(source, f"a {design['kind']} design's settings lack {missing}", "settings")
+    if design["kind"] == "multisine":
+        windows = design.get("steady_windows_s")
+        try:
+            ok = len(windows) > 0 and all(len(w) == 2 and w[0] < w[1] for w in windows)
+        except TypeError:
+            ok = False
+        if not ok:
+            raise FileError(source, f"{windows!r} must be a list of [start_s, stop_s] pairs",
+                            "steady_windows_s")
+        if "steady_realisations" not in design:
+            raise FileError(source, "missing", "steady_realisations")
+    return design
+
+
 def load_design(path) -> dict:
     """The design of an excitation: its ``.json`` sidecar (``path`` the sidecar or the
-    samples' file beside it)."""
+    samples' file beside it), checked by :func:`check_design`."""
     path = Path(path)
     side = path if path.suffix == ".json" else path.with_suffix(".json")
     if not side.exists():
-        raise RecordError(f"no design file {side}: vhop excite writes it beside the samples")
-    design = json.loads(side.read_text())
-    if design.get("kind") not in EXCITATIONS or "n_samples" not in design:
-        raise RecordError(f"{side} is not an excitation design (written by vhop excite)")
-    return design
+        raise FileError(side, "no such design file: vhop excite writes it beside the samples")
+    return check_design(read_json(side, "an excitation design (written by vhop excite)"), side)
 
 
 def design_input(design: dict) -> np.ndarray:

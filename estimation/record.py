@@ -8,16 +8,30 @@ from __future__ import annotations
 
 import io
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .atomic import atomic_write
+from .errors import FileError, VhopError
 
 
-class RecordError(ValueError):
+class RecordError(VhopError):
     """A record that cannot be used; the message names the problem."""
+
+
+def read_json(path, what: str):
+    """The JSON in ``path`` (a sidecar, a design), or FileError naming the file, the
+    line and ``what`` it should hold."""
+    try:
+        return json.loads(Path(path).read_text())
+    except json.JSONDecodeError as err:
+        raise FileError(path, f"not JSON (line {err.lineno}, column {err.colno}: {err.msg}); "
+                              f"expected {what}") from None
+    except UnicodeDecodeError:
+        raise FileError(path, f"not a text file; expected {what}") from None
 
 
 @dataclass
@@ -137,47 +151,52 @@ class Record:
         to the design's.
         """
         if design is not None:
-            from .excitation import load_design, match_design
+            from .excitation import check_design, load_design, match_design
 
-            design = design if isinstance(design, dict) else load_design(design)
+            design = check_design(design) if isinstance(design, dict) else load_design(design)
             rec = cls.load(path, period=design["period"] if period is None else period)
             return match_design(rec, design)
         path = Path(path)
         if not path.exists():
-            raise RecordError(f"no such record file: {path}")
+            raise FileError(path, "no such record file")
         if path.suffix == ".csv":
             if period is None:
-                raise RecordError(f"{path}: a CSV record needs the period (--period T, s)")
+                raise FileError(path, "a CSV record needs the period (--period T, s)")
             text = path.read_text()
             if not text.strip():
-                raise RecordError(f"{path} is empty: expected a header row t,u,y and data rows")
+                raise FileError(path, "the file is empty: expected a header row t,u,y and data rows")
             head, _, body = text.lstrip().partition("\n")
             names = [c.strip() for c in head.split(",")]
             missing = [c for c in ("t", "u", "y") if c not in names]
             if missing:
-                raise RecordError(f"{path}: expected a header row with columns t,u,y, got "
-                                  f"{','.join(names)!r} (no {', '.join(missing)})")
+                raise FileError(path, f"expected a header row with columns t,u,y, got "
+                                      f"{','.join(names)!r} (no {', '.join(missing)})")
             if not body.strip():
-                raise RecordError(f"{path} has a header but no data rows")
+                raise FileError(path, "a header but no data rows")
             try:
                 data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2,
                                   usecols=[names.index(c) for c in ("t", "u", "y")])
             except ValueError as err:
-                raise RecordError(f"{path}: rows of numbers under the header t,u,y expected "
-                                  f"({err})") from None
+                raise FileError(path, f"rows of numbers under the header t,u,y expected "
+                                      f"({err})") from None
             t, u, y = data.T.copy()
             return cls(t, u, y, period, {"source": str(path)})
         if path.suffix != ".npz":
-            raise RecordError(f"{path}: a record is a .npz or a .csv file")
+            raise FileError(path, "a record is a .npz or a .csv file")
+        if not zipfile.is_zipfile(path):
+            raise FileError(path, "not a .npz archive (Record.save and vhop identify "
+                                  "--record-out write them)")
         with np.load(path) as f:
             missing = {"t", "u", "y", "period"} - set(f.files)
             if missing - ({"period"} if period is not None else set()):
-                raise RecordError(f"{path} lacks keys {sorted(missing)}")
+                raise FileError(path, f"not a record: it lacks keys {sorted(missing)}")
             T = float(f["period"]) if "period" in f.files else float(period)
             if period is not None and abs(float(period) - T) > 1e-9 * T:
-                raise RecordError(f"{path} was recorded with period {T:g} s, not the {float(period):g} s "
-                                  "asked for")
+                raise FileError(path, f"recorded with period {T:g} s, not the {float(period):g} s "
+                                      "asked for", "period")
             t, u, y = f["t"], f["u"], f["y"]
         side = path.with_suffix(".json")
-        meta = json.loads(side.read_text()) if side.exists() else {}
+        meta = read_json(side, "the record's metadata") if side.exists() else {}
+        if not isinstance(meta, dict):
+            raise FileError(side, f"a JSON object of metadata expected, got a {type(meta).__name__}")
         return cls(t, u, y, T, meta)

@@ -190,7 +190,7 @@ def test_identify_empty_csv_is_a_clear_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as ex:
         main(["identify", "--data", str(empty), "--period", "0.33", "--out", str(tmp_path / "h.npz")])
     assert ex.value.code == 2
-    assert "empty.csv is empty" in capsys.readouterr().err
+    assert "empty.csv: the file is empty" in capsys.readouterr().err
 
 
 def test_vhop_entry_point_sets_the_process_defaults_before_numpy_loads():
@@ -349,3 +349,36 @@ def test_importing_the_library_leaves_the_process_environment_alone():
             "ex.shutdown()" % (sorted(PROCESS_DEFAULTS),))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.stdout.split() == ["1", "0", "[]"], out.stderr
+
+
+@pytest.mark.parametrize("content, message", [
+    ("[1, 2]", "an excitation design is a JSON object, got a list"),
+    ('{"kind": "multisine", "fs": "fast", "period": 0.33, "n_samples": 10}',
+     "field 'fs': 'fast' must be a number > 0"),
+    ("fs = 1000", r"not JSON \(line 1, column 1"),
+    ('{"kind": "sweep"}', "field 'kind': 'sweep' must be one of"),
+])
+def test_a_bad_design_file_is_refused_naming_the_file_and_field(tmp_path, capsys, content, message):
+    rec = tmp_path / "rec.csv"
+    rec.write_text("t,u,y\n0,0,0\n0.001,0,0\n")
+    (tmp_path / "u.json").write_text(content)
+    with pytest.raises(SystemExit) as ex:
+        main(["identify", "--data", str(rec), "--design", str(tmp_path / "u.json"),
+              "--out", str(tmp_path / "h.npz")])
+    assert ex.value.code == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / 'u.json'}: " in err
+    assert __import__("re").search(message, err), err
+
+
+def test_an_output_in_a_missing_directory_is_refused_before_the_work(tmp_path, capsys):
+    out = tmp_path / "no" / "u.csv"
+    with pytest.raises(SystemExit) as ex:
+        main(["excite", "--period", "0.33", "--fs", "1000", "--out", str(out)])
+    assert ex.value.code == 2
+    assert f"--out cannot be written: the directory {out.parent} does not exist" in \
+        capsys.readouterr().err
+    from estimation.atomic import atomic_write
+    from estimation.errors import FileError
+    with pytest.raises(FileError, match="does not exist"):
+        atomic_write(out, lambda fh: fh.write(b""))

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from estimation.errors import FileError
 from estimation.record import Record, RecordError
 
 
@@ -25,7 +26,7 @@ def test_csv_needs_period(tmp_path):
     rec = _rec(50)
     p = tmp_path / "r.csv"
     np.savetxt(p, np.c_[rec.t, rec.u, rec.y], delimiter=",", header="t,u,y", comments="")
-    with pytest.raises(RecordError, match="needs the period"):
+    with pytest.raises(FileError, match="needs the period"):
         Record.load(p)
     back = Record.load(p, period=0.33)
     np.testing.assert_allclose(back.y, rec.y, rtol=1e-15)
@@ -46,25 +47,25 @@ def test_bad_records_are_refused(change, msg):
 
 
 def test_load_refuses_files_that_are_not_records(tmp_path):
-    with pytest.raises(RecordError, match="no such record file"):
+    with pytest.raises(FileError, match="no such record file"):
         Record.load(tmp_path / "missing.npz")
     (tmp_path / "r.txt").write_text("t,u,y\n0,0,0\n")
-    with pytest.raises(RecordError, match="a record is a .npz or a .csv file"):
+    with pytest.raises(FileError, match="a record is a .npz or a .csv file"):
         Record.load(tmp_path / "r.txt")
     np.savez(tmp_path / "partial.npz", t=np.arange(3.0), u=np.zeros(3))
-    with pytest.raises(RecordError, match=r"lacks keys \['period', 'y'\]"):
+    with pytest.raises(FileError, match=r"lacks keys \['period', 'y'\]"):
         Record.load(tmp_path / "partial.npz")
     (tmp_path / "cols.csv").write_text("time,force,height\n0,0,0\n0.1,0,0\n")
-    with pytest.raises(RecordError, match="header row with columns t,u,y"):
+    with pytest.raises(FileError, match="header row with columns t,u,y"):
         Record.load(tmp_path / "cols.csv", period=0.33)
     (tmp_path / "head.csv").write_text("t,u,y\n")
-    with pytest.raises(RecordError, match="no data rows"):
+    with pytest.raises(FileError, match="no data rows"):
         Record.load(tmp_path / "head.csv", period=0.33)
     (tmp_path / "text.csv").write_text("t,u,y\n0,0,0\n0.1,abc,0\n")
-    with pytest.raises(RecordError, match="rows of numbers under the header t,u,y"):
+    with pytest.raises(FileError, match="rows of numbers under the header t,u,y"):
         Record.load(tmp_path / "text.csv", period=0.33)
     path = _rec().save(tmp_path / "r.npz")
-    with pytest.raises(RecordError, match="recorded with period 0.33 s, not the 0.5 s"):
+    with pytest.raises(FileError, match="recorded with period 0.33 s, not the 0.5 s"):
         Record.load(path, period=0.5)
 
 

@@ -738,10 +738,29 @@ def build_parser():
     return parser
 
 
+OUTPUT_FLAGS = ("out", "record_out", "plot", "plot_lines")  # options naming a file to write
+
+
+def check_outputs(args):
+    """Refuse, before any work, an output file whose directory does not exist (``vhop
+    reproduce``'s ``--out`` is a directory it makes)."""
+    from estimation.errors import FileError
+
+    for flag in OUTPUT_FLAGS:
+        value = getattr(args, flag, None)
+        if not value or (flag == "out" and args.command == "reproduce"):
+            continue
+        parent = Path(value).parent
+        if not parent.is_dir():
+            raise FileError(value, f"--{flag.replace('_', '-')} cannot be written: the directory "
+                                   f"{parent} does not exist")
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        check_outputs(args)
         return args.func(args)
     except (ValueError, FileNotFoundError) as err:
         parser.exit(2, f"vhop {args.command}: error: {err}\n")
