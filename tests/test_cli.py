@@ -382,3 +382,32 @@ def test_an_output_in_a_missing_directory_is_refused_before_the_work(tmp_path, c
     from estimation.errors import FileError
     with pytest.raises(FileError, match="does not exist"):
         atomic_write(out, lambda fh: fh.write(b""))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["identify", "--data", "REC", "--design", "DESIGN", "--output-snr", "12.5", "--layout", "paper",
+      "--k", "5000", "--out", "H"], "--output-snr, --k do not apply with --data"),
+    (["identify", "--data", "REC", "--record-out", "R", "--out", "H"],
+     "--record-out does not apply with --data"),
+    (["identify", "--floquet-multipliers", "0.5", "--out", "H"], "--floquet-multipliers does not "
+     "apply without --data"),
+    (["identify", "--excitation", "multisine", "--gap-s", "1", "--out", "H"],
+     "--gap-s does not apply to --excitation multisine"),
+    (["limit-cycle", "--sweep", "a=60:90:2", "--lyapunov"], "--lyapunov does not apply with --sweep"),
+    (["limit-cycle", "--map", "a=60:90:2", "period=0.3:0.33:2", "--lyapunov"],
+     "--lyapunov does not apply with --sweep, --map"),
+    (["limit-cycle", "--map", "a=60:90:2", "period=0.3:0.33:2", "--curve", "fold", "--at", "a=70",
+      "--along", "period=0.3:0.33:2"], "--along does not apply with --map"),
+    (["limit-cycle", "--workers", "2"], "--workers does not apply without --map or --basins"),
+    (["limit-cycle", "--along", "period=0.3:0.33:2"], "--along does not apply without --curve"),
+])
+def test_options_that_do_not_apply_are_refused_by_name(tmp_path, capsys, argv, message):
+    # "--layout paper" is the default: only the options that change something are named
+    rec = tmp_path / "rec.csv"
+    rec.write_text("t,u,y\n0,0,0\n0.001,0,0\n")
+    files = {"REC": str(rec), "DESIGN": str(tmp_path / "u.json"), "H": str(tmp_path / "h.npz"),
+             "R": str(tmp_path / "r.npz")}
+    with pytest.raises(SystemExit) as ex:
+        main([files.get(a, a) for a in argv])
+    assert ex.value.code == 2
+    assert message in capsys.readouterr().err

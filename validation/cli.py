@@ -10,6 +10,19 @@ from pathlib import Path
 import numpy as np
 
 RESIDUES = {"auto": "auto", "on": True, "off": False}  # --residues: estimate_htf's residues
+MODEL_OPTIONS = ("a", "k", "d", "M", "m", "l0", "g", "liftoff_guard")  # the VHOP's, but --period
+SIMULATION_OPTIONS = ("excitation", "duration_s", "input_snr", "output_snr", "chirp_max_hz",
+                      "layout", "gap_s", "taper_s", "alternate_sign", "realisations", "rms",
+                      "periods", "record_out") + MODEL_OPTIONS  # vhop identify without --data
+
+
+def refuse_given(args, dests, why: str):
+    """ValueError naming every option of ``dests`` that the command line set (a value
+    other than its default), with ``why`` it does not apply."""
+    given = [d for d in dests if getattr(args, d) != args.subparser.get_default(d)]
+    if given:
+        flags = ", ".join("--" + d.replace("_", "-") for d in given)
+        raise ValueError(f"{flags} {'does' if len(given) == 1 else 'do'} not apply {why}")
 
 
 def _add_params(p, period_optional=False):
@@ -277,6 +290,18 @@ def cmd_limit_cycle(args) -> int:
     if sum(bool(x) for x in (args.sweep, args.map, args.basins, args.curve and not args.map)) > 1:
         raise ValueError("give one of --sweep, --map, --basins and --curve (--curve with --map "
                          "draws the curve over the map)")
+    if args.sweep or args.map or args.basins or args.curve:
+        refuse_given(args, ["lyapunov"], "with --sweep, --map, --basins or --curve: it is the "
+                     "exponent of the one motion a drop at these parameters settles on (--basins "
+                     "finds its own for every drop)")
+    if not (args.map or args.basins):
+        refuse_given(args, ["dask", "workers", "quiet"], "without --map or --basins: only they "
+                     "run on workers")
+    if not args.curve:
+        refuse_given(args, ["at", "along"], "without --curve")
+    elif args.map:
+        refuse_given(args, ["along"], "with --map: the curve drawn over a map runs along the "
+                     "map's second parameter")
     if args.map:
         return _limit_cycle_map(args, base)
     if args.curve:
@@ -443,6 +468,15 @@ def cmd_identify(args) -> int:
     if args.design and not args.data:
         raise ValueError("--design goes with --data: it names the excitation a measured record "
                          "was made with")
+    if args.data:
+        refuse_given(args, SIMULATION_OPTIONS, "with --data: they make the simulated VHOP's "
+                     "record, and a measured record is used as it is")
+    else:
+        refuse_given(args, ["floquet_multipliers"], "without --data: the simulated record's "
+                     "multiplier is estimated from it, as for a robot's")
+        if args.excitation == "multisine":
+            refuse_given(args, ["layout", "gap_s", "taper_s", "alternate_sign"],
+                         "to --excitation multisine: they shape chirp trains")
     if args.data:
         designs = args.design or [None]
         if len(designs) == 1:
@@ -634,7 +668,7 @@ def build_parser():
     p.add_argument("--workers", type=int,
                    help="--map/--basins: local worker processes (default: all cores)")
     p.add_argument("--quiet", action="store_true", help="--map/--basins: no progress")
-    p.set_defaults(func=cmd_limit_cycle)
+    p.set_defaults(func=cmd_limit_cycle, subparser=p)
 
     p = sub.add_parser("excite", help="write an identification input and its design for a robot")
     p.add_argument("--excitation", choices=["multisine", "chirp"], default="multisine")
@@ -707,7 +741,7 @@ def build_parser():
     p.add_argument("--out", required=True, help="HTF file (.npz)")
     p.add_argument("--quiet", action="store_true")
     _add_params(p, period_optional=True)
-    p.set_defaults(func=cmd_identify)
+    p.set_defaults(func=cmd_identify, subparser=p)
 
     p = sub.add_parser("predict", help="predict a record's output with an HTF and print E_rms")
     p.add_argument("--htf", required=True)
