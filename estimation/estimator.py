@@ -118,6 +118,7 @@ class EstimateInfo:
     separation: str = ""
     limit: str = ""
     n_harmonics_auto: dict = field(default_factory=dict)
+    indefinite_factors: int = 0
 
     def to_dict(self) -> dict:
         return {k: (v if not isinstance(v, np.ndarray) else v.tolist()) for k, v in self.__dict__.items()}
@@ -516,7 +517,7 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
                         noise_rms_per_bin=float(np.sqrt(np.median(s2))),
                         effective_parameters=unc.trace_hat, bias_over_std=unc.bias_over_std,
                         input_noise_variance=s_u, separation=unc.separation,
-                        limit=limit)
+                        limit=limit, indefinite_factors=prob.indefinite_factors)
     htf = HTF(prob.harmonics, prob.omega, G, period, prob.active,
               {"estimate": info.to_dict()}, G_std=unc.G_std, G_std_noise=unc.G_std_noise,
               G_std_nonlinear=unc.G_std_nonlinear, lines=lines)

@@ -10,7 +10,7 @@ from .band_kernels import scatter_add
 from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
-from .solvers import BandedFactor, Solver, check_solver, linear_solver
+from .solvers import BandedFactor, IndefiniteFactor, Solver, check_solver, linear_solver
 from .spectra import (DC, DETECTION, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
                       Window, input_lines, line_reach, modulated_spectra, record_windows)
 
@@ -152,6 +152,8 @@ class HTFProblem:
         self.steady_rows = np.concatenate([np.full(len(w.Y), w.steady) for w in self.windows])
         self.prior = (np.ones(n_bins, complex) if peak_exponents is None
                       else peak_prior(self.omega, peak_exponents))
+        self.input_noise_variance = float(input_noise_variance)
+        self.indefinite_factors = 0  # factors made by LU: the corrected K was indefinite
         self.A, A_noise = self._design(noise_design=bool(input_noise_variance))
         if self.interpolation is not None:
             self.A = (self.A @ self.interpolation).tocsr()
@@ -667,8 +669,11 @@ class HTFProblem:
             self._keep_spare_columns()
             self._factors, self._schur = {}, {}  # the old memory goes before the new is made
             out = spare[0] if spare else None
+            # only the input-noise correction (a subtraction) can make K indefinite
             self._factors = {key: linear_solver(lambda: self.normal_band(key, out), self.solver,
-                                                self.solver_options, ridge=self.ridge)}
+                                                self.solver_options, ridge=self.ridge,
+                                                allow_indefinite=self.input_noise_variance > 0)}
+            self.indefinite_factors += isinstance(self._factors[key], IndefiniteFactor)
         return self._factors[key]
 
     def prepare(self, alpha: float):

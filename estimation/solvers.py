@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 import ctypes
+import warnings
 from typing import Literal, get_args
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse.linalg as spla
 
 from .band import band_to_sparse
 from .band_kernels import band_library
@@ -14,7 +16,7 @@ Solver = Literal["banded", "casadi"]
 SOLVERS = get_args(Solver)
 
 
-def banded_cholesky(normal_band, ridge: float = 0.0):
+def banded_cholesky(normal_band, ridge: float = 0.0, *, allow_indefinite: bool = False):
     """The factor (:class:`BandedFactor`) of the symmetric positive definite matrix whose
     upper band (LAPACK storage, see :mod:`estimation.band`) ``normal_band()`` returns afresh.
 
@@ -22,10 +24,12 @@ def banded_cholesky(normal_band, ridge: float = 0.0):
     Cholesky (in place: :func:`cholesky_band`) beats a general sparse LU by several
     times. A matrix that is singular to working precision is factored again
     with ``ridge`` added to its diagonal. One that is still not positive definite
-    raises ``numpy.linalg.LinAlgError``: the normal equations of a least-squares
-    problem are never indefinite, so such a matrix is a defect upstream (or input
-    noise taken off beyond the data, ``input_noise="correct"``), which a general
-    solver would hide in a wrong estimate.
+    raises ``numpy.linalg.LinAlgError``: plain normal equations are never
+    indefinite, so such a matrix is a defect upstream, which a general solver would
+    hide in a wrong estimate. ``allow_indefinite``: normal equations with the
+    expected input noise taken off (``input_noise="correct"``) may be indefinite
+    where the input is weak; they are then solved by SuperLU (an
+    :class:`IndefiniteFactor`), with a RuntimeWarning.
     """
     for add in (0.0, ridge) if ridge > 0 else (0.0,):
         ab = normal_band()
@@ -34,6 +38,10 @@ def banded_cholesky(normal_band, ridge: float = 0.0):
             return BandedFactor(cholesky_band(ab))
         except np.linalg.LinAlgError as err:
             why = err
+    if allow_indefinite:
+        warnings.warn(f"the normal matrix is not positive definite ({why}): solved by a sparse "
+                      "LU instead of the banded Cholesky", RuntimeWarning, stacklevel=2)
+        return IndefiniteFactor(spla.splu(band_to_sparse(normal_band())).solve)
     raise np.linalg.LinAlgError(f"the normal matrix is not positive definite ({why}), "
                                 f"also with a ridge of {ridge:.3g} on its diagonal")
 
@@ -88,6 +96,11 @@ class Factor:
 
     def backward(self, y, overwrite: bool = False):
         return y
+
+
+class IndefiniteFactor(Factor):
+    """The sparse LU solve of a normal matrix that is not positive definite
+    (:func:`banded_cholesky` with ``allow_indefinite``)."""
 
 
 class BandedFactor(Factor):
@@ -266,12 +279,12 @@ def check_solver(solver, solver_options) -> dict:
 
 
 def linear_solver(normal_band, solver: Solver = "banded", solver_options: dict | None = None,
-                  ridge: float = 0.0):
+                  ridge: float = 0.0, *, allow_indefinite: bool = False):
     """The :class:`Factor` of the symmetric positive definite matrix whose upper band
     ``normal_band()`` returns (a fresh array each call) by the solver named ``solver``,
     with its ``solver_options`` (``casadi``: ``plugin``, e.g. "csparse" or "ma27", and the
-    plugin's ``options``); ``ridge``: see :func:`banded_cholesky`."""
+    plugin's ``options``); ``ridge`` and ``allow_indefinite``: see :func:`banded_cholesky`."""
     options = check_solver(solver, solver_options)
     if solver == "banded":
-        return banded_cholesky(normal_band, ridge)
+        return banded_cholesky(normal_band, ridge, allow_indefinite=allow_indefinite)
     return casadi_solver(band_to_sparse(normal_band()), **options)

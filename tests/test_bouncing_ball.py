@@ -160,3 +160,35 @@ def test_arclength_round_the_ball_fold_reaches_the_unstable_orbit_of_the_closed_
         p = BallParams(A=r.value)
         assert not r.stable and r.spectral_radius > 1 and r.residual < 1e-10
         assert p.omega_p * r.report["impact_s"] == pytest.approx(2 * np.pi - impact_phase(p), abs=1e-8)
+
+
+def test_a_doubled_branch_that_chatters_ends_with_the_reason_and_keeps_the_rows():
+    # restitution 0.5, table amplitude 0.08 -> 0.3 m: past the first period-doubling (A =
+    # 0.0948, located as in test_continuation_in_the_table_amplitude) the doubled orbit's
+    # guessing simulation meets accumulating impacts. It used to raise ZenoError from the
+    # branch switch and lose every row.
+    def family(A):
+        return ball_model(BallParams(A=A))
+
+    values = np.linspace(0.08, 0.3, 9)
+    result = continue_orbit(family, values, guess=find_limit_cycle(family(0.08)))
+    assert [r.value for r in result.rows] == pytest.approx(values)
+    assert result.rows[0].hopping and result.rows[0].periods == 1
+    ends = [b for b in result.bifurcations if b.beyond == "chattering"]
+    assert len(ends) == 1 and ends[0].kind == "end-of-branch"
+    assert "chattering" in ends[0].detail and ends[0].to_dict()["beyond"] == "chattering"
+    pd = next(b for b in result.bifurcations if b.kind == "period-doubling")
+    assert pd.value == pytest.approx(0.09485, abs=1e-4)
+
+
+def test_a_defect_is_not_taken_for_the_end_of_the_branch():
+    # only the project's own failures (no orbit, chattering, a parameter outside the model)
+    # end a branch; a model that cannot be started (no initial_state, so no drop to guess
+    # from) is the caller's defect and reaches it, where it used to read "not found"
+    import dataclasses
+
+    def family(A):
+        return dataclasses.replace(ball_model(BallParams(A=A)), initial_state=None)
+
+    with pytest.raises(ValueError, match="has no initial_state: give x0 and mode"):
+        continue_orbit(family, [0.08, 0.09])

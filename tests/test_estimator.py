@@ -226,8 +226,12 @@ def test_input_noise_correction_removes_the_bias(ltp_record):
         htf, info = estimate_htf(noisy, 5, input_noise=mode, **kw)
         return float(np.median((htf.G[2, sel] / clean.G[2, sel]).real)), info
 
-    biased, _ = gain("ignore")
-    corrected, info = gain("correct")
+    biased, info = gain("ignore")
+    assert info.indefinite_factors == 0
+    with pytest.warns(RuntimeWarning, match="not positive definite.*sparse LU"):
+        corrected, info = gain("correct")
+    # the correction's K is indefinite where the input is weak: solved by LU, and recorded
+    assert info.indefinite_factors >= 1
     # the noise variance from the upper half band, to the median's spread (0.3 % here)
     assert info.input_noise_variance == pytest.approx(sigma2, rel=0.01)
     # measured: 0.971 ignored, 1.001 corrected (the median over 4000 grid points)

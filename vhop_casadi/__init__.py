@@ -1,6 +1,6 @@
 """Model side of vhop-htf: hybrid models in CasADi, simulation, limit cycles, stability,
 linearisation along the orbit."""
-from .hybrid import HybridModel, Mode, Transition, symbols
+from .hybrid import HybridModel, Mode, ParameterError, Transition, symbols
 from .integrators import segment_integrator
 from .vhop import VhopParams, vhop_model, drop_state, rest_state
 from .bouncing_ball import BallParams, ball_model, impact_phase
@@ -13,7 +13,7 @@ from .bifurcation_curve import continue_bifurcation
 from .grazing import EventMargins, event_margins
 from .design import orbit_report, sweep
 
-__all__ = ["HybridModel", "Mode", "Transition", "symbols", "segment_integrator", "VhopParams",
+__all__ = ["HybridModel", "Mode", "ParameterError", "Transition", "symbols", "segment_integrator", "VhopParams",
            "vhop_model", "drop_state", "rest_state", "BallParams", "ball_model", "impact_phase", "Simulator", "Trajectory", "Event",
            "ZenoError", "LimitCycle", "LimitCycleError", "find_limit_cycle", "output_deviation", "Stability",
            "stability", "orbit_linearization", "continue_orbit", "continue_bifurcation", "EventMargins", "event_margins", "orbit_report", "sweep"]

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .limit_cycle import LimitCycle, LimitCycleError, Shooting, recut
+from .hybrid import ParameterError
+from .limit_cycle import NO_ORBIT, LimitCycle, LimitCycleError, Shooting, recut
 
 NEWTON_TOL = 1e-11  # largest shooting residual of a corrected point
 MAX_NEWTON = 12
@@ -58,14 +59,20 @@ class _Branch:
         return self._cache[lam]
 
     def residual(self, z):
+        """``(F, dF/dz)`` of the shooting equations at ``z``; LimitCycleError where CasADi's
+        integrator gives up on it, ParameterError where ``lam`` leaves the family."""
         lam = z[-1] * self.scale
         sh, jac = self.shooting(lam)
         w = z[:-1]
-        F = np.asarray(sh.residual(w), dtype=float).ravel()
         h = 1e-7 * self.scale
-        F_h = np.asarray(Shooting(self.family(lam + h), self.modes, periods=self.periods,
-                                  start=self.start).residual(w), dtype=float).ravel()
-        J = np.asarray(jac(w), dtype=float)
+        sh_h = Shooting(self.family(lam + h), self.modes, periods=self.periods, start=self.start)
+        try:
+            F = np.asarray(sh.residual(w), dtype=float).ravel()
+            F_h = np.asarray(sh_h.residual(w), dtype=float).ravel()
+            J = np.asarray(jac(w), dtype=float)
+        except RuntimeError as err:  # CasADi's integrator gave up on this iterate
+            raise LimitCycleError("the shooting residual failed inside CasADi: "
+                                  + str(err).strip().splitlines()[-1][:200]) from None
         return F, np.column_stack([J, (F_h - F) / h * self.scale])
 
     def correct(self, z_pred, t):
@@ -78,7 +85,7 @@ class _Branch:
                 return None
             try:
                 F, J = self.residual(z)
-            except (RuntimeError, ValueError):  # the integrator gave up, or lam left the family
+            except NO_ORBIT:  # the integrator gave up, or lam left the family
                 return None
             if not np.all(np.isfinite(F)):
                 return None
@@ -94,7 +101,7 @@ class _Branch:
             return None
         try:
             F, _ = self.residual(z)
-        except (RuntimeError, ValueError):
+        except NO_ORBIT:
             return None
         return z if np.max(np.abs(F)) < NEWTON_TOL else None
 
@@ -104,7 +111,7 @@ class _Branch:
         times = z[len(z) - 1 - n_t:-1]
         try:  # the clock period at this lam (the parameter may be the period itself)
             T = self.shooting(z[-1] * self.scale)[0].model.period
-        except ValueError:  # lam outside the family
+        except ParameterError:  # lam outside the family
             return False
         end = self.start + self.periods * T
         return bool(np.all(np.diff(np.concatenate([[self.start], times, [end]])) > 0))
@@ -136,7 +143,7 @@ class _Branch:
                                      self.periods)
         try:
             return Shooting(sh.model, modes, periods=self.periods).solve(states, times - PT)
-        except (LimitCycleError, ValueError):
+        except NO_ORBIT:
             return None
 
 

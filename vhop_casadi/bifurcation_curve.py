@@ -26,8 +26,7 @@ import numpy as np
 from .continuation import REAL_TOL
 from .grazing import same_cycle
 from .hybrid import HybridModel
-from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
-from .simulate import ZenoError
+from .limit_cycle import NO_ORBIT, LimitCycle, LimitCycleError, find_limit_cycle
 from .stability import stability
 
 CURVE_KINDS = ("period-doubling", "fold")
@@ -80,7 +79,7 @@ def _orbit(family, a, b, guess: LimitCycle | None, periods: int) -> LimitCycle |
     try:
         lc = (find_limit_cycle(model, guess=guess) if guess is not None
               else find_limit_cycle(model, periods=periods))
-    except (LimitCycleError, ValueError, ZenoError):
+    except NO_ORBIT:
         return None
     if guess is not None and not same_cycle(lc, guess):
         return None

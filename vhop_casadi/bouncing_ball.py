@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
-from .hybrid import HybridModel, Mode, Transition, symbols
+from .hybrid import HybridModel, Mode, ParameterError, Transition, symbols
 
 STATE_NAMES = ("z", "zd")
 
@@ -55,9 +55,9 @@ class BallParams:
         for name in ("A", "period", "m", "g"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}={value} must be a finite number > 0")
+                raise ParameterError(f"{name}={value} must be a finite number > 0")
         if not (np.isfinite(self.e) and 0 < self.e < 1):
-            raise ValueError(f"e={self.e} must be in (0, 1)")
+            raise ParameterError(f"e={self.e} must be in (0, 1)")
 
     @property
     def omega_p(self) -> float:
@@ -95,12 +95,12 @@ def impact_phase(params: BallParams | None = None) -> float:
     ``cos(phi) = (1 - e) g T / (2 (1 + e) A wp)``. Of the two roots ``+-phi``
     the one with the table rising (``+phi``) can be stable.
 
-    Raises ValueError when ``A`` is too small for a period-1 orbit (``cos phi > 1``).
+    Raises ParameterError (a ValueError) when ``A`` is too small for a period-1 orbit (``cos phi > 1``).
     """
     p = BallParams() if params is None else params
     cos_phi = (1 - p.e) * p.g * p.period / (2 * (1 + p.e) * p.A * p.omega_p)
     if cos_phi > 1:
-        raise ValueError(f"A={p.A} m is too small for a period-1 orbit: it needs "
+        raise ParameterError(f"A={p.A} m is too small for a period-1 orbit: it needs "
                          f"A >= {p.A * cos_phi:.6g} m")
     return float(np.arccos(cos_phi))
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from .arclength import round_fold
 from .hybrid import HybridModel
-from .limit_cycle import LimitCycle, LimitCycleError, find_limit_cycle
+from .limit_cycle import NO_ORBIT, LimitCycle, find_limit_cycle
 from .grazing import EventMargins, event_margins, same_cycle
 from .simulate import ZenoError
 from .stability import Stability, stability
@@ -124,9 +124,11 @@ class Bifurcation:
     periods : int
         Clock periods of the branch's orbit.
     detail : str or None
-        For a grazing, which event or segment (in words).
+        For a grazing, which event or segment (in words); for a doubled branch that
+        chatters, the simulation's report.
     beyond : str or None
-        At a branch's end: the orbit found past it, ``"not found"`` or e.g.
+        At a branch's end: the orbit found past it, ``"not found"``, ``"chattering"``
+        (the period-doubled branch's simulation met accumulating events) or e.g.
         ``"stance-only"``.
     """
 
@@ -231,7 +233,7 @@ def _warm_solve(model: HybridModel, value, prev) -> LimitCycle | None:
             continue
         try:
             return find_limit_cycle(model, guess=guess)
-        except (LimitCycleError, ValueError, ZenoError):
+        except NO_ORBIT:
             pass
     return None
 
@@ -244,7 +246,7 @@ def _solve(family, value, prev, periods):
         return lc
     try:
         return find_limit_cycle(model, periods=periods)
-    except (LimitCycleError, ValueError, ZenoError):  # a drop that chatters finds no orbit
+    except NO_ORBIT:  # a drop that chatters finds no orbit
         return None
 
 
@@ -350,6 +352,13 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
         # simulation creeps towards it (a multiplier near 1): try again at each next value
         if pending and tf["period-doubling"] >= 0:
             doubled = _doubled_orbit(lc, st)
+            if isinstance(doubled, Chattering):
+                # the doubled branch ends where it is born: no orbit to follow, the rows so far
+                # and the branch through the bifurcation kept
+                found.append(Bifurcation("end-of-branch", v, complex(np.nan, np.nan),
+                                         2 * periods, detail=f"chattering: {doubled.error}",
+                                         beyond="chattering"))
+                doubled, pending = None, False
             if doubled is not None:
                 lc, periods, prev, pending = doubled, doubled.periods, [], False
                 st, ref = stability(lc), event_margins(lc)
@@ -387,8 +396,17 @@ def _beyond_fold(family, prev, values, scale, report, branch) -> list:
     return rows
 
 
-def _doubled_orbit(lc: LimitCycle, st: Stability) -> LimitCycle | None:
-    """The orbit of twice the period born at a period-doubling of ``lc``, or None.
+class Chattering:
+    """The doubled orbit's search ran into chattering: its simulation's :class:`ZenoError`."""
+
+    def __init__(self, error: ZenoError):
+        self.error = error
+
+
+def _doubled_orbit(lc: LimitCycle, st: Stability) -> LimitCycle | Chattering | None:
+    """The orbit of twice the period born at a period-doubling of ``lc``; a
+    :class:`Chattering` where the simulation that guesses it chatters (a ball whose
+    impacts accumulate), or None where it is not found.
 
     The simulation that guesses it starts from the orbit pushed by 1 mm along
     the eigenvector of the multiplier nearest -1; the solve must give two
@@ -399,7 +417,9 @@ def _doubled_orbit(lc: LimitCycle, st: Stability) -> LimitCycle | None:
     x0 = lc.state0 + 1e-3 * v / np.linalg.norm(v)
     try:
         lc2 = find_limit_cycle(lc.model, x0, lc.modes[0], periods=2 * lc.periods)
-    except (LimitCycleError, ValueError):
+    except ZenoError as err:
+        return Chattering(err)
+    except NO_ORBIT:
         return None
     h = lc2.apex_heights(fs=2e4)
     return lc2 if lc2.orbit == "hopping" and max(h) - min(h) > 1e-6 else None

@@ -23,6 +23,13 @@ import casadi as ca
 import numpy as np
 
 
+
+class ParameterError(ValueError):
+    """A model parameter outside the model's domain (a negative mass, a table amplitude too
+    small for an orbit). A continuation takes it as the end of its family, where any other
+    error is a defect and is raised."""
+
+
 @dataclass(frozen=True)
 class Mode:
     """One smooth phase of a hybrid system.

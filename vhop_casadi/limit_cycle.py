@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .hybrid import HybridModel, symbols
+from .hybrid import HybridModel, ParameterError, symbols
 from .integrators import segment_flow, segment_integrator
-from .simulate import Simulator
+from .simulate import Simulator, ZenoError
 
 # the tolerances Shooting.solve sets for each CasADi rootfinder plugin that takes them
 # (nlpsol takes its own solver's options: pass them in rootfinder_options)
@@ -56,6 +56,11 @@ class LimitCycleError(RuntimeError):
     def __init__(self, message, residual=float("nan")):
         super().__init__(message)
         self.residual = residual
+
+
+# what a search may meet where there is no orbit, as against a defect: the shooting fails, the
+# guessing simulation chatters, or the family's parameter leaves its model's domain
+NO_ORBIT = (LimitCycleError, ZenoError, ParameterError)
 
 
 @dataclass

@@ -19,7 +19,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from .hybrid import HybridModel, Mode, Transition, symbols
+from .hybrid import HybridModel, Mode, ParameterError, Transition, symbols
 
 STATE_NAMES = ("h", "ht", "hd", "htd")
 
@@ -65,13 +65,13 @@ class VhopParams:
         for name in ("M", "m", "k", "period", "l0", "g"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}={value} must be a finite number > 0")
+                raise ParameterError(f"{name}={value} must be a finite number > 0")
         for name in ("d", "a"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}={value} must be a finite number >= 0")
+                raise ParameterError(f"{name}={value} must be a finite number >= 0")
         if self.liftoff_guard not in ("reaction", "paper"):
-            raise ValueError(
+            raise ParameterError(
                 f"liftoff_guard={self.liftoff_guard!r} must be 'reaction' or 'paper'")
 
     @property
