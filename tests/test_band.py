@@ -4,6 +4,7 @@ import pytest
 import scipy.linalg
 import scipy.sparse as sp
 
+from compiled_paths import require_compiled
 from estimation import band_kernels, solvers
 from estimation.band import add_sparse, band_to_sparse, complex_gram_band, folded_real_band
 
@@ -42,7 +43,7 @@ def test_gram_band_is_a_h_a(monkeypatch, path):
     if path == "numpy":
         monkeypatch.setattr(band_kernels, "band_library", lambda: None)
     else:
-        assert band_kernels.band_library() is not None, "no C compiler: see README"
+        require_compiled(band_kernels.band_library(), "band_solve.c")
     rng = np.random.default_rng(0)
     for width in (1, 3, 7):
         A = _banded_complex(rng, 200, 60, width)
@@ -87,7 +88,7 @@ def test_panel_solve_equals_lapack_pbtrs(monkeypatch, path):
     if path == "lapack":
         monkeypatch.setattr(solvers, "compiled_band_solve", lambda: None)
     else:
-        assert solvers.compiled_band_solve() is not None, "no C compiler: see README"
+        require_compiled(solvers.compiled_band_solve(), "band_solve.c")
     for n, u in ((100, 3), (1001, 20), (83, 20), (5, 0)):
         ab = np.asfortranarray(rng.standard_normal((u + 1, n)) * 0.1)
         ab[u] = u + 2.0
@@ -133,7 +134,7 @@ def test_compiled_cholesky_equals_lapack_and_refuses_an_indefinite_band():
     # LAPACK's pbtrf is the reference, on bands of every width the compiled factor takes
     # (four rows a block: lengths that leave 0-3 rows over, a band wider than the matrix);
     # a well-conditioned K (diagonally dominant), so rounding alone separates the two
-    assert band_kernels.band_library() is not None, "no C compiler: see README"
+    require_compiled(band_kernels.band_library(), "band_solve.c")
     rng = np.random.default_rng(5)
     for n, u in ((1, 0), (9, 0), (10, 1), (11, 3), (50, 7), (403, 40), (30, 40), (1001, 128)):
         ab = np.asfortranarray(rng.standard_normal((u + 1, n)) * 0.1)
@@ -170,3 +171,30 @@ def test_an_indefinite_normal_matrix_raises_instead_of_a_silent_lu():
     x = banded_cholesky(lambda: ab.copy(), ridge=1e-6)(np.ones(n))
     K = np.diag(np.full(n, 2.0)) - np.diag(np.ones(n - 1), 1) - np.diag(np.ones(n - 1), -1)
     assert np.allclose(K @ x, 1.0, atol=1e-12)
+
+
+def test_the_compiled_library_cache_is_fully_keyed_and_private(tmp_path, monkeypatch):
+    import os
+
+    import clibrary
+
+    # the key moves with the compiler's identity (its --version text), not only its name
+    src = b"int f(void) { return 1; }"
+    assert clibrary.library_key(src, "/usr/bin/cc\ncc 12.2") != clibrary.library_key(src, "/usr/bin/cc\ncc 13.1")
+    assert clibrary.library_key(src, "x") != clibrary.library_key(src + b" ", "x")
+    here = clibrary.library_key(src, "x")
+    monkeypatch.setattr(clibrary.platform, "machine", lambda: "another-arch")
+    assert clibrary.library_key(src, "x") != here  # and with the platform
+    monkeypatch.undo()
+    # a cache directory others may write to is never loaded from: the scratch directory of
+    # this process (0700) is used instead
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    os.chmod(shared, 0o777)
+    monkeypatch.setenv("VHOP_CACHE_DIR", str(shared))
+    used = clibrary.library_dir()
+    assert used != shared and clibrary.private_dir(used)
+    assert oct(used.stat().st_mode & 0o777) == oct(0o700)
+    own = tmp_path / "own"
+    monkeypatch.setenv("VHOP_CACHE_DIR", str(own))
+    assert clibrary.library_dir() == own and oct(own.stat().st_mode & 0o077) == oct(0)

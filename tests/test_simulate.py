@@ -3,7 +3,9 @@ import numpy as np
 import pytest
 
 import reference_vhop as ref
+from compiled_paths import require_compiled
 from vhop_casadi import HybridModel, Mode, Simulator, Transition, ZenoError
+from vhop_casadi.compiled import event_loop
 from vhop_casadi.limit_cycle import output_deviation
 
 
@@ -72,6 +74,7 @@ def test_compiled_loop_equals_python_loop(vhop, vhop_lc):
     # to ~1e-15 s; what is left is the rounding of 30 000 steps)
     from estimation.signals import chirp_train
 
+    require_compiled(event_loop(), "event_loop.c")
     u = chirp_train(period=vhop.period, f1_hz=5.0, layout="paper").u[:30001]
     runs = {loop: Simulator(vhop, 1000.0, loop=loop).simulate(vhop_lc.state0, "stance", len(u), u)
             for loop in ("compiled", "python")}
@@ -94,6 +97,8 @@ def test_compiled_loop_refuses_what_it_cannot_run(vhop):
 
 @pytest.mark.parametrize("loop", ["compiled", "python"])
 def test_zeno_stops_with_clear_error(loop):
+    if loop == "compiled":
+        require_compiled(event_loop(), "event_loop.c")
     ball = _bouncing_ball()
     sim = Simulator(ball, 100.0, max_events_per_period=8, loop=loop)
     with pytest.raises(ZenoError, match="events within one period") as err:
