@@ -248,7 +248,9 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         splits each record into that many equal windows (the naive estimate
         when the record is gap-free); a list gives equal-length windows.
     solver : {"banded", "casadi"}
-        Banded Cholesky (LAPACK, SuperLU as fallback) or CasADi's ``Linsol``.
+        Banded Cholesky (in C where it builds, else LAPACK's pbtrf; an indefinite
+        normal matrix raises, or under ``input_noise="correct"`` is solved by
+        SuperLU with a warning) or CasADi's ``Linsol``.
     solver_options : dict, optional
         ``solver="casadi"``: ``plugin`` (the ``Linsol`` plugin, default
         "csparse"; e.g. "ma27", "mumps" where CasADi has them) and ``options``

@@ -854,8 +854,8 @@ def schur_factor(S):
 def check_grid_step(grid_step):
     """Refuse a ``grid_step`` that is not an integer >= 1."""
     if not (isinstance(grid_step, (int, np.integer)) and grid_step >= 1):
-        raise ValueError(f"grid_step={grid_step!r} must be an integer >= 1 (bins between nodes) "
-                         "or 'auto'")
+        raise ValueError(f"grid_step={grid_step!r} must be an integer >= 1 (bins between nodes; "
+                         "estimate_htf also takes 'auto')")
 
 
 def check_wide_band(band_hz, wide_band_hz, wide_output_hz):

@@ -369,3 +369,13 @@ def test_a_problem_that_kept_only_its_factor_solves_that_alpha_alone(ltp_record)
         prob.solve(1e-5)
     with pytest.raises(RuntimeError, match="a new penalty needs a new problem"):
         prob.set_penalty_weight(None)
+
+
+def test_grid_step_message_offers_only_what_its_caller_takes():
+    # HTFProblem takes integer steps only; 'auto' is estimate_htf's (it used to be offered
+    # by the shared check, which HTFProblem then refused)
+    from estimation.problem import check_grid_step
+
+    with pytest.raises(ValueError, match=r"grid_step='auto' must be an integer >= 1 \(bins between "
+                                         r"nodes; estimate_htf also takes 'auto'\)"):
+        check_grid_step("auto")

@@ -27,9 +27,25 @@ def test_stable_orbit_exponent_is_its_monodromy_rate(a, periods):
 
 
 def test_past_the_cascade_the_motion_is_chaotic():
-    # a = 250 N, past the doublings at 189.9, 227.2 and 233.7 N: measured 1.78 1/s
+    # a = 250 N, past the doublings at 189.9, 227.2 and 233.7 N: measured 1.78 1/s over 100
+    # periods (1.476 over the command's default, test_readme_states_the_exponent_the_command_gives)
     p = VhopParams(a=250.0)
     lam = lyapunov_exponent(vhop_model(p), drop_state(p), "flight", n_periods=100)
     assert lam.exponent > 1.0
     with pytest.raises(ValueError, match="n_periods=0 must be an integer >= 1"):
         lyapunov_exponent(vhop_model(p), drop_state(p), "flight", n_periods=0)
+
+
+def test_readme_states_the_exponent_the_command_gives(capsys):
+    # README's figure at 250 N is what `vhop limit-cycle --a 250 --lyapunov` prints (it
+    # said 1.78 while the command gave 1.476); 3 decimals in README: half a unit of 1e-3
+    import re
+    from pathlib import Path
+
+    from validation.cli import main
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    stated = float(re.search(r"at 250 N, past the cascade,\s+\+([0-9.]+) 1/s", readme).group(1))
+    main(["limit-cycle", "--a", "250", "--lyapunov"])
+    printed = float(re.search(r"settles on: ([-0-9.]+) 1/s", capsys.readouterr().out).group(1))
+    assert printed == pytest.approx(stated, abs=5e-4)
