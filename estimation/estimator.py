@@ -32,7 +32,7 @@ columns per window, eliminated by a Schur complement.
 Free response. It follows the orbit's Floquet modes; given
 ``floquet_multipliers`` it is ``sum_p c_p exp(p t)`` on their exponents
 (see :func:`floquet_poles`). A periodic experiment in steady state (a
-record whose metadata carries ``steady_windows_s``, as
+record with ``steady`` windows, :class:`~estimation.record.SteadyWindows`, as
 :func:`estimation.signals.multisine` makes) has none.
 
 Structure. Every ``G_k`` shares the poles ``lambda + j m wp`` of the orbit's
@@ -61,6 +61,7 @@ truncation to ``n_h`` harmonics.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal, Sequence, get_args
 
@@ -181,7 +182,7 @@ def record_multiplier(records, n_mu: int, *, alpha, band_hz, windows, solver, so
     # the model they bias either method (80 Hz VHOP design: |mu| 0.99 from the residual
     # with 11 harmonics, 0.843 with 41, truth 0.848; |mu - true| from the peaks 0.03
     # with 21, 0.001 with 41)
-    if windows is None and all("steady_windows_s" in r.metadata for r in records):
+    if windows is None and all(r.steady is not None for r in records):
         # steady windows show the pole in every G_k, free of any transient (440 s VHOP
         # multisine at SNR 12.5: |mu - true| 0.0008 against 0.11-0.15 from the residual)
         mu = multiplier_from_peaks(records, n_mu, band_hz=band_hz, solver=solver,
@@ -189,10 +190,7 @@ def record_multiplier(records, n_mu: int, *, alpha, band_hz, windows, solver, so
         if mu is not None:
             return mu
     # the free response is found on the whole record (a steady design's lead-in has one too)
-    whole = [r if windows is not None else
-             Record(r.t, r.u, r.y, r.period,
-                    {k: v for k, v in r.metadata.items() if k != "steady_windows_s"})
-             for r in records]
+    whole = [r if windows is not None else dataclasses.replace(r, steady=None) for r in records]
     bands = {} if wide_band_hz is None else dict(wide_band_hz=wide_band_hz,
                                                  wide_output_hz=wide_output_hz, grid_step=grid_step)
     return estimate_floquet_multiplier(
@@ -242,7 +240,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         20 Hz, 5.1 Hz with that band as the wide band (see
         :func:`~estimation.preprocess.default_bands`).
     windows : None, int or list of (start_s, stop_s)
-        For every record. None: the record's ``steady_windows_s`` if its
+        For every record. None: the record's ``steady`` windows if its
         metadata has them (a periodic experiment in steady state), else the
         whole record trimmed at its end to a whole number of periods. An int
         splits each record into that many equal windows (the naive estimate

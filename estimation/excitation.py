@@ -21,7 +21,7 @@ import numpy as np
 
 from .atomic import atomic_write
 from .errors import FileError
-from .record import Record, RecordError, read_json
+from .record import Record, RecordError, SteadyWindows, read_json
 from .signals import WIDE_DENSE_FRACTION, chirp_train, multisine
 
 ExcitationKind = Literal["multisine", "chirp"]
@@ -237,11 +237,12 @@ def match_design(record: Record, design: dict) -> Record:
         raise RecordError(f"the record's input correlates {corr:.2f} with its design's (at least "
                           f"{MIN_CORRELATION} expected): it is not this design's record")
     meta = dict(record.metadata, design=design)
+    steady = None
     if design["kind"] == "multisine":
-        t0 = float(record.t[0])  # the design's time 0 is the record's first sample
-        meta.update(multisine=design["settings"],
-                    steady_windows_s=[[a + t0, b + t0] for a, b in design["steady_windows_s"]],
-                    steady_realisations=design["steady_realisations"])
+        meta.update(multisine=design["settings"])
+        # the design's time 0 is the record's first sample
+        steady = SteadyWindows(design["steady_windows_s"],
+                               design["steady_realisations"]).shifted(float(record.t[0]))
     else:
         meta.update(chirp=design["settings"])
-    return Record(record.t, record.u, record.y, record.period, meta)
+    return Record(record.t, record.u, record.y, record.period, meta, steady)

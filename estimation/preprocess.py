@@ -42,7 +42,7 @@ def default_bands(record: Record):
     the band found. Else the band found, and no wide band (None, None).
     """
     s = record.metadata.get("multisine") or {}
-    steady = "steady_windows_s" in record.metadata
+    steady = record.steady is not None
     if steady and s.get("dense_hz") is not None:
         return float(s["dense_hz"]) + 0.1, float(s["f_max_hz"]) + 0.1, float(s["f_max_hz"]) / 2
     detected = detect_band_hz(record)

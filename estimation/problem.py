@@ -77,7 +77,7 @@ class HTFProblem:
         spans = []
         for i_rec, rec in enumerate(records):
             wins, steady = record_windows(rec, windows)
-            owners = rec.metadata.get("steady_realisations") if steady else None
+            owners = rec.steady.realisations if steady else None
             if owners is None or len(owners) != len(wins):
                 owners = range(len(wins))
             spans += [(rec, a, b, steady, (i_rec, int(o))) for (a, b), o in zip(wins, owners)]

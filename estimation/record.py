@@ -34,6 +34,51 @@ def read_json(path, what: str):
         raise FileError(path, f"not a text file; expected {what}") from None
 
 
+STEADY_KEYS = ("steady_windows_s", "steady_realisations")  # the sidecar's keys of SteadyWindows
+
+
+@dataclass(frozen=True)
+class SteadyWindows:
+    """The steady-state blocks of a periodic experiment (a multisine in steady state).
+
+    Attributes
+    ----------
+    windows_s : tuple of (start_s, stop_s)
+        Each block's times (s, absolute, as the record's ``t``); every block is a
+        whole number of the design's periods, so its DFT has no leakage.
+    realisations : tuple of int
+        The random-phase realisation each block belongs to (blocks of one realisation
+        share their input; several realisations separate noise from distortion).
+    """
+
+    windows_s: tuple
+    realisations: tuple
+
+    def __post_init__(self):
+        try:
+            windows = tuple((float(a), float(b)) for a, b in self.windows_s)
+        except (TypeError, ValueError):
+            raise RecordError(f"steady windows {self.windows_s!r} must be (start_s, stop_s) "
+                              "pairs") from None
+        if not windows or any(not b > a for a, b in windows):
+            raise RecordError(f"steady windows {list(windows)} must be non-empty (start_s, stop_s) "
+                              "pairs with start_s < stop_s")
+        owners = tuple(int(o) for o in self.realisations)
+        if len(owners) != len(windows):
+            raise RecordError(f"{len(owners)} realisations given for {len(windows)} steady windows")
+        object.__setattr__(self, "windows_s", windows)
+        object.__setattr__(self, "realisations", owners)
+
+    def shifted(self, t0: float) -> "SteadyWindows":
+        """The same blocks ``t0`` seconds later (a design's blocks on a record's clock)."""
+        return SteadyWindows(tuple((a + t0, b + t0) for a, b in self.windows_s), self.realisations)
+
+    def to_metadata(self) -> dict:
+        """The sidecar's form: lists under ``STEADY_KEYS``."""
+        return {"steady_windows_s": [list(w) for w in self.windows_s],
+                "steady_realisations": list(self.realisations)}
+
+
 @dataclass
 class Record:
     """A uniformly sampled experiment.
@@ -50,6 +95,12 @@ class Record:
         Period ``T`` of the limit cycle (s); time 0 is cycle phase 0.
     metadata : dict
         JSON-serialisable extra information (design, source, ...).
+    steady : SteadyWindows or None
+        The record's steady-state blocks where it is a periodic experiment in steady
+        state (``kind`` "steady"), else None (``kind`` "transient": chirps, any other
+        record, estimated with its free response). A sidecar's ``steady_windows_s`` and
+        ``steady_realisations`` are read into it; any other metadata key starting with
+        ``steady`` is refused (a typo would silently change the estimate).
     """
 
     t: np.ndarray
@@ -57,8 +108,25 @@ class Record:
     y: np.ndarray
     period: float
     metadata: dict = field(default_factory=dict)
+    steady: SteadyWindows | None = None
 
     def __post_init__(self):
+        meta = dict(self.metadata)
+        unknown = [k for k in meta if k.startswith("steady") and k not in STEADY_KEYS]
+        if unknown:
+            raise RecordError(f"metadata keys {unknown} are not read by the estimator: a "
+                              f"record's steady blocks are its {STEADY_KEYS} (Record.steady)")
+        if any(k in meta for k in STEADY_KEYS):
+            if self.steady is not None:
+                raise RecordError("steady windows given twice: as Record.steady and in metadata")
+            if "steady_windows_s" not in meta:
+                raise RecordError("metadata has steady_realisations but no steady_windows_s")
+            windows = meta.pop("steady_windows_s")
+            owners = meta.pop("steady_realisations", None)
+            self.steady = SteadyWindows(windows, range(len(windows)) if owners is None else owners)
+        elif self.steady is not None and not isinstance(self.steady, SteadyWindows):
+            raise RecordError(f"steady={self.steady!r} must be a SteadyWindows or None")
+        self.metadata = meta
         self.t = np.asarray(self.t, dtype=float)
         self.u = np.asarray(self.u, dtype=float)
         self.y = np.asarray(self.y, dtype=float)
@@ -97,6 +165,12 @@ class Record:
         return cls(t0 + np.arange(len(u)) / fs, u, y, period, dict(metadata or {}))
 
     @property
+    def kind(self) -> str:
+        """``"steady"`` (a periodic experiment's steady blocks, :attr:`steady`) or
+        ``"transient"``."""
+        return "transient" if self.steady is None else "steady"
+
+    @property
     def fs(self) -> float:
         """Sample rate (Hz)."""
         return (len(self.t) - 1) / (self.t[-1] - self.t[0])
@@ -128,7 +202,8 @@ class Record:
     def window(self, start_s: float, stop_s: float) -> "Record":
         """The samples with ``start_s <= t < stop_s`` (times kept absolute)."""
         sel = (self.t >= start_s) & (self.t < stop_s)
-        return Record(self.t[sel], self.u[sel], self.y[sel], self.period, dict(self.metadata))
+        return Record(self.t[sel], self.u[sel], self.y[sel], self.period, dict(self.metadata),
+                      self.steady)
 
     def save(self, path) -> Path:
         """Write ``path`` (``.npz``) and its JSON sidecar; returns the npz path."""
@@ -136,7 +211,8 @@ class Record:
         if path.suffix != ".npz":
             path = path.with_suffix(".npz")
         atomic_write(path, lambda fh: np.savez(fh, t=self.t, u=self.u, y=self.y, period=self.period))
-        text = json.dumps(self.metadata, indent=1, default=float)
+        meta = {**self.metadata, **({} if self.steady is None else self.steady.to_metadata())}
+        text = json.dumps(meta, indent=1, default=float)
         atomic_write(path.with_suffix(".json"), lambda fh: fh.write(text.encode()))
         return path
 

@@ -38,8 +38,8 @@ def modulated_spectra(u, t, harmonics, wp: float, m: int) -> np.ndarray:
 def record_windows(record: Record, windows):
     """``[(start, stop)]`` sample ranges and whether they are steady-state windows."""
     n = len(record.t)
-    if windows is None and record.metadata.get("steady_windows_s"):
-        windows = record.metadata["steady_windows_s"]
+    if windows is None and record.steady is not None:
+        windows = record.steady.windows_s
         steady = True
     else:
         steady = False

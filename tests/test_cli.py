@@ -321,7 +321,7 @@ def test_identify_multisine_rms_shows_distortion_above_noise(tmp_path, capsys):
     capsys.readouterr()
     from estimation import HTF, Record
     r = Record.load(rec)
-    a, b = r.metadata["steady_windows_s"][0]
+    a, b = r.steady.windows_s[0]
     sel = (r.t >= a) & (r.t < b)
     assert np.sqrt(np.mean(r.u[sel] ** 2)) == pytest.approx(0.2, rel=1e-9)  # one whole block
     htf = HTF.load(out)

@@ -78,7 +78,8 @@ def test_records_that_do_not_match_their_design_are_refused(design_files):
     noisy = u + np.random.default_rng(0).normal(0, np.sqrt(np.mean(u ** 2) / 12.5), len(u))
     rec = match_design(Record(t + 5.0, noisy, y, L.T), design)
     # the design's time 0 is the record's first sample
-    assert rec.metadata["steady_windows_s"][0][0] == pytest.approx(design["steady_windows_s"][0][0] + 5)
+    assert rec.kind == "steady"
+    assert rec.steady.windows_s[0][0] == pytest.approx(design["steady_windows_s"][0][0] + 5)
 
 
 def test_a_record_with_its_design_is_estimated_on_its_steady_blocks(design_files):

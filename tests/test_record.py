@@ -76,3 +76,23 @@ def test_checks_for_the_estimator():
     short = _rec(50, fs=100.0)
     with pytest.raises(RecordError, match="shorter than two periods"):
         short.check_for(n_harmonics=3, band_hz=1.0)
+
+
+def test_the_records_kind_is_a_typed_field(tmp_path):
+    # a steady experiment's blocks are Record.steady; a typo'd metadata key used to be
+    # ignored, silently turning a steady record into a transient one
+    from estimation.record import SteadyWindows
+
+    kw = dict(t=np.arange(100) / 10, u=np.zeros(100), y=np.zeros(100), period=0.33)
+    assert Record(**kw).kind == "transient"
+    rec = Record(**kw, metadata={"steady_windows_s": [[1.0, 4.3]], "note": "x"})
+    assert rec.kind == "steady" and rec.steady == SteadyWindows(((1.0, 4.3),), (0,))
+    assert rec.metadata == {"note": "x"}
+    back = Record.load(rec.save(tmp_path / "r.npz"))
+    assert back.steady == rec.steady and back.metadata == {"note": "x"}
+    with pytest.raises(RecordError, match=r"metadata keys \['steady_window_s'\] are not read"):
+        Record(**kw, metadata={"steady_window_s": [[1.0, 4.3]]})
+    with pytest.raises(RecordError, match="must be non-empty .* with start_s < stop_s"):
+        SteadyWindows(((2.0, 1.0),), (0,))
+    with pytest.raises(RecordError, match="1 realisations given for 2 steady windows"):
+        SteadyWindows(((0.0, 1.0), (1.0, 2.0)), (0,))

@@ -274,7 +274,7 @@ def test_multiplier_from_the_peaks_of_a_noisy_multisine(vhop_lc, seed):
     rec = identification_record(cfg)
     sigma = np.sqrt(np.mean(rec.y ** 2) / SNR)
     y = rec.y + np.random.default_rng(seed).normal(0, sigma, rec.y.shape)
-    mu = multiplier_from_peaks([Record(rec.t, rec.u, y, rec.period, rec.metadata)], 11,
+    mu = multiplier_from_peaks([Record(rec.t, rec.u, y, rec.period, rec.metadata, rec.steady)], 11,
                                band_hz=cfg.band)
     true = stability(vhop_lc).multipliers[0]
     true = true if true.imag * mu.imag > 0 else np.conj(true)

@@ -160,7 +160,7 @@ def identification_record(cfg: IdentConfig, params: VhopParams | None = None) ->
     u = _noisy(rec.u, cfg.input_snr, rng)
     y = _noisy(rec.y, cfg.output_snr, rng)
     meta = dict(rec.metadata, input_snr=cfg.input_snr, output_snr=cfg.output_snr, seed=cfg.seed)
-    return Record(rec.t, u, y, rec.period, meta)
+    return Record(rec.t, u, y, rec.period, meta, rec.steady)
 
 
 @lru_cache(maxsize=4)
