@@ -5,8 +5,9 @@ from .signals import ChirpTrain, Multisine, chirp, chirp_train, multisine, sinus
 from .record import Record, RecordError
 from .htf import HTF
 from .estimator import estimate_htf, EstimateInfo
+from .options import EstimatorOptions
 from .problem import HTFProblem
 from .metrics import e_rms
 
 __all__ = ["ChirpTrain", "Multisine", "chirp", "chirp_train", "multisine", "sinusoid", "step", "Record", "RecordError",
-           "HTF", "estimate_htf", "EstimateInfo", "HTFProblem", "e_rms"]
+           "HTF", "estimate_htf", "EstimateInfo", "EstimatorOptions", "HTFProblem", "e_rms"]

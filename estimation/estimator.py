@@ -63,16 +63,17 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Literal, Sequence, get_args
+from typing import Sequence
 
 import numpy as np
 
 from .factored_residues import factored_residue_map
 from .floquet import floquet_poles
-from .harmonics import (N_HARMONICS_MAX, estimate_significance, line_significance, max_harmonics,
+from .harmonics import (estimate_significance, line_significance, max_harmonics,
                         significance_weights)
 from .htf import HTF, check_n_harmonics
 from .lines import line_report, std_limit_statement
+from .options import EstimatorOptions
 from .multiplier import (AUTO_MU_ALPHA, MU_HARMONICS, MU_HARMONICS_WIDE,
                          estimate_floquet_multiplier, multiplier_from_peaks,
                          REFINE_HARMONICS, refine_multiplier)
@@ -80,22 +81,22 @@ from .preprocess import (check_same_system, default_bands, detect_band_hz, input
                          output_noise_floor)
 from .problem import HTFProblem, check_grid_step, check_wide_band
 from .record import Record, RecordError
-from .regularisation import SMOOTHNESS, Smoothness, regularised_solve
-from .solvers import Solver, check_solver
+from .regularisation import regularised_solve
 from .uncertainty import uncertainty
 
 WIDE_GRID_STEP = 8  # grid_step "auto" with a wide band: nodes 8 bins apart (0.019 Hz at 420 s)
 RESIDUE_BYTES = 2 ** 28  # the residue columns' W (2 n_res x n_theta doubles) may take this much
 N_HARMONICS_MAX_ESTIMATE = 41  # the largest model auto fits to test a transient record's harmonics
-InputNoise = Literal["ignore", "correct"]
-INPUT_NOISE = get_args(InputNoise)
-ResidueForm = Literal["factored", "free"]
-RESIDUE_FORMS = get_args(ResidueForm)
 
 
 @dataclass
 class EstimateInfo:
-    """How an estimate was made: grid, sizes, the ``alpha`` used, GCV scores, noise."""
+    """How an estimate was made: grid, sizes, the ``alpha`` used, GCV scores, noise.
+
+    ``floquet_multipliers`` are the free response's multipliers (complex; JSON pairs
+    ``[re, im]`` in :meth:`to_dict`); ``indefinite_factors`` counts the normal matrices
+    that were not positive definite and were solved by LU (``input_noise="correct"``).
+    """
 
     alpha: float
     band_hz: float
@@ -122,15 +123,15 @@ class EstimateInfo:
     indefinite_factors: int = 0
 
     def to_dict(self) -> dict:
-        return {k: (v if not isinstance(v, np.ndarray) else v.tolist()) for k, v in self.__dict__.items()}
+        out = {k: (v if not isinstance(v, np.ndarray) else v.tolist()) for k, v in self.__dict__.items()}
+        out["floquet_multipliers"] = [[m.real, m.imag] for m in self.floquet_multipliers]
+        return out
 
 
 
-def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options, smoothness,
-                    input_noise, n_probes, wide_band_hz=None, wide_output_hz=None,
-                    grid_step="auto", residues="auto", shrink=True, residue_form="factored") -> tuple:
-    """Refuse bad arguments of :func:`estimate_htf`; returns the bands (Hz) and grid step
-    to use, ``(band_hz, wide_band_hz, wide_output_hz, grid_step)``."""
+def check_arguments(records, n_harmonics, opts: EstimatorOptions) -> EstimatorOptions:
+    """Refuse records and a model order that :func:`estimate_htf` cannot use; returns
+    ``opts`` with the bands (Hz) and the grid step the records imply resolved."""
     if not records or not all(isinstance(r, Record) for r in records):
         raise ValueError("records must be a Record or a non-empty list of Records")
     if isinstance(n_harmonics, str):
@@ -138,24 +139,8 @@ def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options
             raise ValueError(f"n_harmonics={n_harmonics!r} must be an odd integer >= 1 or 'auto'")
         n_harmonics = 1
     check_n_harmonics(n_harmonics)
-    check_solver(solver, solver_options)
-    if smoothness not in SMOOTHNESS:
-        raise ValueError(f"smoothness={smoothness!r} must be one of {SMOOTHNESS}")
-    if input_noise not in INPUT_NOISE:
-        raise ValueError(f"input_noise={input_noise!r} must be one of {INPUT_NOISE}")
-    if isinstance(alpha, str) and alpha != "auto":
-        raise ValueError(f"alpha={alpha!r} must be a number >= 0 or 'auto'")
-    if not isinstance(alpha, str) and not (np.isfinite(alpha) and alpha >= 0):
-        raise ValueError(f"alpha={alpha} must be >= 0")
-    if residues not in (True, False, "auto"):
-        raise ValueError(f"residues={residues!r} must be True, False or 'auto'")
-    if shrink not in (True, False):
-        raise ValueError(f"shrink={shrink!r} must be True or False")
-    if residue_form not in RESIDUE_FORMS:
-        raise ValueError(f"residue_form={residue_form!r} must be one of {RESIDUE_FORMS}")
-    if not (isinstance(n_probes, (int, np.integer)) and n_probes >= 4):
-        raise ValueError(f"n_probes={n_probes} must be an integer >= 4")
     check_same_system(records)
+    band_hz, wide_band_hz, wide_output_hz = opts.band_hz, opts.wide_band_hz, opts.wide_output_hz
     if band_hz is None and wide_band_hz is None:
         band_hz, wide_band_hz, found_output_hz = default_bands(records[0])
         wide_output_hz = found_output_hz if wide_output_hz is None else wide_output_hz
@@ -163,20 +148,24 @@ def check_arguments(records, n_harmonics, alpha, band_hz, solver, solver_options
         band_hz = detect_band_hz(records[0])
     if not (np.isfinite(band_hz) and band_hz > 0):
         raise ValueError(f"band_hz={band_hz} must be > 0 (Hz)")
+    grid_step = opts.grid_step
     if grid_step == "auto":
         grid_step = WIDE_GRID_STEP if wide_band_hz is not None else 1
     check_grid_step(grid_step)
     wide_output_hz = check_wide_band(band_hz, wide_band_hz, wide_output_hz)
     for r in records:
         r.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
-    return float(band_hz), wide_band_hz, wide_output_hz, grid_step
+    return opts.replace(band_hz=float(band_hz), wide_band_hz=wide_band_hz,
+                        wide_output_hz=wide_output_hz, grid_step=grid_step)
 
 
-def record_multiplier(records, n_mu: int, *, alpha, band_hz, windows, solver, solver_options,
-                      transient_harmonics, wide_band_hz, wide_output_hz, grid_step) -> complex:
+def record_multiplier(records, n_mu: int, opts: EstimatorOptions) -> complex:
     """The slow Floquet multiplier from the records, on a model of ``n_mu`` harmonics
-    (arguments as :func:`estimate_htf`'s): from the peaks of steady windows, else from the
-    free response."""
+    (``opts`` resolved by :func:`check_arguments`): from the peaks of steady windows, else
+    from the free response."""
+    alpha, band_hz, windows = opts.alpha, opts.band_hz, opts.windows
+    solver, solver_options = opts.solver, opts.solver_options
+    wide_band_hz = opts.wide_band_hz
     a0 = AUTO_MU_ALPHA if isinstance(alpha, str) else float(alpha)
     # a wide band's lines reach the low outputs through many harmonics: left out of
     # the model they bias either method (80 Hz VHOP design: |mu| 0.99 from the residual
@@ -192,9 +181,10 @@ def record_multiplier(records, n_mu: int, *, alpha, band_hz, windows, solver, so
     # the free response is found on the whole record (a steady design's lead-in has one too)
     whole = [r if windows is not None else dataclasses.replace(r, steady=None) for r in records]
     bands = {} if wide_band_hz is None else dict(wide_band_hz=wide_band_hz,
-                                                 wide_output_hz=wide_output_hz, grid_step=grid_step)
+                                                 wide_output_hz=opts.wide_output_hz,
+                                                 grid_step=opts.grid_step)
     return estimate_floquet_multiplier(
-        whole, n_mu, band_hz=band_hz, alpha=a0, transient_harmonics=transient_harmonics,
+        whole, n_mu, band_hz=band_hz, alpha=a0, transient_harmonics=opts.transient_harmonics,
         windows=windows, solver=solver, solver_options=solver_options, **bands)
 
 
@@ -205,18 +195,14 @@ def residue_bytes(prob: HTFProblem, multipliers) -> int:
     return 16 * sum(len(p) for p in prob.residue_poles(exponents)) * prob.P.shape[1]
 
 
-def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
-                 alpha: float | str = "auto", band_hz: float | None = None, windows=None,
-                 solver: Solver = "banded", solver_options: dict | None = None, alphas=None,
-                 floquet_multipliers=None,
-                 transient: bool = True, peak_prior: bool = True,
-                 transient_harmonics: int = 5, input_noise: InputNoise = "ignore",
-                 smoothness: Smoothness = "relative",
-                 n_probes: int = 32, seed: int = 0, n_harmonics_max: int = N_HARMONICS_MAX,
-                 wide_band_hz: float | None = None, wide_output_hz: float | None = None,
-                 grid_step: int | str = "auto", residues: bool | str = "auto",
-                 shrink: bool = True, residue_form: ResidueForm = "factored"):
+def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
+                 options: EstimatorOptions | None = None, **changes):
     """Estimate the HTF from one record or several (see the module docstring).
+
+    The options are an :class:`~estimation.options.EstimatorOptions` (``options``, the
+    defaults where None) with ``changes`` to it by keyword: ``estimate_htf(rec, 21,
+    alpha=1e-7)`` and ``estimate_htf(rec, 21, EstimatorOptions(alpha=1e-7))`` are one
+    estimate. Each is checked once, where the options are made; they are listed here.
 
     Parameters
     ----------
@@ -344,67 +330,56 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int, *,
         With ``G_std``.
     info : EstimateInfo
     """
+    opts = EstimatorOptions(**changes) if options is None else options.replace(**changes)
     records = [records] if isinstance(records, Record) else list(records)
-    band_hz, wide_band_hz, wide_output_hz, grid_step = check_arguments(
-        records, n_harmonics, alpha, band_hz, solver, solver_options, smoothness, input_noise,
-        n_probes, wide_band_hz, wide_output_hz, grid_step, residues, shrink, residue_form)
-    options = dict(alpha=alpha, band_hz=band_hz, windows=windows, solver=solver,
-                   solver_options=solver_options,
-                   alphas=alphas, floquet_multipliers=floquet_multipliers, transient=transient,
-                   peak_prior=peak_prior, transient_harmonics=transient_harmonics,
-                   input_noise=input_noise, smoothness=smoothness, n_probes=n_probes, seed=seed,
-                   wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step,
-                   residues=residues, shrink=shrink, residue_form=residue_form)
+    opts = check_arguments(records, n_harmonics, opts)
     if n_harmonics != "auto":
-        return _estimate(records, int(n_harmonics), **options)
-    if not (isinstance(n_harmonics_max, (int, np.integer)) and n_harmonics_max >= 1
-            and n_harmonics_max % 2 == 1):
-        raise ValueError(f"n_harmonics_max={n_harmonics_max} must be an odd integer >= 1")
-    n_cap = min(max_harmonics(r, band_hz, int(n_harmonics_max)) for r in records)
-    found = line_significance(records, n_cap, band_hz) if windows is None else None
+        return _estimate(records, int(n_harmonics), opts)
+    n_cap = min(max_harmonics(r, opts.band_hz, opts.n_harmonics_max) for r in records)
+    found = line_significance(records, n_cap, opts.band_hz) if opts.windows is None else None
+    from_records = False
     if found is not None:
         N, ratios = found
-        htf, info = _estimate(records, 2 * N + 1, **options)
+        htf, info = _estimate(records, 2 * N + 1, opts)
         method = "lines"
     else:
         n_cap = min(n_cap, N_HARMONICS_MAX_ESTIMATE)
-        if isinstance(floquet_multipliers, str) and floquet_multipliers == "auto":  # found once, for the trial and the final estimate
-            n_mu = min(n_cap, MU_HARMONICS if wide_band_hz is None else MU_HARMONICS_WIDE)
-            mu = record_multiplier(records, n_mu, **{k: options[k] for k in (
-                "alpha", "band_hz", "windows", "solver", "solver_options", "transient_harmonics",
-                "wide_band_hz", "wide_output_hz", "grid_step")})
-            options.update(floquet_multipliers=[mu], from_records=True)
+        if opts.floquet_multipliers == "auto":  # found once, for the trial and the final estimate
+            n_mu = min(n_cap, MU_HARMONICS if opts.wide_band_hz is None else MU_HARMONICS_WIDE)
+            opts = opts.replace(floquet_multipliers=(record_multiplier(records, n_mu, opts),))
+            from_records = True
         # the trial tests the harmonics without the residue columns (their dense
         # columns grow with n_h)
-        htf, info = _estimate(records, n_cap, **{**options, "residues": False, "shrink": False})
+        htf, info = _estimate(records, n_cap, opts.replace(residues=False, shrink=False),
+                              from_records)
         N, ratios = estimate_significance(htf)
         method = "estimate"
-        if 2 * N + 1 < n_cap or residues is not False:
-            htf, info = _estimate(records, 2 * N + 1, **options)
+        if 2 * N + 1 < n_cap or opts.residues is not False:
+            htf, info = _estimate(records, 2 * N + 1, opts, from_records)
     info.n_harmonics_auto = {"method": method, "n_harmonics": 2 * N + 1, "n_harmonics_max": n_cap,
                              "ratios": [None if not np.isfinite(r) else float(r) for r in ratios]}
     htf.metadata["estimate"] = info.to_dict()
     return htf, info
 
 
-def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, solver_options, alphas,
-              floquet_multipliers, transient, peak_prior, transient_harmonics, input_noise,
-              smoothness, n_probes, seed, wide_band_hz, wide_output_hz, grid_step, residues, shrink,
-              residue_form, from_records=False):
-    """:func:`estimate_htf` with ``n_harmonics`` fixed and the arguments checked;
-    ``from_records``: the given ``floquet_multipliers`` are the records' own (from
-    :func:`record_multiplier`), to be refined where the residue columns are used."""
+def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: bool = False):
+    """:func:`estimate_htf` with ``n_harmonics`` fixed and ``opts`` resolved by
+    :func:`check_arguments`; ``from_records``: the options' ``floquet_multipliers`` are the
+    records' own (from :func:`record_multiplier`), to be refined where the residue columns
+    are used."""
+    band_hz, windows, solver, solver_options = (opts.band_hz, opts.windows, opts.solver,
+                                                opts.solver_options)
+    wide_band_hz, residues, transient = opts.wide_band_hz, opts.residues, opts.transient
+    transient_harmonics, residue_form = opts.transient_harmonics, opts.residue_form
+    alpha, alphas, smoothness, seed = opts.alpha, opts.alphas, opts.smoothness, opts.seed
+    peak_prior, input_noise, shrink, n_probes = (opts.peak_prior, opts.input_noise, opts.shrink,
+                                                 opts.n_probes)
     for r in records:
         r.check_for(n_harmonics=n_harmonics, band_hz=band_hz)
     n_mu = min(n_harmonics, MU_HARMONICS if wide_band_hz is None else MU_HARMONICS_WIDE)
-    if isinstance(floquet_multipliers, str):
-        if floquet_multipliers != "auto":
-            raise ValueError(f"floquet_multipliers={floquet_multipliers!r} must be 'auto', "
-                             "None or a list of complex multipliers")
-        floquet_multipliers = [record_multiplier(
-            records, n_mu, alpha=alpha, band_hz=band_hz, windows=windows, solver=solver,
-            solver_options=solver_options, transient_harmonics=transient_harmonics,
-            wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz, grid_step=grid_step)]
+    floquet_multipliers = opts.floquet_multipliers
+    if floquet_multipliers == "auto":
+        floquet_multipliers = (record_multiplier(records, n_mu, opts),)
         from_records = True
     residues_expected = residues is True and floquet_multipliers is not None
     if from_records and residues is not False and wide_band_hz is None:
@@ -450,8 +425,8 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
     def problem(prior):
         return HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior,
                           input_noise_variance=s_u, solver=solver, solver_options=solver_options,
-                          wide_band_hz=wide_band_hz, wide_output_hz=wide_output_hz,
-                          grid_step=grid_step)
+                          wide_band_hz=wide_band_hz, wide_output_hz=opts.wide_output_hz,
+                          grid_step=opts.grid_step)
 
     # factored residues need residues that are the poles' own: the peak prior's zeros
     # would let the penalised rest take part of each pole (on the VHOP multisine the free
@@ -509,7 +484,7 @@ def _estimate(records, n_harmonics: int, *, alpha, band_hz, windows, solver, sol
     info = EstimateInfo(alpha=alpha, band_hz=band_hz, n_windows=prob.n_windows,
                         window_s=prob.window_s, df_hz=prob.df_hz, n_unknowns=prob.n_unknowns,
                         solver=solver, grid_step=prob.grid_step, cv_alphas=fit.cv_alphas, cv_scores=fit.cv_scores,
-                        floquet_multipliers=[[m.real, m.imag] for m in mus],
+                        floquet_multipliers=mus,
                         n_records=len(records), peak_prior=prior_exp is not None,
                         n_residues=prob.n_res,
                         n_residue_unknowns=(prob.n_res if prob.residue_map is None

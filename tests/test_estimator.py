@@ -161,7 +161,8 @@ def test_floquet_multiplier_estimated_from_the_record(ltp_record):
     # The scalar system's multiplier is exp(-a0 T) = 0.517; the record alone
     # (no model) must reveal it through the free response at its wrap.
     htf, info = estimate_htf(ltp_record, 5, alpha=1e-6, band_hz=10.0, floquet_multipliers="auto")
-    (re, im), = info.floquet_multipliers
+    (mu_found,) = info.floquet_multipliers
+    re, im = mu_found.real, mu_found.imag
     # Nelder-Mead stops at xatol 1e-3 in log|mu| and arg(mu)
     assert abs(complex(re, im) - MU) < 5e-3 * MU
     assert max(_errors(htf).values()) < 0.02
@@ -287,7 +288,8 @@ def test_residues_on_the_refined_pole_halve_the_noise_error(ltp_record):
     plain, _ = estimate_htf(rec, 5, residues=False, **kw)
     htf, info = estimate_htf(rec, 5, residue_form="free", **kw)
     assert info.n_residues > 0 and info.n_residue_unknowns == info.n_residues
-    (re, im), = info.floquet_multipliers
+    (mu_found,) = info.floquet_multipliers
+    re, im = mu_found.real, mu_found.imag
     assert abs(complex(re, im) - MU) < 0.01
     assert rms_error(htf) < 0.6 * rms_error(plain), (rms_error(htf), rms_error(plain))
     # the residues as the one Floquet mode makes them, c_m b_(k-m) (the default): 0.082
@@ -379,3 +381,39 @@ def test_grid_step_message_offers_only_what_its_caller_takes():
     with pytest.raises(ValueError, match=r"grid_step='auto' must be an integer >= 1 \(bins between "
                                          r"nodes; estimate_htf also takes 'auto'\)"):
         check_grid_step("auto")
+
+
+def test_one_options_object_checked_where_it_is_made(ltp_record):
+    import dataclasses
+
+    from estimation import EstimatorOptions
+    from validation.experiments import IdentConfig
+
+    opts = EstimatorOptions(alpha=1e-6, band_hz=8.0, floquet_multipliers=[MU])
+    assert opts.floquet_multipliers == (complex(MU),)  # typed: complex, in a tuple
+    by_object, info_a = estimate_htf(ltp_record, 5, opts)
+    by_keywords, info_b = estimate_htf(ltp_record, 5, alpha=1e-6, band_hz=8.0,
+                                       floquet_multipliers=[MU])
+    np.testing.assert_array_equal(by_object.G, by_keywords.G)  # one estimate, bit for bit
+    assert info_a.floquet_multipliers == [complex(MU)]
+    assert info_a.to_dict()["floquet_multipliers"] == [[MU, 0.0]]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        opts.alpha = 1.0
+    with pytest.raises(TypeError):
+        EstimatorOptions(1e-6)  # keyword-only
+    # each bad value is named where the options are made, by every door
+    for bad, message in ((dict(residue_form="rank-one"), "residue_form='rank-one' must be one of"),
+                         (dict(n_probes=2), "n_probes=2 must be an integer >= 4"),
+                         (dict(floquet_multipliers=[1.2]), r"must be non-empty with 0 < \|mu\| < 1"),
+                         (dict(grid_step=0), "grid_step=0 must be an integer >= 1"),
+                         (dict(alphas=[]), "alphas=.* must be a non-empty list")):
+        with pytest.raises(ValueError, match=message):
+            EstimatorOptions(**bad)
+        with pytest.raises(ValueError, match=message):
+            estimate_htf(ltp_record, 5, **bad)
+    with pytest.raises(ValueError, match="smoothness='smooth' must be one of"):
+        IdentConfig(smoothness="smooth")
+    # IdentConfig.robust is the estimator's own defaults, not a second copy of them
+    robust = IdentConfig().robust().estimator_options()
+    assert (robust.alpha, robust.smoothness, robust.peak_prior) == (
+        EstimatorOptions().alpha, EstimatorOptions().smoothness, EstimatorOptions().peak_prior)

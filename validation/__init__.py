@@ -1,7 +1,7 @@
 """Experiments joining the model and the estimator: prediction errors, sweeps,
 figures, the paper's reproduction and the model-based (ground-truth) HTF."""
 from .vhop_data import hopping_orbit, vhop_record, vhop_response
-from .experiments import (IdentConfig, PredictionResult, identification_record, identify,
+from .experiments import (Identification, IdentConfig, PredictionResult, identification_record, identify,
                           sinusoid_test, step_test, training_fit)
 from .theory_htf import theory_htf
 from .compare import band_coverage, compare_htfs, plot_comparison
@@ -11,7 +11,7 @@ from .executors import default_executor
 from .sweeps import design_map, ident_sweep, noise_sweep, sinusoid_sweep
 from .reproduce import CaseStore, Settings, reproduce
 
-__all__ = ["hopping_orbit", "vhop_record", "vhop_response", "IdentConfig", "PredictionResult",
+__all__ = ["hopping_orbit", "vhop_record", "vhop_response", "Identification", "IdentConfig", "PredictionResult",
            "identification_record", "identify", "sinusoid_test", "step_test", "training_fit",
            "theory_htf", "band_coverage", "compare_htfs", "plot_comparison", "default_executor",
            "design_map", "ident_sweep", "noise_sweep", "sinusoid_sweep", "orbit_title", "plot_orbit", "plot_map",

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from estimation.options import RESIDUE_FORMS, EstimatorOptions
+
 RESIDUES = {"auto": "auto", "on": True, "off": False}  # --residues: estimate_htf's residues
 MODEL_OPTIONS = ("a", "k", "d", "M", "m", "l0", "g", "liftoff_guard")  # the VHOP's, but --period
 SIMULATION_OPTIONS = ("excitation", "duration_s", "input_snr", "output_snr", "chirp_max_hz",
@@ -460,6 +462,21 @@ def cmd_excite(args) -> int:
     return 0
 
 
+def options_from_args(args):
+    """The :class:`~estimation.options.EstimatorOptions` of ``vhop identify --data``: the
+    estimator's defaults, with the multiplier from the record unless given."""
+    from estimation.options import EstimatorOptions
+
+    mus = args.floquet_multipliers or "auto"
+    changes = dict(band_hz=args.band_hz, floquet_multipliers=None if mus == "none" else mus,
+                   transient=not args.no_transient, seed=args.seed,
+                   residues=RESIDUES[args.residues], shrink=not args.no_shrink,
+                   residue_form=args.residue_form)
+    if args.alpha is not None:
+        changes["alpha"] = args.alpha
+    return EstimatorOptions(**changes)
+
+
 def cmd_identify(args) -> int:
     from estimation import Record, estimate_htf
     from validation.experiments import IdentConfig, identify, training_fit
@@ -488,17 +505,11 @@ def cmd_identify(args) -> int:
         for p, rec in zip(args.data, recs):
             log(f"record {p}: {rec.duration_s:.1f} s at {rec.fs:g} Hz, T = {rec.period:g} s")
         log(f"estimating n_h = {args.n_harmonics} from {len(recs)} record(s) ...")
-        alpha = "auto" if args.alpha is None else args.alpha
-        mus = args.floquet_multipliers or "auto"
-        htf, info = estimate_htf(recs, args.n_harmonics, alpha=alpha, band_hz=args.band_hz,
-                                 floquet_multipliers=None if mus == "none" else mus,
-                                 transient=not args.no_transient, seed=args.seed,
-                                 residues=RESIDUES[args.residues], shrink=not args.no_shrink,
-                                 residue_form=args.residue_form)
+        htf, info = estimate_htf(recs, args.n_harmonics, options_from_args(args))
         rec = recs[0]
         if info.floquet_multipliers:
             print("free-response multipliers: " + ", ".join(
-                f"{complex(*m):.5f}" for m in info.floquet_multipliers))
+                f"{m:.5f}" for m in info.floquet_multipliers))
     else:
         if args.excitation != "multisine" and (args.realisations != 1 or args.periods != 1
                                                or args.rms is not None):
@@ -557,7 +568,7 @@ def cmd_identify(args) -> int:
         form = ("free" if info.n_residue_unknowns == info.n_residues else
                 f"factored as c_m b_(k-m) into {info.n_residue_unknowns} unknowns")
         print(f"structure: {info.n_residues} residues on the Floquet poles, {form} "
-              f"(multiplier {complex(*info.floquet_multipliers[0]):.5f})")
+              f"(multiplier {info.floquet_multipliers[0]:.5f})")
     if info.separation:
         print(f"uncertainty: {info.separation}")
     if info.limit:
@@ -728,7 +739,7 @@ def build_parser():
     p.add_argument("--residues", choices=list(RESIDUES), default="auto",
                    help="free residues on the Floquet poles (SPEC 11): 'auto' (default) with the "
                    "record's own multiplier where their columns fit in 256 MB, 'on', 'off'")
-    p.add_argument("--residue-form", choices=["factored", "free"], default="factored",
+    p.add_argument("--residue-form", choices=list(RESIDUE_FORMS), default=EstimatorOptions.residue_form,
                    help="the residues: 'factored' (default) as the Floquet modes make them, "
                    "r_km = c_m b_(k-m) per exponent, or 'free', one per harmonic and pole")
     p.add_argument("--no-shrink", action="store_true",

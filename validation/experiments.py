@@ -13,14 +13,16 @@ import json
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal, get_args
+from typing import Literal, NamedTuple, get_args
 
 import numpy as np
 
 from estimation import HTF, Record, chirp_train, e_rms, estimate_htf
+from estimation.htf import check_n_harmonics
 from estimation.atomic import atomic_write
-from estimation.estimator import INPUT_NOISE, RESIDUE_FORMS, InputNoise, ResidueForm
-from estimation.regularisation import SMOOTHNESS, Smoothness
+from estimation.estimator import EstimateInfo
+from estimation.options import EstimatorOptions, InputNoise, ResidueForm
+from estimation.regularisation import Smoothness
 from estimation.signals import LAYOUTS, WIDE_ABOVE_HZ, Layout, multisine, sinusoid, step
 from vhop_casadi import VhopParams
 
@@ -86,17 +88,24 @@ class IdentConfig:
     residue_form: ResidueForm = "factored"
 
     def __post_init__(self):
-        if self.residues not in (True, False, "auto"):
-            raise ValueError(f"residues={self.residues!r} must be True, False or 'auto'")
-        if self.shrink not in (True, False):
-            raise ValueError(f"shrink={self.shrink!r} must be True or False")
-        if self.residue_form not in RESIDUE_FORMS:
-            raise ValueError(f"residue_form={self.residue_form!r} must be one of {RESIDUE_FORMS}")
         for name, allowed in (("layout", LAYOUTS), ("excitation", EXCITATIONS),
-                              ("multipliers_from", MULTIPLIERS_FROM), ("smoothness", SMOOTHNESS),
-                              ("input_noise", INPUT_NOISE)):
+                              ("multipliers_from", MULTIPLIERS_FROM)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be one of {allowed}")
+        if self.n_harmonics != "auto":
+            check_n_harmonics(self.n_harmonics)
+        self.estimator_options()  # the estimator's fields, checked where they are checked
+
+    def estimator_options(self, floquet_multipliers=None) -> EstimatorOptions:
+        """The :class:`~estimation.options.EstimatorOptions` of this run, with the free
+        response on ``floquet_multipliers``; a wide design's bands are left to its record
+        (``estimate_htf`` reads them)."""
+        return EstimatorOptions(
+            alpha=self.alpha, band_hz=None if self.wide and self.band_hz is None else self.band,
+            floquet_multipliers=floquet_multipliers, windows=self.windows,
+            transient=self.transient, smoothness=self.smoothness, peak_prior=self.peak_prior,
+            input_noise=self.input_noise, seed=self.seed, residues=self.residues,
+            shrink=self.shrink, residue_form=self.residue_form)
 
     @property
     def band(self) -> float:
@@ -123,10 +132,12 @@ class IdentConfig:
         return dataclasses.asdict(self)
 
     def robust(self, **changes) -> "IdentConfig":
-        """This config with the noise-robust estimator (GCV ``alpha``, relative smoothness,
-        peak prior), and ``changes``."""
-        return dataclasses.replace(self, alpha="auto", smoothness="relative", peak_prior=True,
-                                   **changes)
+        """This config with the noise-robust estimator, the estimator's own defaults (GCV
+        ``alpha``, relative smoothness, peak prior: :class:`EstimatorOptions`), and
+        ``changes``."""
+        own = EstimatorOptions()
+        return dataclasses.replace(self, **{**{k: getattr(own, k) for k in ROBUST_FIELDS},
+                                            **changes})
 
 
 def _noisy(x, snr, rng):
@@ -138,6 +149,8 @@ def _noisy(x, snr, rng):
     sigma = np.sqrt(np.mean(x ** 2) / snr)
     return x + rng.normal(0.0, sigma, size=x.shape)
 
+
+ROBUST_FIELDS = ("alpha", "smoothness", "peak_prior")  # IdentConfig.robust: the estimator's own
 
 # IdentConfig fields that do not change the record
 ESTIMATOR_FIELDS = ("n_harmonics", "alpha", "smoothness", "peak_prior", "band_hz", "transient",
@@ -186,8 +199,17 @@ def _clean_record(cfg: IdentConfig, params: VhopParams) -> Record:
     return rec
 
 
-def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record | None = None):
-    """Identify the VHOP's HTF with ``cfg``; returns ``(htf, info, record)``.
+class Identification(NamedTuple):
+    """What :func:`identify` returns (unpacks as ``htf, info, record``)."""
+
+    htf: HTF
+    info: EstimateInfo
+    record: Record
+
+
+def identify(cfg: IdentConfig, params: VhopParams | None = None,
+             record: Record | None = None) -> Identification:
+    """Identify the VHOP's HTF with ``cfg``; returns an :class:`Identification`.
 
     With ``cfg.transient`` the free response at the record's wrap is
     modelled on the orbit's Floquet multipliers: from the monodromy
@@ -207,15 +229,9 @@ def identify(cfg: IdentConfig, params: VhopParams | None = None, record: Record 
         _, lc = hopping_orbit(params)
         m = stability(lc).multipliers
         mu = m[np.abs(m) > 1e-9]
-    # a wide design's bands come from its record (estimate_htf reads them)
-    htf, info = estimate_htf(rec, cfg.n_harmonics, alpha=cfg.alpha,
-                             band_hz=None if cfg.wide and cfg.band_hz is None else cfg.band,
-                             floquet_multipliers=mu, windows=cfg.windows, transient=cfg.transient,
-                             smoothness=cfg.smoothness, peak_prior=cfg.peak_prior,
-                             input_noise=cfg.input_noise, seed=cfg.seed, residues=cfg.residues,
-                             shrink=cfg.shrink, residue_form=cfg.residue_form)
+    htf, info = estimate_htf(rec, cfg.n_harmonics, cfg.estimator_options(mu))
     htf.metadata["ident"] = cfg.to_dict()
-    return htf, info, rec
+    return Identification(htf, info, rec)
 
 
 @dataclass
