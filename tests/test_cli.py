@@ -5,6 +5,7 @@ import sys
 import numpy as np
 import pytest
 
+from conftest import period_doubling_residual
 from validation.cli import main
 
 
@@ -61,11 +62,11 @@ def test_limit_cycle_plot_and_sweep(tmp_path, capsys):
     (["identify", "--excitation", "multisine", "--realisations", "0", "--out", "x.npz"],
      "'0' must be an integer >= 1"),
 ])
-def test_bad_options_are_refused(argv, message):
-    proc = subprocess.run([sys.executable, "-m", "validation.cli", *argv],
-                          capture_output=True, text=True)
-    assert proc.returncode == 2
-    assert message in proc.stderr
+def test_bad_options_are_refused(argv, message, capsys):
+    with pytest.raises(SystemExit) as ex:
+        main(argv)
+    assert ex.value.code == 2
+    assert message in capsys.readouterr().err
 
 
 def test_identify_and_predict_on_a_csv_record(tmp_path, capsys):
@@ -151,12 +152,13 @@ def test_identify_simulated_chirp_with_noise_and_record_out(tmp_path, capsys):
     assert noisy.metadata["output_snr"] == 12.5 and noisy.metadata["seed"] == 4
 
 
-def test_htf_theory_refuses_bad_grids():
+def test_htf_theory_refuses_bad_grids(capsys):
     for argv, msg in ((["--n-harmonics", "30"], "n_harmonics=30 must be an odd integer"), (["--band-hz", "0"], "band_hz=0"),
                       (["--df-hz", "-0.1"], "df_hz=-0.1")):
-        proc = subprocess.run([sys.executable, "-m", "validation.cli", "htf-theory", *argv,
-                               "--out", "x.npz"], capture_output=True, text=True)
-        assert proc.returncode == 2 and msg in proc.stderr, proc.stderr
+        with pytest.raises(SystemExit) as ex:
+            main(["htf-theory", *argv, "--out", "x.npz"])
+        err = capsys.readouterr().err
+        assert ex.value.code == 2 and msg in err, err
 
 
 def test_htf_theory_writes_the_htf_layout(tmp_path):
@@ -218,9 +220,9 @@ def test_limit_cycle_periods_json(capsys):
     assert rep["period"] == 0.33 and len(rep["events"]) == 4
 
 
-def test_limit_cycle_map(tmp_path, capsys):
+def test_limit_cycle_map(tmp_path, capsys, reference_apex_m):
     # 2 x 2 map, one worker process: at a = 75 N, T = 0.33 s the drop settles on the stable
-    # period-1 hop (apex 0.292160 m, as vhop limit-cycle gives); at a = 200 N on the period-2
+    # period-1 hop (apex 0.292160 m by the reference simulator); at a = 200 N on the period-2
     # orbit (apexes 0.26496 and 0.35636 m by long simulation, sampled here at 200 per period)
     png = tmp_path / "map.png"
     rc = main(["limit-cycle", "--map", "a=75:200:2", "period=0.33:0.36:2", "--json",
@@ -228,15 +230,17 @@ def test_limit_cycle_map(tmp_path, capsys):
                "--curve", "period-doubling", "--at", "a=190"])
     assert rc == 0 and png.stat().st_size > 10_000
     out = json.loads(capsys.readouterr().out)
-    # the period-doubling curve over the map's periods: 189.96 N at 0.33 s (as --curve gives)
+    # the period-doubling curve over the map's periods: at 0.33 s (189.96 N) a multiplier
+    # of the orbit found there on its own is -1, to 5e-3 N of location
     curve = {p["value2"]: p["value"] for p in out["curve"]["points"]}
-    assert set(curve) == {0.33, 0.36} and curve[0.33] == pytest.approx(189.9586, abs=5e-3)
+    assert set(curve) == {0.33, 0.36} and period_doubling_residual(curve[0.33]) < 3e-4
     assert out["parameters"] == ["a", "period"] and len(out["points"]) == 4
     at = {(p["a"], p["period"]): p for p in out["points"]}
     p1, p2 = at[(75.0, 0.33)], at[(200.0, 0.33)]
     assert (p1["orbit"], p1["periods"], p1["stable"]) == ("hopping", 1, True)
-    assert p1["period1_apex_height"] == pytest.approx(0.292160, abs=1e-6)
-    assert p1["apex_height"] == pytest.approx(0.292160, abs=2e-3)
+    assert p1["period1_apex_height"] == pytest.approx(reference_apex_m, abs=1e-6)
+    # the settled drop's apex is sampled at 200 per period: 2e-3 m
+    assert p1["apex_height"] == pytest.approx(reference_apex_m, abs=2e-3)
     assert (p2["orbit"], p2["periods"], p2["stable"]) == ("hopping", 2, False)
     assert p2["apex_height"] == pytest.approx(0.35636, abs=2e-3)
 
@@ -263,7 +267,7 @@ def test_identify_simulated_multisine_with_periods_separates_noise(tmp_path, cap
         Record.load(rec, period=0.4)
 
 
-def test_limit_cycle_basins_and_lyapunov(tmp_path, capsys):
+def test_limit_cycle_basins_and_lyapunov(tmp_path, capsys, reference_apex_m):
     # at the default hopper a 0.02 m drop rests and a 0.1 m drop hops (the coexisting
     # attractors of test_coexisting_attractors_of_the_default_hopper)
     png = tmp_path / "basins.png"
@@ -272,7 +276,7 @@ def test_limit_cycle_basins_and_lyapunov(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     at = {(p["toe"], p["velocity"]): p for p in out["points"]}
     assert at[(0.02, 0.0)]["label"] == "rest" and at[(0.1, 0.0)]["label"] == "period 1"
-    assert at[(0.1, 0.0)]["apex_heights"][0] == pytest.approx(0.29216, abs=2e-3)
+    assert at[(0.1, 0.0)]["apex_heights"][0] == pytest.approx(reference_apex_m, abs=2e-3)
     assert png.stat().st_size > 5000
     for argv, message in ((["--basins", "toe=0:0.1:2", "velocity=0:1:2"], "must be > 0 (m)"),
                           (["--basins", "a=1:2:2", "velocity=0:1:2"], "parameter 'a' must be one of toe"),
@@ -294,8 +298,8 @@ def test_limit_cycle_curve(capsys):
     assert out["parameters"] == ["a", "period"] and out["kind"] == "period-doubling"
     pts = out["points"]
     assert [p["value2"] for p in pts] == [0.33, 0.34]
-    # at 0.33 s the one-parameter sweep's period-doubling, 189.95 N (to its 1e-4 bisection)
-    assert pts[0]["value"] == pytest.approx(189.9586, abs=5e-3)
+    # at 0.33 s (189.96 N) a multiplier of the orbit found there on its own is -1
+    assert period_doubling_residual(pts[0]["value"]) < 3e-4
     assert all(abs(p["multiplier"][0] + 1) < 1e-8 and p["residual"] < 1e-10 for p in pts)
     # no hopping orbit at 20 N: nothing to locate, exit 2 with the reason
     assert main(["limit-cycle", "--curve", "fold", "--at", "a=20", "--along", "period=0.33:0.34:2"]) == 2

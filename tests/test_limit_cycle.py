@@ -182,7 +182,7 @@ def test_continuation_locates_the_period_doubling():
     assert -1 < mu_below and mu_above < -1, (mu_below, mu_above)
 
 
-def test_coexisting_attractors_of_the_default_hopper():
+def test_coexisting_attractors_of_the_default_hopper(reference_apex_m):
     from vhop_casadi.design import coexisting_attractors, settled_motion
 
     # a = 75 N: a 0.1 m drop hops (apex 0.292 m, the continued orbit); drops from
@@ -191,7 +191,7 @@ def test_coexisting_attractors_of_the_default_hopper():
     kinds = {f.orbit: f for f in found}
     assert set(kinds) == {"hopping", "stance-only"}
     assert kinds["hopping"].clearances == [0.1] and kinds["hopping"].periods == 1
-    assert kinds["hopping"].apex_heights[0] == pytest.approx(0.29216, abs=1e-3)
+    assert kinds["hopping"].apex_heights[0] == pytest.approx(reference_apex_m, abs=1e-3)
     # a = 200 N: the drop settles on the period-2 orbit that --periods 2 finds
     m = settled_motion(vhop_model(VhopParams(a=200.0)), drop_state(VhopParams(a=200.0)), "flight")
     assert m.periods == 2
@@ -225,8 +225,15 @@ def test_arclength_goes_round_the_fold_onto_the_unstable_branch():
     # down from 60 N the stable hop ends in the fold at 34.197 N; round it, the branch runs
     # back up in a along the orbit with a real multiplier above 1 (measured at 45 N: 2.043,
     # apex 0.27838 m against the stable orbit's 0.28678 m)
+    orbits = {}  # apex height -> the LimitCycle of each row
+
+    def report(lc, st):
+        rep = orbit_report(lc, st)
+        orbits[round(rep.apex_height, 12)] = lc
+        return rep
+
     out = continue_orbit(lambda a: vhop_model(VhopParams(a=a)), [60.0, 45.0, 35.0, 30.0],
-                         method="arclength", report=orbit_report)
+                         method="arclength", report=report)
     beyond = {r.value: r for r in out.rows if r.branch == 1}
     stable = {r.value: r for r in out.rows if r.branch == 0 and r.hopping}
     assert set(beyond) == {35.0, 45.0, 60.0} and set(stable) == {35.0, 45.0, 60.0}
@@ -235,7 +242,21 @@ def test_arclength_goes_round_the_fold_onto_the_unstable_branch():
         assert not r.stable and real.max() > 1 and r.residual < 1e-9
         assert stable[v].stable
         assert stable[v].report.apex_height - r.report.apex_height > 1e-3
-    assert beyond[45.0].spectral_radius == pytest.approx(2.0433, abs=1e-3)
+    # the unstable orbit's multipliers against central differences (eps 1e-6) of its period
+    # map simulated event by event, a path that shares no code with the monodromy and its
+    # saltation matrices: measured 2.0433452 both ways (2e-8 apart)
+    from vhop_casadi import Simulator
+
+    lc = orbits[round(beyond[45.0].report.apex_height, 12)]
+    sim = Simulator(lc.model, 1000.0)  # T fs = 330 samples: the 331st is at t = T
+
+    def period_map(x):
+        return sim.simulate(x, lc.modes[0], 331).x[-1]
+
+    J = np.column_stack([(period_map(lc.state0 + e) - period_map(lc.state0 - e)) / 2e-6
+                         for e in 1e-6 * np.eye(lc.model.n_x)])
+    assert beyond[45.0].spectral_radius == pytest.approx(np.max(np.abs(np.linalg.eigvals(J))),
+                                                         abs=1e-5)
     assert out.to_dict()["rows"][-1]["branch"] == 1
     with pytest.raises(ValueError, match="method='newton' must be one of"):
         continue_orbit(lambda a: vhop_model(VhopParams(a=a)), [60.0], method="newton")

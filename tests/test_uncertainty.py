@@ -340,3 +340,31 @@ def test_factored_residue_band_covers_harmonic_balance():
                 hits += int(np.sum(err <= 2 * htf.evaluate_std(k, w)))
                 n += len(w)
     assert 0.80 <= hits / n <= 0.995, hits / n
+
+
+def test_g_std_is_the_exact_diagonal_of_the_covariance_on_a_small_problem():
+    # the estimate is theta = K^-1 A^H Y; with the noise variances s2 per bin the covariance
+    # is K^-1 A^H S A K^-1. On a problem of 142 rows its diagonal is computed exactly, one
+    # unit right-hand side per row, and G_std (32 random probes) must match it: a variance
+    # from 32 complex probes has a relative spread of 1/sqrt(32) = 0.18 per value, and the
+    # median over the 243 values of 8 seeds fell in 0.979-1.015 (5-95 % of the values in
+    # 0.85-1.17). A G_std 1.5 times too small (median 0.67) fails, where a coverage band of
+    # 80-99.5 % would pass it.
+    import ltp_reference as L
+    from estimation import Record, chirp_train
+    from estimation.problem import HTFProblem
+    from estimation.uncertainty import grid_variance, uncertainty
+
+    c = chirp_train(period=L.T, f1_hz=3.0, duration_s=5.0, n_copies=4, fs=100.0)
+    y = L.simulate(c.t, c.u) + np.random.default_rng(3).normal(0, 0.01, len(c.t))
+    prob = HTFProblem([Record(c.t, c.u, y, L.T)], 3, 4.0)
+    alpha = 1e-5
+    theta, cr = prob.solve(alpha)
+    unc = uncertainty(prob, alpha, theta, cr, n_probes=32, seed=0)
+    th, ch = prob.solve(alpha, prob.rhs(np.eye(prob.n_rows, dtype=complex)))
+    exact = np.sqrt(grid_variance(prob, np.abs(prob.values(th, ch)) ** 2 @ unc.total_variance))
+    ok = prob.active & (exact > 0)
+    ratio = unc.G_std[ok] / exact[ok]
+    assert prob.n_rows == 142 and ok.sum() > 200
+    assert 0.93 < np.median(ratio) < 1.07
+    assert np.percentile(ratio, 5) > 0.75 and np.percentile(ratio, 95) < 1.3
