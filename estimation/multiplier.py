@@ -168,7 +168,10 @@ def refine_multiplier(prob: HTFProblem, mu: complex, transient_harmonics: int | 
         if x[0] >= 0:
             return np.inf
         use(complex(x[0], x[1]))
-        return prob.residual_power(alpha)
+        try:
+            return prob.residual_power(alpha)
+        except np.linalg.LinAlgError:  # a trial whose residue columns make the fit singular
+            return np.inf
 
     lam0 = np.log(complex(mu)) / T
     if complex(mu).imag == 0:

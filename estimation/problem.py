@@ -11,7 +11,7 @@ from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
 from .solvers import BandedFactor, IndefiniteFactor, Solver, check_solver, linear_solver
-from .spectra import (DC, DETECTION, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
+from .spectra import (DC, DETECTION, DRIFT, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
                       Window, input_lines, line_reach, modulated_spectra, record_windows)
 
 NOISE_SMOOTH_HZ = 0.5  # smoothing of the residual power for the noise level
@@ -111,20 +111,26 @@ class HTFProblem:
                 # harmonic are fitted; the others measure noise and distortion
                 P = np.abs(U) ** 2
                 excited = np.any(input_lines(P), axis=0)
+                unfit = np.zeros(m, bool)
+                bad = np.asarray(rec.steady.unfit_lines, dtype=np.int64)
+                unfit[bad[bad < m]] = True
+                odd_design_lines = excited.copy()  # the design's parity, before any is left out
+                excited &= ~unfit
                 U[:, ~excited] = 0
                 odd = np.arange(m) % 2 == 1
-                odd_design = not np.any(excited & ~odd)
+                odd_design = not np.any(odd_design_lines & ~odd)
                 reach = line_reach(rec.u[a:b], int(round(L / (self.period * self.fs))), m)
                 reached = reach != UNREACHED
                 kind = np.where(excited, FIT, np.where(reached, TRUNCATED,
                                 np.where(odd | (not odd_design), DETECTION, EVEN)))
                 kind[0] = DC
+                kind[unfit] = DRIFT
                 noise_rows = kind == DETECTION
                 if not noise_rows.any():
                     # no detection lines in the design: the unexcited odd lines (those
                     # only harmonics beyond the model reach) stand in for them
                     self.detection_lines = False
-                    noise_rows = ~excited & (odd if odd_design else True)
+                    noise_rows = ~excited & ~unfit & (odd if odd_design else True)
                     noise_rows[0] = False
             self.windows.append(Window(U, Yw[:m], j, frac, L, steady, excited, noise_rows,
                                        kind, reach, group, float(rec.t[a])))

@@ -49,10 +49,16 @@ class SteadyWindows:
     realisations : tuple of int
         The random-phase realisation each block belongs to (blocks of one realisation
         share their input; several realisations separate noise from distortion).
+    unfit_lines : tuple of int
+        Lines (bins of a block's DFT) whose output is not to be trusted, left out of the
+        fit and of the noise: where a slow drift taken off the record
+        (:func:`estimation.drift.remove_drift`) stood far above the noise. Made by the
+        estimator, not read from or written to a sidecar.
     """
 
     windows_s: tuple
     realisations: tuple
+    unfit_lines: tuple = ()
 
     def __post_init__(self):
         try:
@@ -66,12 +72,17 @@ class SteadyWindows:
         owners = tuple(int(o) for o in self.realisations)
         if len(owners) != len(windows):
             raise RecordError(f"{len(owners)} realisations given for {len(windows)} steady windows")
+        lines = tuple(int(q) for q in self.unfit_lines)
+        if any(q < 0 for q in lines):
+            raise RecordError(f"unfit_lines {list(lines)} must be DFT bins >= 0")
         object.__setattr__(self, "windows_s", windows)
         object.__setattr__(self, "realisations", owners)
+        object.__setattr__(self, "unfit_lines", lines)
 
     def shifted(self, t0: float) -> "SteadyWindows":
         """The same blocks ``t0`` seconds later (a design's blocks on a record's clock)."""
-        return SteadyWindows(tuple((a + t0, b + t0) for a, b in self.windows_s), self.realisations)
+        return SteadyWindows(tuple((a + t0, b + t0) for a, b in self.windows_s), self.realisations,
+                             self.unfit_lines)
 
     def to_metadata(self) -> dict:
         """The sidecar's form: lists under ``STEADY_KEYS``."""

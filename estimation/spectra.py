@@ -72,8 +72,9 @@ def input_lines(P) -> np.ndarray:
 
 
 # kinds of the output lines of a steady-state window (Window.kind); OUT_OF_BAND: reached by
-# the model's harmonics, but only through unknowns outside its band (not fitted)
-FIT, TRUNCATED, DETECTION, EVEN, DC, OUT_OF_BAND = 0, 1, 2, 3, 4, 5
+# the model's harmonics, but only through unknowns outside its band (not fitted); DRIFT: left
+# out where a drift taken off the record stood far above the noise (SteadyWindows.unfit_lines)
+FIT, TRUNCATED, DETECTION, EVEN, DC, OUT_OF_BAND, DRIFT = 0, 1, 2, 3, 4, 5, 6
 UNREACHED = np.iinfo(np.int64).min  # Window.reach of a line no input line reaches
 
 
@@ -107,7 +108,7 @@ class Window:
     steady: bool
     excited: np.ndarray  # (m,) bool: rows that are fitted
     noise_rows: np.ndarray  # (m,) bool: unexcited lines that measure the noise (steady only)
-    kind: np.ndarray = None  # (m,) int: FIT, TRUNCATED, DETECTION, EVEN, DC or OUT_OF_BAND (steady only)
+    kind: np.ndarray = None  # (m,) int: FIT, TRUNCATED, DETECTION, EVEN, DC, OUT_OF_BAND or DRIFT (steady only)
     reach: np.ndarray = None  # (m,) int: the harmonic that reaches each line (steady only)
     group: tuple = (0, 0)  # (record, realisation): windows of one group repeat one input
     t0: float = 0.0  # s, the record's time at the window's first sample

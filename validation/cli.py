@@ -471,7 +471,7 @@ def options_from_args(args):
     changes = dict(band_hz=args.band_hz, floquet_multipliers=None if mus == "none" else mus,
                    transient=not args.no_transient, seed=args.seed,
                    residues=RESIDUES[args.residues], shrink=not args.no_shrink,
-                   residue_form=args.residue_form)
+                   residue_form=args.residue_form, drift=not args.no_drift)
     if args.alpha is not None:
         changes["alpha"] = args.alpha
     return EstimatorOptions(**changes)
@@ -745,6 +745,9 @@ def build_parser():
     p.add_argument("--no-shrink", action="store_true",
                    help="keep every G_k(w) as estimated (default: shrunk towards 0 where it "
                    "stands below its noise)")
+    p.add_argument("--no-drift", action="store_true",
+                   help="no slow drift of the sensor or the orbit (default: found on the lines "
+                   "no input reaches and taken off where it matters; SPEC 13)")
     p.add_argument("--floquet-multipliers", type=_multipliers,
                    help="for --data: multipliers of the free-response term, e.g. 0.16+0.83j; "
                    "'auto' (default) estimates the slow one from the record, 'none' drops the term")

@@ -1,0 +1,298 @@
+"""A slow drift of the sensor and of the orbit, found in a record and taken off it (SPEC 13).
+
+A robot's output drifts: the sensor (temperature, an integrated IMU) and the
+orbit itself (a sagging battery changes every orbit harmonic's amplitude over
+minutes). Over the span of a record's windows, with ``tau`` in [-1, 1] across it,
+
+    d(t) = sum_{p <= TREND_DEGREE} a_p P_p(tau)
+         + sum_{k = 1..K} sum_{p <= ORBIT_DEGREE} P_p(tau) (b_kp cos(k wp t) + c_kp sin(k wp t)),
+
+``P_p`` the Legendre polynomials, all coefficients real. Its window DFT is linear
+in them. In a periodic experiment in steady state most output lines are reached
+by no input line through any harmonic (the detection lines, the even lines, DC):
+they hold noise, distortion and the drift, never the linear response. The drift
+is fitted by least squares on those lines alone, so it takes nothing of the
+response, and is then taken off the samples over its span. Its leakage onto the
+fitted lines, compared with the noise on the detection lines, says whether it
+mattered (:attr:`DriftEstimate.leakage_over_noise`).
+
+A transient record (chirps) has no such lines: every output bin carries response,
+and a ramp's spectrum near an orbit harmonic has the shape of a slow Floquet pole's
+there, so the two cannot be told apart without a model of the free response. Such
+records are left as they are (``DriftEstimate.fitted`` False).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from numpy.polynomial import legendre
+from scipy.ndimage import uniform_filter1d
+
+from .record import Record
+from .spectra import UNREACHED, line_reach, modulated_spectra, record_windows
+
+TREND_DEGREE = 4  # the sensor's trend: Legendre degree of the k = 0 term
+ORBIT_DEGREE = 2  # each orbit harmonic's amplitude: quadratic in time (SPEC 13)
+DRIFT_HARMONICS = 40  # orbit harmonics k = 1..K modelled (below Nyquist less 1 Hz)
+NULL_CUTOFF = 1e-9  # eigenvalues of the fit's normal matrix left out, relative to its largest
+MATTERS = 2.0  # leakage onto the fitted lines over the noise there, above which it is named
+# ... and over the response there (mean line powers): below, the drift moves G by less than
+# sqrt(1e-5) = 0.3 %, and taking it off would cost more (it takes the slow transient's tail)
+AGAINST_RESPONSE = 1e-5
+# what is left of the drift on a line, relative to it: on the 440 s multisine with a drift
+# of 10 times the response, 1e-3 on the lowest input lines, 1e-4 from the tenth line on
+REMOVAL_ERROR = 1e-3
+# ... and only there: within NEAR_BINS of DC or of an orbit harmonic, where the polynomials'
+# spectra are steep (further out what is left is 1e-4 of a flat spectrum, and leaving a
+# band of lines out would cost more than it)
+NEAR_BINS = 10
+NOISE_NEIGHBOURS = 16  # free lines either side over which the noise is averaged
+ROW_CHUNK = 8192  # rows of the drift's columns made at a time
+
+
+@dataclass
+class DriftEstimate:
+    """The drift found in the records (output units, e.g. m), per record.
+
+    Attributes
+    ----------
+    fitted : list of bool
+        Whether each record's drift was fitted (steady windows only).
+    removed : list of bool
+        Whether it was taken off (where it matters, see ``leakage_over_noise``).
+    rms : list of float
+        The drift's rms over its span, offset left out (output units).
+    output_rms : list of float
+        The rms of the record's output over the same span with the drift taken off and
+        its mean left out (the response and the noise): the drift's scale.
+    leakage_over_noise : list of float
+        The drift's mean power on the fitted (response) lines over the noise's mean power
+        on the lines no input reaches: above ``MATTERS`` it mattered.
+    leakage_over_response : list of float
+        The same power over the record's mean power on the fitted lines: above
+        ``AGAINST_RESPONSE`` it mattered too.
+    unfit_lines : list of int
+        Lines left out of the fit where the drift was taken off (see :func:`unfit_lines`).
+    n_terms : int
+        Real coefficients per record.
+    """
+
+    fitted: list = field(default_factory=list)
+    removed: list = field(default_factory=list)
+    rms: list = field(default_factory=list)
+    output_rms: list = field(default_factory=list)
+    leakage_over_noise: list = field(default_factory=list)
+    leakage_over_response: list = field(default_factory=list)
+    unfit_lines: list = field(default_factory=list)
+    n_terms: int = 0
+
+    @property
+    def matters(self) -> bool:
+        return any(self.removed)
+
+    def statement(self) -> str:
+        """One line naming the drift where it mattered (else "")."""
+        if not self.matters:
+            return ""
+        i = int(np.argmax([r if f else -1 for f, r in zip(self.removed, self.leakage_over_noise)]))
+        return (f"drift: a slow drift of {self.rms[i]:.3g} rms ({self.rms[i] / self.output_rms[i]:.3g} "
+                f"times the rest of the output) was found on the lines no input reaches and taken "
+                f"off; on the fitted lines it stood {self.leakage_over_noise[i]:.3g} times the noise")
+
+    def to_dict(self) -> dict:
+        return {"fitted": list(self.fitted), "removed": list(self.removed), "rms": list(self.rms),
+                "output_rms": list(self.output_rms),
+                "leakage_over_noise": list(self.leakage_over_noise),
+                "leakage_over_response": list(self.leakage_over_response),
+                "unfit_lines": list(self.unfit_lines), "n_terms": self.n_terms,
+                "statement": self.statement()}
+
+
+def drift_basis(t, span, period: float, n_orbit: int):
+    """The drift's real basis functions at times ``t`` (s): ``(n_terms, len(t))``, the
+    trend's Legendre polynomials, then per harmonic ``k`` and degree ``p`` the cosine and
+    sine terms (module docstring)."""
+    tau = (2 * np.asarray(t, float) - (span[0] + span[1])) / (span[1] - span[0])
+    wp = 2 * np.pi / period
+    out = [legendre.legval(tau, np.eye(TREND_DEGREE + 1)[p]) for p in range(TREND_DEGREE + 1)]
+    for k in range(1, n_orbit + 1):
+        c, s = np.cos(k * wp * t), np.sin(k * wp * t)
+        for p in range(ORBIT_DEGREE + 1):
+            P = legendre.legval(tau, np.eye(ORBIT_DEGREE + 1)[p])
+            out += [P * c, P * s]
+    return np.array(out)
+
+
+def window_columns(rec: Record, a: int, b: int, span, n_orbit: int, m: int) -> np.ndarray:
+    """The window DFT (bins ``0..m-1``) of each basis function on samples ``a:b``:
+    complex ``(n_terms, m)``, by :func:`~estimation.spectra.modulated_spectra` of the
+    Legendre polynomials (exact shifts where the window holds whole periods)."""
+    t = rec.t[a:b]
+    tau = (2 * t - (span[0] + span[1])) / (span[1] - span[0])
+    wp = 2 * np.pi / rec.period
+    ks = np.arange(-n_orbit, n_orbit + 1)
+    cols = []
+    for p in range(TREND_DEGREE + 1):
+        P = legendre.legval(tau, np.eye(TREND_DEGREE + 1)[p])
+        cols.append(np.fft.fft(P)[:m])
+    spectra = {p: modulated_spectra(legendre.legval(tau, np.eye(ORBIT_DEGREE + 1)[p]), t, ks, wp, m)
+               for p in range(ORBIT_DEGREE + 1)}
+    for k in range(1, n_orbit + 1):
+        for p in range(ORBIT_DEGREE + 1):
+            up, down = spectra[p][n_orbit + k], spectra[p][n_orbit - k]
+            cols += [(up + down) / 2, (up - down) / 2j]
+    return np.array(cols)
+
+
+def orbit_harmonics(rec: Record) -> int:
+    """``K``: the orbit harmonics modelled, ``DRIFT_HARMONICS`` or fewer below Nyquist
+    less 1 Hz."""
+    return int(max(0, min(DRIFT_HARMONICS, np.floor((rec.fs / 2 - 1.0) * rec.period))))
+
+
+class DriftFit(NamedTuple):
+    """A record's drift as :func:`fit_drift` finds it."""
+
+    coef: np.ndarray  # real coefficients, in drift_basis order (output units)
+    span: tuple  # (start_s, stop_s) of the Legendre polynomials: the whole record
+    n_orbit: int  # orbit harmonics modelled
+    noise: float  # mean residual power per line no input reaches (window-DFT units)
+    leakage_over_noise: float  # DriftEstimate.leakage_over_noise
+    leakage_over_response: float  # DriftEstimate.leakage_over_response
+
+
+def fit_drift(rec: Record) -> DriftFit | None:
+    """``rec``'s drift, fitted on the lines of its steady windows that no input line
+    reaches; None for a record without steady windows."""
+    wins, steady = record_windows(rec, None)
+    if not steady:
+        return None
+    # the whole record: its lead-in (which the free response is found on) is inside the span
+    span = (float(rec.t[0]), float(rec.t[-1] + rec.dt))
+    K = orbit_harmonics(rec)
+    n_terms = TREND_DEGREE + 1 + 2 * K * (ORBIT_DEGREE + 1)
+    G = np.zeros((n_terms, n_terms))  # on the free lines: the fit's normal matrix
+    G_reached = np.zeros((n_terms, n_terms))  # on the reached lines: the drift's leakage
+    rhs = np.zeros(n_terms)
+    y2, y2_reached, n_free, n_reached = 0.0, 0.0, 0, 0
+    for a, b in wins:
+        L = b - a
+        m = min(L // 2, int(np.ceil((K + 1) / rec.period * L / rec.fs)) + 1)
+        periods = int(round(L / (rec.period * rec.fs)))
+        free = line_reach(rec.u[a:b], periods, m) == UNREACHED
+        C = window_columns(rec, a, b, span, K, m)
+        Y = np.fft.fft(rec.y[a:b])[:m]
+        for c0 in range(0, m, ROW_CHUNK):
+            rows = slice(c0, min(c0 + ROW_CHUNK, m))
+            f = free[rows]
+            # Re(C C^H) and Re(C Y^*) as real products of the (Re, Im) parts
+            R = np.concatenate([C[:, rows].real, C[:, rows].imag], axis=1)
+            ff = np.concatenate([f, f])
+            G += R[:, ff] @ R[:, ff].T
+            G_reached += R[:, ~ff] @ R[:, ~ff].T
+            rhs += R[:, ff] @ np.concatenate([Y[rows].real, Y[rows].imag])[ff]
+            y2 += float(np.sum(np.abs(Y[rows][f]) ** 2))
+            y2_reached += float(np.sum(np.abs(Y[rows][~f]) ** 2))
+        n_free += int(free.sum())
+        n_reached += int((~free).sum())
+    # the minimum-norm solution: terms the free lines do not see (a constant orbit
+    # harmonic sits on its own even bin, which an odd design's fit never reads) stay 0
+    w, V = np.linalg.eigh(G)
+    keep = w > NULL_CUTOFF * w[-1]
+    coef = V[:, keep] @ ((V[:, keep].T @ rhs) / w[keep])
+    # its mean power on the reached (response) lines against the noise's on the free ones
+    leak = float(coef @ G_reached @ coef) / max(n_reached, 1)
+    noise = max(y2 - 2 * float(coef @ rhs) + float(coef @ G @ coef), 0.0) / max(n_free, 1)
+    response = y2_reached / max(n_reached, 1)
+    return DriftFit(coef, span, K, noise, leak / max(noise, 1e-300), leak / max(response, 1e-300))
+
+
+def drift_signal(coef, t, span, period: float, n_orbit: int) -> np.ndarray:
+    """``d(t)`` of the coefficients ``coef`` (in :func:`drift_basis` order) at times ``t``:
+    the orbit harmonics summed by powers of ``exp(j wp t)``, no basis matrix made."""
+    t = np.asarray(t, float)
+    tau = (2 * t - (span[0] + span[1])) / (span[1] - span[0])
+    d = legendre.legval(tau, coef[:TREND_DEGREE + 1])
+    if not n_orbit:
+        return d
+    bc = coef[TREND_DEGREE + 1:].reshape(n_orbit, ORBIT_DEGREE + 1, 2)
+    z1 = np.exp(2j * np.pi / period * t)
+    z = np.ones_like(z1)
+    sums = np.zeros((ORBIT_DEGREE + 1, len(t)))
+    for k in range(n_orbit):
+        z *= z1  # exp(j (k + 1) wp t)
+        for p in range(ORBIT_DEGREE + 1):
+            # b cos + c sin = Re((b - j c) exp(j k wp t))
+            sums[p] += (bc[k, p, 0] * z.real + bc[k, p, 1] * z.imag)
+    for p in range(ORBIT_DEGREE + 1):
+        d += legendre.legval(tau, np.eye(ORBIT_DEGREE + 1)[p]) * sums[p]
+    return d
+
+
+def drift_on_lines(rec: Record, d: np.ndarray):
+    """``(ratio, unfit)`` of the drift ``d`` (on ``rec.t``) in ``rec``'s steady windows:
+    its power on the reached (response) lines over the noise's there, the noise read off
+    the lines no input reaches once the drift is taken off, averaged over the
+    ``NOISE_NEIGHBOURS`` free lines either side of each line (coloured noise is local:
+    a fit to low-frequency noise is no drift); and the lines where what is left of the
+    drift, ``REMOVAL_ERROR`` of it, would stand above that noise (the lowest input lines,
+    whose output the free lines around them cannot tell from a drift)."""
+    wins, _ = record_windows(rec, None)
+    L = wins[0][1] - wins[0][0]
+    m = L // 2 + 1
+    bad = np.zeros(m, bool)
+    drift_power = noise_power = 0.0
+    for a, b in wins:
+        free = line_reach(rec.u[a:b], int(round(L / (rec.period * rec.fs))), m) == UNREACHED
+        free[0] = False
+        D = np.fft.rfft(d[a:b])
+        R2 = np.abs(np.fft.rfft(rec.y[a:b]) - D) ** 2
+        lines = np.flatnonzero(free)
+        local = uniform_filter1d(R2[lines], 2 * NOISE_NEIGHBOURS + 1, mode="nearest")
+        noise = np.interp(np.arange(m), lines, local)
+        reached = ~free
+        reached[0] = False
+        drift_power += float(np.sum(np.abs(D[reached]) ** 2))
+        noise_power += float(np.sum(noise[reached]))
+        bad |= REMOVAL_ERROR ** 2 * np.abs(D) ** 2 > noise
+    periods = int(round(L / (rec.period * rec.fs)))
+    near = np.abs((np.arange(m) + periods // 2) % periods - periods // 2) <= NEAR_BINS
+    bad &= near
+    return drift_power / max(noise_power, 1e-300), tuple(int(q) for q in np.flatnonzero(bad))
+
+
+def remove_drift(records) -> tuple:
+    """``(records, DriftEstimate)``: each record with its drift (:func:`fit_drift`) taken
+    off its output where it matters (its leakage onto the fitted lines above ``MATTERS``
+    of the noise there and ``AGAINST_RESPONSE`` of the response), the lines where what is
+    left of it would stand above the noise left out of the fit
+    (``SteadyWindows.unfit_lines``); other records unchanged."""
+    out, est = [], DriftEstimate()
+    for rec in records:
+        found = fit_drift(rec)
+        if found is None:
+            out.append(rec)
+            for name, value in (("fitted", False), ("removed", False), ("rms", 0.0),
+                                ("output_rms", float("nan")), ("leakage_over_noise", 0.0),
+                                ("leakage_over_response", 0.0), ("unfit_lines", 0)):
+                getattr(est, name).append(value)
+            continue
+        d = drift_signal(found.coef, rec.t, found.span, rec.period, found.n_orbit)
+        y = rec.y - d
+        over_noise, unfit = drift_on_lines(rec, d)
+        removed = over_noise > MATTERS and found.leakage_over_response > AGAINST_RESPONSE
+        unfit = unfit if removed else ()
+        est.fitted.append(True)
+        est.removed.append(bool(removed))
+        est.rms.append(float(np.std(d)))
+        est.output_rms.append(float(np.std(y)))
+        est.leakage_over_noise.append(float(over_noise))
+        est.leakage_over_response.append(float(found.leakage_over_response))
+        est.unfit_lines.append(len(unfit))
+        est.n_terms = len(found.coef)
+        out.append(dataclasses.replace(rec, y=y, steady=dataclasses.replace(rec.steady, unfit_lines=unfit))
+                   if removed else rec)
+    return out, est

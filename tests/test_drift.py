@@ -1,0 +1,85 @@
+"""A slow drift of the sensor and of the orbit (SPEC 13) on the synthetic LTP system of
+``ltp_reference``: the drift added is known, and so is the HTF (harmonic balance)."""
+import numpy as np
+import pytest
+
+import ltp_reference as L
+from estimation import Record, estimate_htf, multisine
+from estimation.drift import fit_drift, remove_drift
+
+FS = 1000.0
+NOISE = 2e-3  # output noise std; the response's rms is about 0.3
+
+
+@pytest.fixture(scope="module")
+def clean():
+    ms = multisine(period=L.T, duration_s=120.0, f_max_hz=3.0, rms=1.0, fs=FS, lead_in_s=5.0)
+    y = L.simulate(ms.t, ms.u) + np.random.default_rng(7).normal(0.0, NOISE, len(ms.t))
+    return ms, y
+
+
+def record(ms, y):
+    return Record(ms.t, ms.u, y, L.T, {"steady_windows_s": ms.steady_windows_s,
+                                       "steady_realisations": ms.steady_realisations})
+
+
+def known_drift(t, scale):
+    """A sensor's warm-up and ramp, and an orbit harmonic whose amplitude grows linearly
+    (a sagging drive), each ``scale`` rms (output units)."""
+    s = t / t[-1]
+    sensor = (1 - np.exp(-t / 150.0)) + 0.3 * s
+    sensor = (sensor - sensor.mean()) / np.std(sensor) * scale + 0.05
+    orbit = scale * np.sqrt(2) * s * np.cos(3 * L.WP * t + 0.4)
+    return sensor + orbit
+
+
+def g0_error(htf):
+    """rms of G_0 - the harmonic-balance G_0 over 0.2-2.5 Hz, relative to its rms."""
+    i = htf.n_harmonics // 2
+    sel = htf.identified[i] & (htf.f_hz > 0.2) & (htf.f_hz < 2.5)
+    w = htf.omega[sel][::5]
+    g = L.htf_harmonic_balance(0, w, n_trunc=12)
+    return float(np.sqrt(np.mean(np.abs(htf.evaluate(0, w) - g) ** 2) / np.mean(np.abs(g) ** 2)))
+
+
+def test_the_drift_fitted_is_the_drift_added(clean):
+    ms, y = clean
+    d = known_drift(ms.t, 10 * np.std(y))
+    (rec,), est = remove_drift([record(ms, y + d)])
+    assert est.removed == [True] and est.leakage_over_noise[0] > 100
+    # what is left of it, over the steady block, against the noise it sits in
+    a, b = (int(round(x * FS)) for x in ms.steady_windows_s[0])
+    left = rec.y[a:b] - y[a:b]
+    # a linear drift leaves 0.16 NOISE (the noise its 245 terms fit), this one 0.18
+    assert np.std(left) < 0.3 * NOISE
+    assert est.rms[0] == pytest.approx(np.std(d), rel=1e-3)
+
+
+def test_a_drift_of_ten_times_the_response_costs_little(clean):
+    ms, y = clean
+    d = known_drift(ms.t, 10 * np.std(y))
+    base = g0_error(estimate_htf(record(ms, y), 9, floquet_multipliers=None)[0])
+    htf, info = estimate_htf(record(ms, y + d), 9, floquet_multipliers=None)
+    raw, _ = estimate_htf(record(ms, y + d), 9, floquet_multipliers=None, drift=False)
+    assert g0_error(htf) < 1.2 * base
+    assert g0_error(raw) > 100 * base  # what it costs when left in (3000 times)
+    assert info.limit.startswith("drift: ") and info.drift["removed"] == [True]
+    assert htf.lines.limit.startswith("drift: ")
+
+
+def test_noise_alone_is_no_drift(clean):
+    ms, y = clean
+    rec = record(ms, y)
+    (same,), est = remove_drift([rec])
+    assert same is rec and est.removed == [False]
+    assert est.leakage_over_noise[0] < 0.5  # 2 is where it would be taken off
+    htf, info = estimate_htf(rec, 9, floquet_multipliers=None)
+    assert "drift" not in info.limit
+
+
+def test_a_transient_record_is_left_alone(clean):
+    ms, y = clean
+    rec = Record(ms.t, ms.u, y, L.T)
+    assert fit_drift(rec) is None
+    (same,), est = remove_drift([rec])
+    assert same is rec and est.fitted == [False]
