@@ -68,6 +68,7 @@ from typing import Sequence
 import numpy as np
 
 from .drift import remove_drift
+from .gaps import check_inputs, first_fill, refill
 from .factored_residues import factored_residue_map
 from .floquet import floquet_poles
 from .harmonics import (estimate_significance, line_significance, max_harmonics,
@@ -123,6 +124,7 @@ class EstimateInfo:
     n_harmonics_auto: dict = field(default_factory=dict)
     indefinite_factors: int = 0
     drift: dict = field(default_factory=dict)
+    missing_samples: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         out = {k: (v if not isinstance(v, np.ndarray) else v.tolist()) for k, v in self.__dict__.items()}
@@ -344,12 +346,33 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
     """
     opts = EstimatorOptions(**changes) if options is None else options.replace(**changes)
     records = [records] if isinstance(records, Record) else list(records)
+    if not records or not all(isinstance(r, Record) for r in records):
+        raise ValueError("records must be a Record or a non-empty list of Records")
+    check_inputs(records)
+    missing = [r.missing for r in records]
+    records = [first_fill(r) for r in records]
     opts = check_arguments(records, n_harmonics, opts)
     drift = None
     if opts.drift:  # before anything reads the records: the multiplier, the harmonics
         records, drift = remove_drift(records)
+    htf, info = estimate_records(records, n_harmonics, opts)
+    if any(m is not None for m in missing):
+        # the dropped outputs as unknowns (estimation.gaps): the first estimate's own
+        # output there, and the estimate again with its harmonics (the multiplier found
+        # again: a given one is not refined, and the refinement is worth 2x at 0.5 Hz)
+        records = [refill(r, m, htf) for r, m in zip(records, missing)]
+        auto = info.n_harmonics_auto
+        htf, info = estimate_records(records, htf.n_harmonics, opts)
+        info.n_harmonics_auto = auto
+    info.missing_samples = [0 if m is None else int(m.sum()) for m in missing]
+    return with_drift(htf, info, drift)
+
+
+def estimate_records(records, n_harmonics, opts: EstimatorOptions) -> tuple:
+    """``(htf, info)`` of complete records (``opts`` resolved by :func:`check_arguments`),
+    ``n_harmonics`` an odd integer or "auto" (module docstring)."""
     if n_harmonics != "auto":
-        return with_drift(*_estimate(records, int(n_harmonics), opts), drift)
+        return _estimate(records, int(n_harmonics), opts)
     n_cap = min(max_harmonics(r, opts.band_hz, opts.n_harmonics_max) for r in records)
     found = line_significance(records, n_cap, opts.band_hz) if opts.windows is None else None
     from_records = False
@@ -373,7 +396,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
             htf, info = _estimate(records, 2 * N + 1, opts, from_records)
     info.n_harmonics_auto = {"method": method, "n_harmonics": 2 * N + 1, "n_harmonics_max": n_cap,
                              "ratios": [None if not np.isfinite(r) else float(r) for r in ratios]}
-    return with_drift(htf, info, drift)
+    return htf, info
 
 
 def with_drift(htf: HTF, info: EstimateInfo, drift) -> tuple:

@@ -226,7 +226,15 @@ def match_design(record: Record, design: dict) -> Record:
         raise RecordError(f"the record holds {len(record.u)} samples ({len(record.u) / fs:g} s), "
                           f"its design {n} ({n / fs:g} s): it must cover the whole design")
     u_d = design_input(design)
-    u_r = record.u[:n] - np.mean(record.u[:n])
+    u = record.u
+    if record.missing is not None:
+        # the dropped samples' input is the design's (their output stays unknown)
+        late = np.flatnonzero(record.missing[n:])
+        if late.size:
+            raise RecordError(f"the record drops samples after its design's end, first at "
+                              f"t={record.t[n + late[0]]:.6g} s: its input there is unknown")
+        u = np.where(record.missing, np.concatenate([u_d, u[n:]]), u)
+    u_r = u[:n] - np.mean(u[:n])
     lag, corr = input_lag(u_r, u_d)
     if lag and abs(corr) >= MIN_CORRELATION:
         raise RecordError(f"the record's input matches its design {abs(lag) / fs:g} s "
@@ -245,4 +253,4 @@ def match_design(record: Record, design: dict) -> Record:
                                design["steady_realisations"]).shifted(float(record.t[0]))
     else:
         meta.update(chirp=design["settings"])
-    return Record(record.t, record.u, record.y, record.period, meta, steady)
+    return Record(record.t, u, record.y, record.period, meta, steady, record.missing)

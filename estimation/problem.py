@@ -68,6 +68,10 @@ class HTFProblem:
         self.grid_step = c = int(grid_step)
         wide_output_hz = check_wide_band(band_hz, wide_band_hz, wide_output_hz)
         records = list(records)
+        gapped = [i for i, r in enumerate(records) if r.missing is not None]
+        if gapped:
+            raise RecordError(f"record {gapped[0]} drops {records[gapped[0]].n_missing} samples: "
+                              "estimate_htf takes them as unknowns; a problem needs whole records")
         rec0 = records[0]
         self.period = rec0.period
         self.fs = rec0.fs

@@ -92,12 +92,15 @@ class SteadyWindows:
 
 @dataclass
 class Record:
-    """A uniformly sampled experiment.
+    """A uniformly sampled experiment, perhaps with dropped samples.
 
     Attributes
     ----------
     t : ndarray, shape (n,)
-        Sample times (s), uniform and increasing.
+        Sample times (s), uniform and increasing. A time axis given with gaps (steps
+        that are whole multiples of the sample step: a logger that dropped samples) is
+        put on the uniform grid, the dropped samples NaN in ``u`` and ``y`` and marked in
+        :attr:`missing`.
     u : ndarray, shape (n,)
         Input ``uc`` (N for the VHOP).
     y : ndarray, shape (n,)
@@ -112,6 +115,10 @@ class Record:
         record, estimated with its free response). A sidecar's ``steady_windows_s`` and
         ``steady_realisations`` are read into it; any other metadata key starting with
         ``steady`` is refused (a typo would silently change the estimate).
+    missing : ndarray of bool, shape (n,), or None
+        The samples the log does not hold (None: none). Their ``y`` is never invented:
+        the estimator takes them as unknowns (:mod:`estimation.gaps`); their ``u`` is
+        the design's where the record is matched to one.
     """
 
     t: np.ndarray
@@ -120,6 +127,7 @@ class Record:
     period: float
     metadata: dict = field(default_factory=dict)
     steady: SteadyWindows | None = None
+    missing: np.ndarray | None = None
 
     def __post_init__(self):
         meta = dict(self.metadata)
@@ -146,26 +154,73 @@ class Record:
             a = getattr(self, name)
             if a.ndim != 1:
                 raise RecordError(f"{name} must be one-dimensional, got shape {a.shape}")
-            bad = np.flatnonzero(~np.isfinite(a))
-            if bad.size:
-                raise RecordError(f"{name} has {bad.size} NaN/inf values, first at index {bad[0]}")
         if not (len(self.t) == len(self.u) == len(self.y)):
             raise RecordError(f"lengths differ: t {len(self.t)}, u {len(self.u)}, y {len(self.y)}")
         if len(self.t) < 2:
             raise RecordError(f"a record needs at least 2 samples, got {len(self.t)}")
         if not (np.isfinite(self.period) and self.period > 0):
             raise RecordError(f"period={self.period:g} must be > 0 (s)")
+        bad = np.flatnonzero(~np.isfinite(self.t))
+        if bad.size:
+            raise RecordError(f"t has {bad.size} NaN/inf values, first at index {bad[0]}")
+        if self.missing is None:
+            self.regrid()
+        else:
+            self.missing = np.asarray(self.missing, dtype=bool)
+            if self.missing.shape != self.t.shape:
+                raise RecordError(f"missing has shape {self.missing.shape}, t {self.t.shape}")
+        given = np.zeros(len(self.t), bool) if self.missing is None else ~self.missing
+        for name in ("u", "y"):
+            bad = np.flatnonzero(~np.isfinite(getattr(self, name)) & (given | (self.missing is None)))
+            if bad.size:
+                raise RecordError(f"{name} has {bad.size} NaN/inf values, first at index {bad[0]} "
+                                  f"(t={self.t[bad[0]]:.9g} s)")
+        if self.missing is not None and not self.missing.any():
+            self.missing = None
+        if self.missing is not None and self.steady is not None:
+            self.check_gaps()
+
+    def regrid(self):
+        """Check the time axis and put a gapped one on its uniform grid (:attr:`missing`)."""
         dt = np.diff(self.t)
         if np.any(dt <= 0):
             i = int(np.flatnonzero(dt <= 0)[0])
-            raise RecordError(f"time is not increasing at index {i + 1}: t={self.t[i + 1]:.9g} s "
+            raise RecordError(f"time runs backwards at index {i + 1}: t={self.t[i + 1]:.9g} s "
                               f"after {self.t[i]:.9g} s")
-        h = (self.t[-1] - self.t[0]) / (len(self.t) - 1)
-        dev = np.max(np.abs(dt - h))
-        if dev > 1e-6 * h + 1e-9 * max(1.0, abs(self.t[-1])):
-            i = int(np.argmax(np.abs(dt - h)))
+        h = float(np.median(dt))
+        steps = np.rint(dt / h)
+        dev = np.abs(dt - steps * h)
+        if np.max(dev) > 1e-6 * h + 1e-9 * max(1.0, abs(self.t[-1])):
+            i = int(np.argmax(dev))
             raise RecordError(f"time is not uniform: step {dt[i]:.6g} s at index {i} against "
-                              f"the mean {h:.6g} s; resample onto a uniform grid first")
+                              f"the sample step {h:.6g} s (nor a whole number of steps: a gap); "
+                              "resample onto a uniform grid first")
+        if np.all(steps == 1):
+            return
+        index = np.concatenate([[0], np.cumsum(steps.astype(np.int64))])
+        n = int(index[-1]) + 1
+        t = self.t[0] + (self.t[-1] - self.t[0]) * np.arange(n) / (n - 1)
+        u, y = np.full(n, np.nan), np.full(n, np.nan)
+        u[index], y[index] = self.u, self.y
+        missing = np.ones(n, bool)
+        missing[index] = False
+        self.t, self.u, self.y, self.missing = t, u, y, missing
+
+    def check_gaps(self):
+        """Refuse a gap longer than a steady block (no block would be whole)."""
+        edges = np.diff(np.concatenate([[0], self.missing.astype(np.int8), [0]]))
+        starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        longest = int(np.argmax(stops - starts))
+        gap_s = (stops[longest] - starts[longest]) * self.dt
+        block_s = min(b - a for a, b in self.steady.windows_s)
+        if gap_s >= block_s:
+            raise RecordError(f"a gap of {gap_s:g} s at t={self.t[starts[longest]]:.6g} s is longer "
+                              f"than a steady block ({block_s:g} s): record that block again")
+
+    @property
+    def n_missing(self) -> int:
+        """Samples the log does not hold."""
+        return 0 if self.missing is None else int(self.missing.sum())
 
     @classmethod
     def from_arrays(cls, u, y, *, fs: float, period: float, t0: float = 0.0, metadata=None):
@@ -214,14 +269,16 @@ class Record:
         """The samples with ``start_s <= t < stop_s`` (times kept absolute)."""
         sel = (self.t >= start_s) & (self.t < stop_s)
         return Record(self.t[sel], self.u[sel], self.y[sel], self.period, dict(self.metadata),
-                      self.steady)
+                      self.steady, None if self.missing is None else self.missing[sel])
 
     def save(self, path) -> Path:
         """Write ``path`` (``.npz``) and its JSON sidecar; returns the npz path."""
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_suffix(".npz")
-        atomic_write(path, lambda fh: np.savez(fh, t=self.t, u=self.u, y=self.y, period=self.period))
+        kept = slice(None) if self.missing is None else ~self.missing  # gaps stay gaps
+        atomic_write(path, lambda fh: np.savez(fh, t=self.t[kept], u=self.u[kept], y=self.y[kept],
+                                               period=self.period))
         meta = {**self.metadata, **({} if self.steady is None else self.steady.to_metadata())}
         text = json.dumps(meta, indent=1, default=float)
         atomic_write(path.with_suffix(".json"), lambda fh: fh.write(text.encode()))

@@ -35,8 +35,9 @@ def test_csv_needs_period(tmp_path):
 @pytest.mark.parametrize("change, msg", [
     (dict(u=np.r_[np.nan, np.zeros(9)]), "u has 1 NaN/inf"),
     (dict(y=np.zeros(9)), "lengths differ"),
-    (dict(t=np.r_[0.0, 0.2, 0.1, np.arange(3, 10) / 10]), "not increasing at index 2"),
-    (dict(t=np.r_[np.arange(9) / 10, 1.5]), "not uniform"),
+    (dict(t=np.r_[0.0, 0.2, 0.1, np.arange(3, 10) / 10]), "time runs backwards at index 2"),
+    (dict(t=np.r_[np.arange(9) / 10, 1.55]), "not uniform"),
+    (dict(y=np.r_[np.nan, np.zeros(9)]), "y has 1 NaN/inf values, first at index 0"),
     (dict(period=-1.0), "period=-1 must be > 0"),
 ])
 def test_bad_records_are_refused(change, msg):

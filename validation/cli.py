@@ -507,6 +507,11 @@ def cmd_identify(args) -> int:
         log(f"estimating n_h = {args.n_harmonics} from {len(recs)} record(s) ...")
         htf, info = estimate_htf(recs, args.n_harmonics, options_from_args(args))
         rec = recs[0]
+        for p, r in zip(args.data, recs):
+            if r.n_missing:
+                # always said, even with --quiet: the estimate stands on fewer samples
+                print(f"record {p}: {r.n_missing} samples missing ({100 * r.n_missing / len(r.t):.2g} "
+                      f"% of {len(r.t)}), taken as unknowns of the estimate (not interpolated)")
         if info.floquet_multipliers:
             print("free-response multipliers: " + ", ".join(
                 f"{m:.5f}" for m in info.floquet_multipliers))
@@ -596,6 +601,10 @@ def cmd_predict(args) -> int:
     if abs(rec.period - htf.period) > 1e-9 * htf.period:
         raise ValueError(f"the record {args.data} has period {rec.period:g} s, the HTF {args.htf} "
                          f"{htf.period:g} s: an HTF predicts only the orbit it was identified on")
+    if rec.n_missing:
+        first = float(rec.t[np.flatnonzero(rec.missing)[0]])
+        raise ValueError(f"the record {args.data} drops {rec.n_missing} samples (first at t={first:g} "
+                         "s): the input there is unknown, and a prediction needs all of it")
     yhat, yhat_std = htf.predict(rec.u, fs=rec.fs, t0=rec.t[0], return_std=True)
     sel = np.ones(len(rec.t), bool)
     if args.window:

@@ -345,5 +345,7 @@ def step_test(htf: HTF, *, amplitude: float = 0.01, after_cycles: int = 200,
 def training_fit(htf: HTF, record: Record) -> PredictionResult:
     """The HTF's prediction of its own identification record (Fig. 7)."""
     yhat = htf.predict(record.u, fs=record.fs, t0=record.t[0])
+    kept = slice(None) if record.missing is None else ~record.missing  # dropped: not judged
     return PredictionResult("training fit", record.t, record.u, record.y, yhat,
-                            (record.t[0], record.t[-1] + record.dt), e_rms(record.y, yhat))
+                            (record.t[0], record.t[-1] + record.dt),
+                            e_rms(record.y[kept], yhat[kept]))
