@@ -38,7 +38,13 @@ TREND_DEGREE = 4  # the sensor's trend: Legendre degree of the k = 0 term
 ORBIT_DEGREE = 2  # each orbit harmonic's amplitude: quadratic in time (SPEC 13)
 DRIFT_HARMONICS = 40  # orbit harmonics k = 1..K modelled (below Nyquist less 1 Hz)
 NULL_CUTOFF = 1e-9  # eigenvalues of the fit's normal matrix left out, relative to its largest
-MATTERS = 2.0  # leakage onto the fitted lines over the noise there, above which it is named
+# the drift's significance (DriftEstimate.significance: about 1 for a fit to noise alone,
+# white or low-frequency; 1.0-1.2 measured) above which it is taken off: a 0.1 % sag of the
+# VHOP's drive stands at 146, a sensor drift of 10 times the response at 8e5
+SIGNIFICANT = 10.0
+# ... and its power on the fitted lines over the noise there above which it matters (a
+# 0.1 % sag: 2e-3; the structure a strong distortion leaves on the free lines: 3e-5)
+MATTERS = 1e-3
 # ... and over the response there (mean line powers): below, the drift moves G by less than
 # sqrt(1e-5) = 0.3 %, and taking it off would cost more (it takes the slow transient's tail)
 AGAINST_RESPONSE = 1e-5
@@ -69,8 +75,12 @@ class DriftEstimate:
         The rms of the record's output over the same span with the drift taken off and
         its mean left out (the response and the noise): the drift's scale.
     leakage_over_noise : list of float
-        The drift's mean power on the fitted (response) lines over the noise's mean power
-        on the lines no input reaches: above ``MATTERS`` it mattered.
+        The drift's power on the fitted (response) lines, away from DC and the orbit
+        harmonics, over the noise's there (read off the lines no input reaches): above
+        ``MATTERS`` it matters.
+    significance : list of float
+        Twice the drift's power on the lines it was fitted on over the noise there, per
+        term: about 1 for a fit to noise alone; above ``SIGNIFICANT`` it is a drift.
     leakage_over_response : list of float
         The same power over the record's mean power on the fitted lines: above
         ``AGAINST_RESPONSE`` it mattered too.
@@ -85,6 +95,7 @@ class DriftEstimate:
     rms: list = field(default_factory=list)
     output_rms: list = field(default_factory=list)
     leakage_over_noise: list = field(default_factory=list)
+    significance: list = field(default_factory=list)
     leakage_over_response: list = field(default_factory=list)
     unfit_lines: list = field(default_factory=list)
     n_terms: int = 0
@@ -97,15 +108,17 @@ class DriftEstimate:
         """One line naming the drift where it mattered (else "")."""
         if not self.matters:
             return ""
-        i = int(np.argmax([r if f else -1 for f, r in zip(self.removed, self.leakage_over_noise)]))
+        i = int(np.argmax([r if f else -1 for f, r in zip(self.removed, self.significance)]))
         return (f"drift: a slow drift of {self.rms[i]:.3g} rms ({self.rms[i] / self.output_rms[i]:.3g} "
-                f"times the rest of the output) was found on the lines no input reaches and taken "
-                f"off; on the fitted lines it stood {self.leakage_over_noise[i]:.3g} times the noise")
+                f"times the rest of the output, {self.significance[i]:.3g} times what noise alone "
+                f"would fit) was found on the lines no input reaches and taken off; on the fitted "
+                f"lines it stood {self.leakage_over_noise[i]:.3g} times the noise")
 
     def to_dict(self) -> dict:
         return {"fitted": list(self.fitted), "removed": list(self.removed), "rms": list(self.rms),
                 "output_rms": list(self.output_rms),
                 "leakage_over_noise": list(self.leakage_over_noise),
+                "significance": list(self.significance),
                 "leakage_over_response": list(self.leakage_over_response),
                 "unfit_lines": list(self.unfit_lines), "n_terms": self.n_terms,
                 "statement": self.statement()}
@@ -233,41 +246,48 @@ def drift_signal(coef, t, span, period: float, n_orbit: int) -> np.ndarray:
 
 
 def drift_on_lines(rec: Record, d: np.ndarray):
-    """``(ratio, unfit)`` of the drift ``d`` (on ``rec.t``) in ``rec``'s steady windows:
-    its power on the reached (response) lines over the noise's there, the noise read off
+    """``(ratio, chi2, unfit)`` of the drift ``d`` (on ``rec.t``) in ``rec``'s steady windows:
+    its power on the reached (response) lines over the noise's there (beyond ``NEAR_BINS``
+    of DC and of the orbit harmonics), the noise read off
     the lines no input reaches once the drift is taken off, averaged over the
     ``NOISE_NEIGHBOURS`` free lines either side of each line (coloured noise is local:
-    a fit to low-frequency noise is no drift); and the lines where what is left of the
+    a fit to low-frequency noise is no drift); ``chi2``, the drift's power on the lines it
+    was fitted on over that noise, summed (a fit to noise alone gives half its number of
+    terms, whatever the noise's colour); and the lines where what is left of the
     drift, ``REMOVAL_ERROR`` of it, would stand above that noise (the lowest input lines,
     whose output the free lines around them cannot tell from a drift)."""
     wins, _ = record_windows(rec, None)
     L = wins[0][1] - wins[0][0]
     m = L // 2 + 1
+    periods = int(round(L / (rec.period * rec.fs)))
+    near = np.abs((np.arange(m) + periods // 2) % periods - periods // 2) <= NEAR_BINS
     bad = np.zeros(m, bool)
-    drift_power = noise_power = 0.0
+    drift_power = noise_power = chi2 = 0.0
     for a, b in wins:
-        free = line_reach(rec.u[a:b], int(round(L / (rec.period * rec.fs))), m) == UNREACHED
+        free = line_reach(rec.u[a:b], periods, m) == UNREACHED
         free[0] = False
         D = np.fft.rfft(d[a:b])
         R2 = np.abs(np.fft.rfft(rec.y[a:b]) - D) ** 2
         lines = np.flatnonzero(free)
         local = uniform_filter1d(R2[lines], 2 * NOISE_NEIGHBOURS + 1, mode="nearest")
         noise = np.interp(np.arange(m), lines, local)
-        reached = ~free
-        reached[0] = False
+        # the lines next to DC and the orbit harmonics left out of the ratio: there even a
+        # fit to noise stands high (the polynomials' spectra are steep)
+        reached = ~free & ~near
         drift_power += float(np.sum(np.abs(D[reached]) ** 2))
         noise_power += float(np.sum(noise[reached]))
+        chi2 += float(np.sum(np.abs(D[free]) ** 2 / noise[free]))
         bad |= REMOVAL_ERROR ** 2 * np.abs(D) ** 2 > noise
-    periods = int(round(L / (rec.period * rec.fs)))
-    near = np.abs((np.arange(m) + periods // 2) % periods - periods // 2) <= NEAR_BINS
     bad &= near
-    return drift_power / max(noise_power, 1e-300), tuple(int(q) for q in np.flatnonzero(bad))
+    return (drift_power / max(noise_power, 1e-300), chi2,
+            tuple(int(q) for q in np.flatnonzero(bad)))
 
 
 def remove_drift(records) -> tuple:
     """``(records, DriftEstimate)``: each record with its drift (:func:`fit_drift`) taken
-    off its output where it matters (its leakage onto the fitted lines above ``MATTERS``
-    of the noise there and ``AGAINST_RESPONSE`` of the response), the lines where what is
+    off its output where it matters (its significance above ``SIGNIFICANT``, its leakage
+    onto the fitted lines above ``MATTERS`` of the noise there and ``AGAINST_RESPONSE`` of
+    the response), the lines where what is
     left of it would stand above the noise left out of the fit
     (``SteadyWindows.unfit_lines``); other records unchanged."""
     out, est = [], DriftEstimate()
@@ -277,19 +297,23 @@ def remove_drift(records) -> tuple:
             out.append(rec)
             for name, value in (("fitted", False), ("removed", False), ("rms", 0.0),
                                 ("output_rms", float("nan")), ("leakage_over_noise", 0.0),
+                                ("significance", 0.0),
                                 ("leakage_over_response", 0.0), ("unfit_lines", 0)):
                 getattr(est, name).append(value)
             continue
         d = drift_signal(found.coef, rec.t, found.span, rec.period, found.n_orbit)
         y = rec.y - d
-        over_noise, unfit = drift_on_lines(rec, d)
-        removed = over_noise > MATTERS and found.leakage_over_response > AGAINST_RESPONSE
+        over_noise, chi2, unfit = drift_on_lines(rec, d)
+        significance = 2 * chi2 / len(found.coef)
+        removed = (significance > SIGNIFICANT and over_noise > MATTERS
+                   and found.leakage_over_response > AGAINST_RESPONSE)
         unfit = unfit if removed else ()
         est.fitted.append(True)
         est.removed.append(bool(removed))
         est.rms.append(float(np.std(d)))
         est.output_rms.append(float(np.std(y)))
         est.leakage_over_noise.append(float(over_noise))
+        est.significance.append(float(significance))
         est.leakage_over_response.append(float(found.leakage_over_response))
         est.unfit_lines.append(len(unfit))
         est.n_terms = len(found.coef)

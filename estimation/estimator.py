@@ -325,8 +325,9 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
     drift : bool
         Find a slow drift of the sensor and of the orbit in each record of steady
         windows, on the lines no input reaches (:mod:`estimation.drift`), and take it off
-        the record where it matters (its power on the fitted lines above twice the noise
-        there and 1e-5 of the response), leaving out of the fit the few lines next to DC
+        the record where it matters (its power on the lines it is fitted on over the noise
+        there, per term, 10 times what noise alone would fit, and its power on the fitted
+        lines above 1e-3 of the noise and 1e-5 of the response there), leaving out of the fit the few lines next to DC
         and the orbit harmonics where what is left of it would stand above the noise;
         ``info.drift`` says what was found, and the limit statements name it first. On the
         440 s multisine of a VHOP with k = 5000 N/m at output SNR 12.5 and a sensor drift

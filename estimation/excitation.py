@@ -75,7 +75,8 @@ class Excitation:
 
 def make_excitation(kind: ExcitationKind, *, period: float, fs: float, duration_s: float,
                     f_max_hz: float | None = None, rms: float | None = None,
-                    realisations: int = 1, periods: int = 1, seed: int = 0) -> Excitation:
+                    realisations: int = 1, periods: int = 1, seed: int = 0,
+                    shape=None) -> Excitation:
     """The identification input of ``kind`` for a robot of ``period`` (s) sampled at ``fs`` (Hz).
 
     ``"multisine"``: :func:`~estimation.signals.multisine` over ``duration_s``
@@ -87,7 +88,12 @@ def make_excitation(kind: ExcitationKind, *, period: float, fs: float, duration_
     (at least 2), to ``f_max_hz`` (default 5 Hz) at amplitude ``sqrt(2) rms``
     (default 0.1). Bad values are refused with the reason (a period that is
     not a whole number of samples, a band past Nyquist, a duration too short).
+    ``shape``: the multisine's line amplitudes (see :func:`~estimation.signals.multisine`;
+    :func:`~estimation.plan.noise_shape` makes one from a quiet record), kept in the
+    design's settings so that the design regenerates its input.
     """
+    if shape is not None and kind != "multisine":
+        raise ValueError("shape: only a multisine's lines can be shaped (a chirp has no lines)")
     if kind not in EXCITATIONS:
         raise ValueError(f"excitation {kind!r} must be one of {EXCITATIONS}")
     for name, value in (("period", period), ("fs", fs), ("duration_s", duration_s)):
@@ -101,7 +107,7 @@ def make_excitation(kind: ExcitationKind, *, period: float, fs: float, duration_
     if kind == "multisine":
         ms = multisine(period=period, duration_s=duration_s, f_max_hz=f_max_hz or 4.5,
                        rms=rms if rms is not None else 0.1 / np.sqrt(2), fs=fs, seed=seed,
-                       realisations=realisations, periods=periods)
+                       realisations=realisations, periods=periods, shape=shape)
         design.update(settings=ms.settings, lines=ms.lines.tolist(),
                       detection_lines=ms.detection_lines.tolist(), block_s=ms.block_s,
                       lead_in_s=ms.lead_in_s, steady_windows_s=[list(w) for w in ms.steady_windows_s],
@@ -183,7 +189,8 @@ def design_input(design: dict) -> np.ndarray:
                       rms=s["rms"], fs=s["fs"], lead_in_s=s["lead_in_s"], odd=s["odd"],
                       seed=s["seed"], realisations=s["realisations"], periods=s["periods"],
                       detection_every=s["detection_every"], dense_hz=s.get("dense_hz"),
-                      dense_fraction=s.get("dense_fraction", WIDE_DENSE_FRACTION)).u
+                      dense_fraction=s.get("dense_fraction", WIDE_DENSE_FRACTION),
+                      shape=s.get("shape")).u
     else:
         u = chirp_train(period=s["period"], f1_hz=s["f1_hz"], fs=s["fs"], amplitude=s["amplitude"],
                         duration_s=s["duration_s"], n_copies=s["n_copies"], layout=s["layout"],

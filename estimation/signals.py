@@ -294,7 +294,7 @@ def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5
               odd: bool = True, seed: int = 0, crest_iterations: int = 200,
               realisations: int = 1, periods: int = 1, detection_every: int = 8,
               dense_hz: float | str | None = "auto",
-              dense_fraction: float = WIDE_DENSE_FRACTION) -> Multisine:
+              dense_fraction: float = WIDE_DENSE_FRACTION, shape=None) -> Multisine:
     """An odd random-phase multisine in steady-state blocks for LTP identification.
 
     The record is ``realisations`` (``M``) parts, each a lead-in of whole
@@ -335,6 +335,10 @@ def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5
         :func:`multisine_lines`). None: all evenly. ``"auto"``: a band past
         ``WIDE_ABOVE_HZ`` (10 Hz) is a wide design with ``dense_hz``
         ``WIDE_DENSE_HZ`` (5 Hz), a narrower one all even.
+    shape : (f_hz, gain) or None
+        Line amplitudes proportional to ``gain`` interpolated at each line's frequency
+        (``f_hz`` increasing, Hz; ``gain`` > 0), scaled to ``rms``; None: all equal.
+        :func:`estimation.plan.noise_shape` makes one from a robot's noise.
     """
     for name, value in (("period", period), ("duration_s", duration_s), ("f_max_hz", f_max_hz),
                         ("rms", rms), ("fs", fs), ("lead_in_s", lead_in_s)):
@@ -371,7 +375,15 @@ def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5
     else:
         lines, detection = every, every[:0]
     n_b = K * n_per
-    amp = rms * np.sqrt(2.0 / len(lines))
+    if shape is None:
+        amp = rms * np.sqrt(2.0 / len(lines))
+    else:
+        f_s, g_s = (np.asarray(v, dtype=float) for v in shape)
+        _require(f_s.ndim == 1 and f_s.shape == g_s.shape and len(f_s) >= 2
+                 and np.all(np.diff(f_s) > 0) and np.all(np.isfinite(g_s)) and np.all(g_s > 0),
+                 "shape must be (f_hz, gain): two equal-length lists, f_hz increasing, gain > 0")
+        g = np.interp(lines / block_s, f_s, g_s)
+        amp = rms * np.sqrt(2.0) * g / np.sqrt(np.sum(g ** 2))
     rng = np.random.default_rng(seed)
     lead = n_lead * n_per
 
@@ -409,6 +421,8 @@ def multisine(*, period: float, duration_s: float = 440.0, f_max_hz: float = 4.5
                     peak=float(np.max(np.abs(u))), realisations=M, periods=P,
                     detection_every=int(detection_every), n_detection_lines=int(len(detection)),
                     dense_hz=None if dense_hz is None else float(dense_hz),
+                    shape=None if shape is None else [[float(v) for v in shape[0]],
+                                                      [float(v) for v in shape[1]]],
                     dense_fraction=float(dense_fraction))
     return Multisine(t, u, lines, K, block_s, lead_s, windows, max(crest), settings,
                      detection, owners)

@@ -5,7 +5,7 @@ import pytest
 
 import ltp_reference as L
 from estimation import Record, estimate_htf, multisine
-from estimation.drift import fit_drift, remove_drift
+from estimation.drift import SIGNIFICANT, fit_drift, remove_drift
 
 FS = 1000.0
 NOISE = 2e-3  # output noise std; the response's rms is about 0.3
@@ -46,7 +46,7 @@ def test_the_drift_fitted_is_the_drift_added(clean):
     ms, y = clean
     d = known_drift(ms.t, 10 * np.std(y))
     (rec,), est = remove_drift([record(ms, y + d)])
-    assert est.removed == [True] and est.leakage_over_noise[0] > 100
+    assert est.removed == [True] and est.significance[0] > 1e4
     # what is left of it, over the steady block, against the noise it sits in
     a, b = (int(round(x * FS)) for x in ms.steady_windows_s[0])
     left = rec.y[a:b] - y[a:b]
@@ -72,7 +72,8 @@ def test_noise_alone_is_no_drift(clean):
     rec = record(ms, y)
     (same,), est = remove_drift([rec])
     assert same is rec and est.removed == [False]
-    assert est.leakage_over_noise[0] < 0.5  # 2 is where it would be taken off
+    # a fit to noise alone: about 1 (1.0-1.2 measured, white and AR(1))
+    assert 0.7 < est.significance[0] < 0.3 * SIGNIFICANT
     htf, info = estimate_htf(rec, 9, floquet_multipliers=None)
     assert "drift" not in info.limit
 

@@ -446,9 +446,21 @@ def cmd_excite(args) -> int:
 
     if Path(args.out).suffix not in (".csv", ".npz"):
         raise ValueError(f"--out {args.out}: the samples are written as .csv or .npz")
+    shape = None
+    if args.htf and not args.noise:
+        raise ValueError("--htf goes with --noise: the pilot shapes the lines to the noise")
+    if args.noise:
+        from estimation import HTF
+        from estimation.plan import load_quiet, noise_shape
+
+        if args.excitation != "multisine":
+            raise ValueError("--noise shapes a multisine's lines: a chirp has none")
+        pilot = HTF.load(args.htf) if args.htf else None
+        shape = noise_shape(load_quiet(args.noise, args.period), args.f_max_hz or 4.5, pilot)
     ex = make_excitation(args.excitation, period=args.period, fs=args.fs,
                          duration_s=args.duration_s, f_max_hz=args.f_max_hz, rms=args.rms,
-                         realisations=args.realisations, periods=args.periods, seed=args.seed)
+                         realisations=args.realisations, periods=args.periods, seed=args.seed,
+                         shape=shape)
     path = ex.save(args.out)
     d = ex.design
     what = (f"{len(d['lines'])} lines to {d['settings']['f_max_hz']:g} Hz, "
@@ -590,6 +602,32 @@ def cmd_identify(args) -> int:
     return 0
 
 
+def cmd_plan(args) -> int:
+    from estimation import HTF
+    from estimation.excitation import load_design
+    from estimation.plan import load_quiet, plan
+
+    design = load_design(args.design)
+    quiet = load_quiet(args.noise, float(design["period"]))
+    pilot = HTF.load(args.htf) if args.htf else None
+    htf, info = plan(design, quiet, pilot, seed=args.seed)
+    htf.save(args.out)
+    k0 = htf.n_harmonics // 2
+    sel = htf.identified[k0] & (htf.f_hz >= 0.3) & (htf.f_hz <= 4.0)
+    rel = ""
+    if pilot is not None:
+        g = np.abs(pilot.evaluate(0, htf.omega[sel]))
+        rel = f", relative to the pilot's |G_0| {np.median(htf.G_std[k0, sel] / g):.3g}"
+    print(f"plan written to {args.out}: n_h = {htf.n_harmonics}, quiet noise rms {info['quiet_rms']:.3g}; "
+          f"median G_std of G_0 over 0.3-4 Hz {np.median(htf.G_std[k0, sel]):.3g}{rel}")
+    if pilot is not None:
+        print("expected E_rms of 0.1 N sinusoids: " + ", ".join(
+            f"{f:g} Hz {e:.3g} %" for f, e in info["e_rms_percent"].items()))
+    if args.json:
+        print(json.dumps(info))
+    return 0
+
+
 def cmd_predict(args) -> int:
     from estimation import HTF, Record
     from estimation import e_rms
@@ -702,8 +740,22 @@ def build_parser():
     p.add_argument("--realisations", type=_count, default=1, metavar="M")
     p.add_argument("--periods", type=_count, default=1, metavar="P")
     p.add_argument("--seed", type=int, default=0, help="seed of the multisine's phases")
+    p.add_argument("--noise", help="a quiet record (CSV t,y or t,u,y): put the lines' power where "
+                   "its noise is (the same rms), for the least worst G_std")
+    p.add_argument("--htf", help="with --noise, a pilot HTF: for the least worst E_rms instead")
     p.add_argument("--out", required=True, help="samples t,u (.csv or .npz); the design beside it (.json)")
     p.set_defaults(func=cmd_excite)
+
+    p = sub.add_parser("plan", help="before the experiment: the G_std (and E_rms) a design will give "
+                       "on a robot's noise")
+    p.add_argument("--design", required=True, help="the design (.json of vhop excite)")
+    p.add_argument("--noise", required=True,
+                   help="a quiet record: the robot on its cycle with no input (CSV t,y or t,u,y)")
+    p.add_argument("--htf", help="a pilot HTF (.npz): the plan then predicts E_rms of 0.1 N sinusoids")
+    p.add_argument("--seed", type=int, default=0, help="the planned noise draw")
+    p.add_argument("--out", required=True, help="the plan: an HTF file with omega, harmonics, G_std (.npz)")
+    p.add_argument("--json", action="store_true", help="also print the plan's figures as JSON")
+    p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("identify", help="estimate the HTF from chirp data (simulated VHOP or a record)")
     p.add_argument("--data", action="append", metavar="REC",
