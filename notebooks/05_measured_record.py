@@ -39,19 +39,32 @@ assert vhop(["excite", "--excitation", "multisine", "--period", str(PERIOD), "--
 # ## 2. The robot (a stand-in)
 # It reads an input file and writes what a logger would: `t,u,y` as CSV, the
 # output with white noise at `snr` (`(rms y / rms noise)^2`). Its parameters
-# stay inside this cell.
+# stay inside this cell. A robot's log may also hold a sensor that drifts
+# (`drift`: a warm-up and a ramp, in rms of the response), an actuator that
+# sags (`sag`: the drive's amplitude falls by this fraction over the record,
+# a battery) and samples the logger dropped (`drop` bursts of 20).
 
 # %%
-def robot(input_csv, record_csv, seed, snr=1000.0):
-    from validation.vhop_data import vhop_record
+def robot(input_csv, record_csv, seed, snr=1000.0, drift=0.0, sag=0.0, drop=0):
+    from validation.vhop_data import vhop_response
     from vhop_casadi import VhopParams
 
     hidden = VhopParams(M=2.9, k=6100.0, d=13.5, a=82.0)  # unknown to what follows
     t, u = np.loadtxt(input_csv, delimiter=",", skiprows=1).T
-    rec = vhop_record(u, fs=FS, params=hidden)
+    span = t[-1] + 1 / FS
+    # the force the sagging actuator applies; the log holds the commanded u
+    applied = u - sag * (t / span) * hidden.a * np.cos(2 * np.pi / hidden.period * t)
+    y, _ = vhop_response(applied, fs=FS, params=hidden)
     rng = np.random.default_rng(seed)
-    y = rec.y if snr is None else rec.y + rng.normal(0, np.sqrt(np.mean(rec.y ** 2) / snr), len(rec.y))
-    np.savetxt(record_csv, np.c_[t, u, y], delimiter=",", header="t,u,y", comments="",
+    if snr is not None:
+        y = y + rng.normal(0, np.sqrt(np.mean(y ** 2) / snr), len(y))
+    if drift:
+        warm = (1 - np.exp(-t / 150.0)) + 0.3 * t / span
+        y = y + drift * np.std(y) * (warm - warm.mean()) / np.std(warm) + 0.01  # and an offset
+    keep = np.ones(len(t), bool)
+    for start in rng.choice(np.arange(1000, len(t) - 1000), drop, replace=False):
+        keep[start:start + 20] = False
+    np.savetxt(record_csv, np.c_[t, u, y][keep], delimiter=",", header="t,u,y", comments="",
                fmt="%.17g")
 
 
@@ -82,6 +95,29 @@ np.savetxt(OUT / "sine.csv", np.c_[t, 0.1 * np.sin(2 * np.pi * 1.0 * t)], delimi
 robot(OUT / "sine.csv", OUT / "sine_rec.csv", seed=2, snr=None)
 assert vhop(["predict", "--htf", str(OUT / "h.npz"), "--data", str(OUT / "sine_rec.csv"),
              "--period", str(PERIOD), "--window", "40:60", "--out", str(OUT / "sine_pred.npz")]) == 0
+
+# %% [markdown]
+# ## 5. The same robot's log as it comes
+# The sensor drifts by 10 times the response's rms, the drive sags by 1 % in
+# 440 s (a battery: the same rate at the quick settings' 60 s), and the logger
+# drops 20 bursts of 20 samples. The log is identified as it is: the
+# output names the drift and says how many samples were missing; the
+# prediction of the same sinusoid is judged as above.
+
+# %%
+robot(OUT / "u.csv", OUT / "raw.csv", seed=1, drift=10.0, sag=0.01 * DURATION / 440.0, drop=20)
+assert vhop(["identify", "--data", str(OUT / "raw.csv"), "--design", str(OUT / "u.json"),
+             "--out", str(OUT / "h_raw.npz"), "--quiet"]) == 0
+from estimation import HTF, e_rms  # noqa: E402
+
+sine = np.loadtxt(OUT / "sine_rec.csv", delimiter=",", skiprows=1)
+late = sine[:, 0] >= 40.0
+errors = {}
+for name in ("h", "h_raw"):
+    yhat = HTF.load(OUT / f"{name}.npz").predict(sine[:, 1], fs=FS)
+    errors[name] = e_rms(sine[late, 2], yhat[late])
+print(f"1 Hz sinusoid, E_rms: {errors['h']:.3g} % from the clean log, "
+      f"{errors['h_raw']:.3g} % from the log as it comes")
 
 # %% [markdown]
 # The same in Python, for data already in arrays:

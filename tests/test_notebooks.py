@@ -80,6 +80,13 @@ def _measured_record_numbers(stdout):
     assert "1 steady block(s)" in stdout and "limited by" in stdout
     e = float(re.search(r"E_rms = ([0-9.]+) % over 20000 samples", stdout).group(1))
     assert e < 8.0, e
+    # the log as it comes (a drifting sensor, a sagging drive, 400 samples dropped): the
+    # drift named, the gaps counted, the 1 Hz prediction within 1.5 times the clean log's
+    # (quick: measured 0.585 / 0.78 %, 238 % with --no-drift; at 440 s 1.22 / 1.37 %)
+    assert "drift: a slow drift of" in stdout and "400 samples missing" in stdout
+    clean, raw = (float(v) for v in re.search(
+        r"E_rms: ([0-9.]+) % from the clean log, ([0-9.]+) % from the log as it comes", stdout).groups())
+    assert raw < 1.5 * clean, (clean, raw)
 
 
 def _design_numbers(stdout):

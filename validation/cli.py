@@ -569,6 +569,13 @@ def cmd_identify(args) -> int:
         log(f"estimating n_h = {cfg.n_harmonics} (alpha {cfg.alpha}, band {cfg.band:g} Hz) ...")
         htf, info, _ = identify(cfg, params, record=rec)
     htf.save(args.out)
+    drifted = any(info.drift.get("removed", []))
+    if drifted:  # judged against the output with its drift taken off, as estimated
+        from estimation.drift import remove_drift
+        from estimation.gaps import first_fill
+
+        (rec_fit,), _ = remove_drift([first_fill(rec)])
+        rec = dataclasses.replace(rec_fit, missing=rec.missing)
     fit = training_fit(htf, rec)
     print(f"HTF written to {args.out}: n_h = {htf.n_harmonics}, {len(htf.omega)} frequencies, "
           f"df = {info.df_hz:.5f} Hz, alpha = {info.alpha:g} Hz^4, band {info.band_hz:g} Hz")
@@ -598,7 +605,8 @@ def cmd_identify(args) -> int:
         matplotlib.use("Agg")
         ax = htf.lines.plot()
         ax.figure.savefig(args.plot_lines, dpi=120, bbox_inches="tight")
-    print(f"training fit E_rms = {fit.e_rms_percent:.2f} %")
+    print(f"training fit E_rms = {fit.e_rms_percent:.2f} %"
+          + (" (the output with its drift taken off)" if drifted else ""))
     return 0
 
 
