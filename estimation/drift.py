@@ -19,7 +19,9 @@ mattered (:attr:`DriftEstimate.leakage_over_noise`).
 A transient record (chirps) has no such lines: every output bin carries response,
 and a ramp's spectrum near an orbit harmonic has the shape of a slow Floquet pole's
 there, so the two cannot be told apart without a model of the free response. Such
-records are left as they are (``DriftEstimate.fitted`` False).
+records are left as they are here (``DriftEstimate.fitted`` False); with
+``drift_transient`` the estimator fits the drift's columns beside the free response
+(:func:`estimation.problem.transient_drift_columns`).
 """
 from __future__ import annotations
 

@@ -189,7 +189,8 @@ def record_multiplier(records, n_mu: int, opts: EstimatorOptions) -> complex:
                                                  grid_step=opts.grid_step)
     return estimate_floquet_multiplier(
         whole, n_mu, band_hz=band_hz, alpha=a0, transient_harmonics=opts.transient_harmonics,
-        windows=windows, solver=solver, solver_options=solver_options, **bands)
+        windows=windows, solver=solver, solver_options=solver_options,
+        drift=opts.drift_transient, **bands)
 
 
 def residue_bytes(prob: HTFProblem, multipliers) -> int:
@@ -333,6 +334,15 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
         440 s multisine of a VHOP with k = 5000 N/m at output SNR 12.5 and a sensor drift
         of 10 times the response's rms, E_rms at 0.2 / 0.5 / 1 Hz is 2.14 / 3.38 / 1.26 %
         with it, 101 / 101 / 63 % without, 1.91 / 3.32 / 1.26 % with no drift at all.
+    drift_transient : bool
+        On transient records (chirps), estimate a slow drift with the response: per
+        window, unpenalised columns of a Legendre trend (degree 4) and of the orbit
+        harmonics ``|k| <= 2`` with quadratic amplitudes, beside the free response
+        (:func:`~estimation.problem.transient_drift_columns`). Off by default: on records
+        without a drift it moves the reproduction's numbers both ways (its 80 Hz step
+        11.8 -> 9.4 %, a noisy layout's 1 Hz 5.1 -> 14.6 %). On the 443 s chirps of ``vhop
+        excite`` at SNR 12.5 with a sensor drift of 10 times the response, E_rms at 0.2 /
+        0.5 / 1 Hz is 1.57 / 2.22 / 1.25 % with it, 983 / 568 / 37 % without.
     n_probes : int
         Random noise vectors for ``G_std`` (its relative error is about
         ``1 / (2 sqrt(n_probes))``).
@@ -443,7 +453,7 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
         def pilot_at(m):
             exps = floquet_poles([m], T, n_r // 2 + int(np.ceil(band_hz * T)) + 1)
             return HTFProblem(records, n_r, band_hz, windows, peak_exponents=exps,
-                              solver=solver, solver_options=solver_options)
+                              solver=solver, solver_options=solver_options, drift=opts.drift_transient)
 
         pilot = pilot_at(mu)
         residues_expected = residues is True or (residue_bytes(pilot, [mu]) * (n_harmonics / n_r) ** 2
@@ -457,7 +467,8 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
                 # scalar test system: 0.011 against 0.0024)
                 start = multiplier_from_peaks(
                     records, n_mu, band_hz=band_hz, solver=solver, solver_options=solver_options,
-                    transient_multiplier=mu, transient_harmonics=transient_harmonics)
+                    transient_multiplier=mu, transient_harmonics=transient_harmonics,
+                    drift=opts.drift_transient)
                 if start is not None:
                     mu, pilot = start, None  # the old pilot's memory goes first
                     pilot = pilot_at(mu)
@@ -478,7 +489,7 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
         return HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior,
                           input_noise_variance=s_u, solver=solver, solver_options=solver_options,
                           wide_band_hz=wide_band_hz, wide_output_hz=opts.wide_output_hz,
-                          grid_step=opts.grid_step)
+                          grid_step=opts.grid_step, drift=opts.drift_transient)
 
     # factored residues need residues that are the poles' own: the peak prior's zeros
     # would let the penalised rest take part of each pole (on the VHOP multisine the free

@@ -94,7 +94,8 @@ def pole_from_peaks(omega, G, identified, harmonics, period: float):
 
 def multiplier_from_peaks(records: Sequence[Record], n_harmonics: int, *, band_hz: float,
                           solver: Solver = "banded", solver_options: dict | None = None,
-                          transient_multiplier=None, transient_harmonics: int = 5):
+                          transient_multiplier=None, transient_harmonics: int = 5,
+                          drift: bool = False):
     """The slow multiplier ``exp(lambda T)`` from the peaks of a pilot estimate (no prior,
     ``alpha`` by GCV, the records' own windows and no wide band: without the peak prior a
     wide band's coarse nodes cannot draw the peak) by :func:`pole_from_peaks`, or None.
@@ -113,7 +114,7 @@ def multiplier_from_peaks(records: Sequence[Record], n_harmonics: int, *, band_h
     peaks, 0.06 from the residual; 440 s, every 0.016 Hz: 0.0008 and 0.11).
     """
     prob = HTFProblem(list(records), n_harmonics, band_hz, solver=solver,
-                      solver_options=solver_options)
+                      solver_options=solver_options, drift=drift)
     if transient_multiplier is not None:
         prob.set_poles(floquet_poles([transient_multiplier], prob.period, transient_harmonics))
     alpha = choose_alpha(prob, None)[0]
@@ -202,7 +203,7 @@ def estimate_floquet_multiplier(record: Record | Sequence[Record], n_harmonics: 
     half-width ``-Re(lambda)`` (a Lorentzian): that gives a first guess,
     refined by minimising the in-sample residual with the term (Nelder-Mead
     over ``log|mu|`` and ``arg mu``; the factorisation is shared).
-    ``bands``: ``wide_band_hz``, ``wide_output_hz`` and ``grid_step`` of
+    ``bands``: ``wide_band_hz``, ``wide_output_hz``, ``grid_step`` and ``drift`` of
     :class:`~estimation.problem.HTFProblem`.
     """
     records = [record] if isinstance(record, Record) else list(record)

@@ -70,7 +70,7 @@ class EstimatorOptions:
     solver_options : dict or None
     alphas : sequence of float > 0 or None
     floquet_multipliers : None, "auto" or tuple of complex
-    transient, peak_prior, shrink, drift : bool
+    transient, peak_prior, shrink, drift, drift_transient : bool
     transient_harmonics : int >= 0
     input_noise : {"ignore", "correct"}
     smoothness : {"relative", "uniform"}
@@ -104,6 +104,7 @@ class EstimatorOptions:
     shrink: bool = True
     residue_form: ResidueForm = "factored"
     drift: bool = True
+    drift_transient: bool = False
 
     def __post_init__(self):
         def put(name, value):
@@ -142,7 +143,7 @@ class EstimatorOptions:
                 raise ValueError(f"alphas={self.alphas!r} must be a non-empty list of numbers > 0")
             put("alphas", tuple(float(x) for x in a))
         put("floquet_multipliers", _multipliers(self.floquet_multipliers))
-        for name in ("transient", "peak_prior", "shrink", "drift"):
+        for name in ("transient", "peak_prior", "shrink", "drift", "drift_transient"):
             if getattr(self, name) not in (True, False):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be True or False")
         if self.residues not in (True, False, "auto"):

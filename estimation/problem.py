@@ -14,6 +14,7 @@ from .solvers import BandedFactor, IndefiniteFactor, Solver, check_solver, linea
 from .spectra import (DC, DETECTION, DRIFT, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
                       Window, input_lines, line_reach, modulated_spectra, record_windows)
 
+TRANSIENT_DRIFT_HARMONICS = 2  # a transient window's drift: the orbit harmonics |k| <= 2 (and the trend)
 NOISE_SMOOTH_HZ = 0.5  # smoothing of the residual power for the noise level
 RIDGE = 1e-10  # of the largest data weight on the diagonal
 COLUMN_BLOCK = 2  # columns of the n_unknowns-long complex temporaries made at a time
@@ -62,7 +63,7 @@ class HTFProblem:
                  peak_exponents=None, input_noise_variance: float = 0.0,
                  solver: Solver = "banded", solver_options: dict | None = None,
                  wide_band_hz: float | None = None, wide_output_hz: float | None = None,
-                 grid_step: int = 1):
+                 grid_step: int = 1, drift: bool = False):
         self.solver, self.solver_options = solver, check_solver(solver, solver_options)
         check_grid_step(grid_step)
         self.grid_step = c = int(grid_step)
@@ -138,6 +139,11 @@ class HTFProblem:
                     noise_rows[0] = False
             self.windows.append(Window(U, Yw[:m], j, frac, L, steady, excited, noise_rows,
                                        kind, reach, group, float(rec.t[a])))
+            if drift and not steady:
+                # a slow drift of the sensor and of the orbit, fitted with the response
+                # (estimation.drift: the steady windows' is taken off beforehand)
+                self.windows[-1].drift = transient_drift_columns(rec.t[a:b], self.period, m,
+                                                                f_top)
         self._drop_unmeasured_segments()
         self._unfit_out_of_band_lines()
         self.fine_index = bin_major_index(self.active)
@@ -296,7 +302,8 @@ class HTFProblem:
         self._set_columns()
 
     def _free_columns(self, transient_poles):
-        """The free-response columns (sparse, n_rows x n_p per transient window)."""
+        """The free-response columns (sparse, n_rows x n_p per transient window), then
+        the drift's (:func:`transient_drift_columns`) where the problem has them."""
         # Free response of each window, sum_p c_{r,p} exp(p t): its DFT on the
         # window grid in closed form (a geometric sum; exp(-j w_m L dt) = 1).
         poles = np.zeros(0, complex) if transient_poles is None else np.asarray(transient_poles, complex)
@@ -312,15 +319,19 @@ class HTFProblem:
         rows, cols, vals = [], [], []
         for w in self.windows:
             m = len(w.Y)
+            blocks = []
             if n_p and not w.steady:
                 om = 2 * np.pi * self.fs / w.L * np.arange(m)
-                Phi = (1 - np.exp(poles * w.L * dt))[:, None] / (
-                    1 - np.exp((poles[:, None] - 1j * om[None, :]) * dt))
-                rr, cc = np.meshgrid(offset + np.arange(m), col + np.arange(n_p), indexing="ij")
+                blocks.append((1 - np.exp(poles * w.L * dt))[:, None] / (
+                    1 - np.exp((poles[:, None] - 1j * om[None, :]) * dt)))
+            if w.drift is not None:
+                blocks.append(w.drift)
+            for Phi in blocks:
+                rr, cc = np.meshgrid(offset + np.arange(m), col + np.arange(len(Phi)), indexing="ij")
                 rows.append(rr.ravel())
                 cols.append(cc.ravel())
                 vals.append(Phi.T.ravel())
-                col += n_p
+                col += len(Phi)
             offset += m
         return (sp.csr_matrix((np.concatenate(vals) * np.sqrt(self.norm),
                                (np.concatenate(rows), np.concatenate(cols))),
@@ -829,6 +840,27 @@ class HTFProblem:
             out[offset:offset + m] = moving_average(x[offset:offset + m], n_s)
             offset += m
         return out
+
+
+def transient_drift_columns(t, period: float, m: int, f_top: float) -> np.ndarray:
+    """The window DFTs (bins ``0..m-1``) of a drift's basis on samples at ``t`` (s): the
+    Legendre polynomials over the window to ``TREND_DEGREE`` (the sensor), and to
+    ``ORBIT_DEGREE`` times ``exp(j k wp t)`` for the orbit harmonics ``0 < |k| <= K``,
+    ``K`` one past the highest fitted output (``f_top``, Hz) in periods; complex
+    coefficients (only ``w >= 0`` is fitted), shape (n_basis, m)."""
+    from numpy.polynomial import legendre
+
+    from .drift import ORBIT_DEGREE, TREND_DEGREE
+
+    tau = (2 * t - (t[0] + t[-1])) / (t[-1] - t[0])
+    K = min(int(np.ceil(f_top * period)) + 1, TRANSIENT_DRIFT_HARMONICS)
+    ks = np.array([k for k in range(-K, K + 1) if k])
+    wp = 2 * np.pi / period
+    out = [np.fft.fft(legendre.legval(tau, np.eye(TREND_DEGREE + 1)[p]))[:m]
+           for p in range(TREND_DEGREE + 1)]
+    for p in range(ORBIT_DEGREE + 1 if len(ks) else 0):
+        out += list(modulated_spectra(legendre.legval(tau, np.eye(ORBIT_DEGREE + 1)[p]), t, ks, wp, m))
+    return np.array(out)
 
 
 def schur_factor(S):

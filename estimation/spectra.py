@@ -112,3 +112,4 @@ class Window:
     reach: np.ndarray = None  # (m,) int: the harmonic that reaches each line (steady only)
     group: tuple = (0, 0)  # (record, realisation): windows of one group repeat one input
     t0: float = 0.0  # s, the record's time at the window's first sample
+    drift: np.ndarray = None  # (n_basis, m) complex: a transient window's drift columns, or None

@@ -23,13 +23,13 @@ def record(ms, y):
                                        "steady_realisations": ms.steady_realisations})
 
 
-def known_drift(t, scale):
-    """A sensor's warm-up and ramp, and an orbit harmonic whose amplitude grows linearly
-    (a sagging drive), each ``scale`` rms (output units)."""
+def known_drift(t, scale, k=3):
+    """A sensor's warm-up and ramp, and the orbit harmonic ``k`` whose amplitude grows
+    linearly (a sagging drive), each ``scale`` rms (output units)."""
     s = t / t[-1]
     sensor = (1 - np.exp(-t / 150.0)) + 0.3 * s
     sensor = (sensor - sensor.mean()) / np.std(sensor) * scale + 0.05
-    orbit = scale * np.sqrt(2) * s * np.cos(3 * L.WP * t + 0.4)
+    orbit = scale * np.sqrt(2) * s * np.cos(k * L.WP * t + 0.4)
     return sensor + orbit
 
 
@@ -84,3 +84,18 @@ def test_a_transient_record_is_left_alone(clean):
     assert fit_drift(rec) is None
     (same,), est = remove_drift([rec])
     assert same is rec and est.fitted == [False]
+
+
+def test_a_transient_record_estimates_its_drift_with_the_response_when_asked(clean):
+    # the same multisine read as a transient record (no steady blocks), its free response on
+    # the system's own multiplier exp(-A0 T); the drift's columns beside it (the orbit's
+    # harmonics |k| <= 2 only: the sag here on k = 1)
+    ms, y = clean
+    mu = (float(np.exp(-L.A0 * L.T)),)
+    d = known_drift(ms.t, 10 * np.std(y), k=1)
+    base = g0_error(estimate_htf(Record(ms.t, ms.u, y, L.T), 9, floquet_multipliers=mu)[0])
+    with_columns = g0_error(estimate_htf(Record(ms.t, ms.u, y + d, L.T), 9, floquet_multipliers=mu,
+                                         drift_transient=True)[0])
+    without = g0_error(estimate_htf(Record(ms.t, ms.u, y + d, L.T), 9, floquet_multipliers=mu)[0])
+    assert with_columns < 1.5 * base
+    assert without > 20 * base

@@ -483,7 +483,8 @@ def options_from_args(args):
     changes = dict(band_hz=args.band_hz, floquet_multipliers=None if mus == "none" else mus,
                    transient=not args.no_transient, seed=args.seed,
                    residues=RESIDUES[args.residues], shrink=not args.no_shrink,
-                   residue_form=args.residue_form, drift=not args.no_drift)
+                   residue_form=args.residue_form, drift=not args.no_drift,
+                   drift_transient=args.drift_transient)
     if args.alpha is not None:
         changes["alpha"] = args.alpha
     return EstimatorOptions(**changes)
@@ -503,6 +504,8 @@ def cmd_identify(args) -> int:
     else:
         refuse_given(args, ["floquet_multipliers"], "without --data: the simulated record's "
                      "multiplier is estimated from it, as for a robot's")
+        refuse_given(args, ["no_drift", "drift_transient"], "without --data: the simulated "
+                     "VHOP's record has no drift")
         if args.excitation == "multisine":
             refuse_given(args, ["layout", "gap_s", "taper_s", "alternate_sign"],
                          "to --excitation multisine: they shape chirp trains")
@@ -817,6 +820,8 @@ def build_parser():
     p.add_argument("--no-drift", action="store_true",
                    help="no slow drift of the sensor or the orbit (default: found on the lines "
                    "no input reaches and taken off where it matters; SPEC 13)")
+    p.add_argument("--drift-transient", action="store_true",
+                   help="for a transient record (chirps): estimate a slow drift with the response")
     p.add_argument("--floquet-multipliers", type=_multipliers,
                    help="for --data: multipliers of the free-response term, e.g. 0.16+0.83j; "
                    "'auto' (default) estimates the slow one from the record, 'none' drops the term")
