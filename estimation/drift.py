@@ -58,7 +58,8 @@ REMOVAL_ERROR = 1e-3
 # band of lines out would cost more than it)
 NEAR_BINS = 10
 NOISE_NEIGHBOURS = 16  # free lines either side over which the noise is averaged
-ROW_CHUNK = 8192  # rows of the drift's columns made at a time
+ROW_CHUNK = 8192
+TEST_LOW_HZ, TEST_BAND_HZ = 0.5, 5.0  # where a transient residual's white level is read  # rows of the drift's columns made at a time
 
 
 @dataclass
@@ -87,7 +88,13 @@ class DriftEstimate:
         The same power over the record's mean power on the fitted lines: above
         ``AGAINST_RESPONSE`` it mattered too.
     unfit_lines : list of int
-        Lines left out of the fit where the drift was taken off (see :func:`unfit_lines`).
+        Lines left out of the fit where the drift was taken off (see :func:`drift_on_lines`).
+    transient_tests : list
+        Per record, ``[significance, over_response]`` of :func:`transient_drift_test` (a
+        transient record's), or None.
+    transient_found : list of bool
+        Whether each record's test found a drift, which was then estimated with the
+        response.
     n_terms : int
         Real coefficients per record.
     """
@@ -100,16 +107,25 @@ class DriftEstimate:
     significance: list = field(default_factory=list)
     leakage_over_response: list = field(default_factory=list)
     unfit_lines: list = field(default_factory=list)
+    transient_tests: list = field(default_factory=list)
+    transient_found: list = field(default_factory=list)
     n_terms: int = 0
 
     @property
     def matters(self) -> bool:
-        return any(self.removed)
+        return any(self.removed) or any(self.transient_found)
 
     def statement(self) -> str:
         """One line naming the drift where it mattered (else "")."""
         if not self.matters:
             return ""
+        if not any(self.removed):
+            i = int(np.argmax([t[0] if f else -1 for f, t in zip(self.transient_found,
+                                                                   self.transient_tests)]))
+            s, r = self.transient_tests[i]
+            return (f"drift: a slow drift of {np.sqrt(r):.3g} times the response's rms ({s:.3g} "
+                    "times what noise alone would fit) was found in the residual and estimated "
+                    "with the response")
         i = int(np.argmax([r if f else -1 for f, r in zip(self.removed, self.significance)]))
         return (f"drift: a slow drift of {self.rms[i]:.3g} rms ({self.rms[i] / self.output_rms[i]:.3g} "
                 f"times the rest of the output, {self.significance[i]:.3g} times what noise alone "
@@ -122,7 +138,8 @@ class DriftEstimate:
                 "leakage_over_noise": list(self.leakage_over_noise),
                 "significance": list(self.significance),
                 "leakage_over_response": list(self.leakage_over_response),
-                "unfit_lines": list(self.unfit_lines), "n_terms": self.n_terms,
+                "unfit_lines": list(self.unfit_lines), "transient_tests": list(self.transient_tests),
+                "transient_found": list(self.transient_found), "n_terms": self.n_terms,
                 "statement": self.statement()}
 
 
@@ -322,3 +339,45 @@ def remove_drift(records) -> tuple:
         out.append(dataclasses.replace(rec, y=y, steady=dataclasses.replace(rec.steady, unfit_lines=unfit))
                    if removed else rec)
     return out, est
+
+
+def transient_drift_basis(t, period: float) -> np.ndarray:
+    """The drift's real basis on a transient record's samples ``t`` (s), shape (n, p):
+    Legendre polynomials over the record to ``TREND_DEGREE`` and, to ``ORBIT_DEGREE``,
+    times ``cos`` and ``sin`` of the orbit harmonics ``k = 1, 2`` (the columns
+    :func:`estimation.problem.transient_drift_columns` fits with the response)."""
+    tau = (2 * t - (t[0] + t[-1])) / (t[-1] - t[0])
+    wp = 2 * np.pi / period
+    cols = [legendre.legval(tau, np.eye(TREND_DEGREE + 1)[p]) for p in range(TREND_DEGREE + 1)]
+    for k in (1, 2):
+        for p in range(ORBIT_DEGREE + 1):
+            P = legendre.legval(tau, np.eye(ORBIT_DEGREE + 1)[p])
+            cols += [P * np.cos(k * wp * t), P * np.sin(k * wp * t)]
+    return np.array(cols).T
+
+
+def transient_drift_test(rec: Record, htf) -> tuple:
+    """``(significance, over_response)`` of a drift in a transient record's residual
+    ``y - htf.predict(u)`` (a first estimate without the drift): the power its least
+    squares fit on :func:`transient_drift_basis` explains, per term, over the residual's
+    white level below ``TEST_BAND_HZ`` (about 1 for noise alone), and over the
+    prediction's power."""
+    yhat = htf.predict(rec.u, fs=rec.fs, t0=rec.t[0])
+    r = rec.y - yhat
+    B = transient_drift_basis(rec.t, rec.period)
+    c, *_ = np.linalg.lstsq(B, r, rcond=None)
+    explained = float(np.sum((B @ c) ** 2))
+    R2 = np.abs(np.fft.rfft(r)) ** 2
+    f = np.fft.rfftfreq(len(r), 1 / rec.fs)
+    band = (f > TEST_LOW_HZ) & (f < TEST_BAND_HZ)
+    white = float(np.median(R2[band])) / np.log(2) / len(r)  # per sample (median of chi2_2)
+    return explained / (B.shape[1] * white), explained / float(np.sum(yhat ** 2))
+
+
+def transient_drift_found(est, tests, found):
+    """``est`` (a :class:`DriftEstimate` or None) with the transient records' tests
+    (:func:`transient_drift_test`; None for a steady record) and whether each found one."""
+    est = DriftEstimate() if est is None else est
+    est.transient_tests = [None if t is None else [float(t[0]), float(t[1])] for t in tests]
+    est.transient_found = [bool(f) for f in found]
+    return est

@@ -67,7 +67,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .drift import remove_drift
+from .drift import (AGAINST_RESPONSE, SIGNIFICANT, remove_drift, transient_drift_found,
+                    transient_drift_test)
 from .gaps import check_inputs, first_fill, refill
 from .factored_residues import factored_residue_map
 from .floquet import floquet_poles
@@ -190,7 +191,7 @@ def record_multiplier(records, n_mu: int, opts: EstimatorOptions) -> complex:
     return estimate_floquet_multiplier(
         whole, n_mu, band_hz=band_hz, alpha=a0, transient_harmonics=opts.transient_harmonics,
         windows=windows, solver=solver, solver_options=solver_options,
-        drift=opts.drift_transient, **bands)
+        drift=opts.drift_transient is True, **bands)
 
 
 def residue_bytes(prob: HTFProblem, multipliers) -> int:
@@ -334,15 +335,19 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
         440 s multisine of a VHOP with k = 5000 N/m at output SNR 12.5 and a sensor drift
         of 10 times the response's rms, E_rms at 0.2 / 0.5 / 1 Hz is 2.14 / 3.38 / 1.26 %
         with it, 101 / 101 / 63 % without, 1.91 / 3.32 / 1.26 % with no drift at all.
-    drift_transient : bool
+    drift_transient : True, False or "auto"
         On transient records (chirps), estimate a slow drift with the response: per
         window, unpenalised columns of a Legendre trend (degree 4) and of the orbit
         harmonics ``|k| <= 2`` with quadratic amplitudes, beside the free response
-        (:func:`~estimation.problem.transient_drift_columns`). Off by default: on records
-        without a drift it moves the reproduction's numbers both ways (its 80 Hz step
-        11.8 -> 9.4 %, a noisy layout's 1 Hz 5.1 -> 14.6 %). On the 443 s chirps of ``vhop
-        excite`` at SNR 12.5 with a sensor drift of 10 times the response, E_rms at 0.2 /
-        0.5 / 1 Hz is 1.57 / 2.22 / 1.25 % with it, 983 / 568 / 37 % without.
+        (:func:`~estimation.problem.transient_drift_columns`). ``"auto"`` (with ``drift``):
+        only where the first estimate's residual holds one
+        (:func:`~estimation.drift.transient_drift_test`: its fit 10 times what noise alone
+        would give, and above 1e-5 of the response), the estimate then made again;
+        always on, it would move the reproduction's numbers both ways on records without
+        a drift (its 80 Hz step 11.8 -> 9.4 %, a noisy layout's 1 Hz 5.1 -> 14.6 %). On
+        the 443 s chirps of ``vhop excite`` at SNR 12.5 with a sensor drift of 10 times
+        the response, E_rms at 0.2 / 0.5 / 1 Hz is 1.57 / 2.22 / 1.25 % with it, 983 /
+        568 / 37 % without.
     n_probes : int
         Random noise vectors for ``G_std`` (its relative error is about
         ``1 / (2 sqrt(n_probes))``).
@@ -366,7 +371,19 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
     drift = None
     if opts.drift:  # before anything reads the records: the multiplier, the harmonics
         records, drift = remove_drift(records)
-    htf, info = estimate_records(records, n_harmonics, opts)
+    if opts.drift_transient == "auto":
+        opts = opts.replace(drift_transient=False)
+        htf, info = estimate_records(records, n_harmonics, opts)
+        if drift_on(records, opts):
+            tests = [transient_drift_test(r, htf) if r.steady is None else None for r in records]
+            found = [t is not None and t[0] > SIGNIFICANT and t[1] > AGAINST_RESPONSE
+                     for t in tests]
+            if any(found):  # the estimate again, the drift's columns beside the response
+                opts = opts.replace(drift_transient=True)
+                htf, info = estimate_records(records, n_harmonics, opts)
+            drift = transient_drift_found(drift, tests, found)
+    else:
+        htf, info = estimate_records(records, n_harmonics, opts)
     if any(m is not None for m in missing):
         # the dropped outputs as unknowns (estimation.gaps): the first estimate's own
         # output there, and the estimate again with its harmonics (the multiplier found
@@ -377,6 +394,12 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
         info.n_harmonics_auto = auto
     info.missing_samples = [0 if m is None else int(m.sum()) for m in missing]
     return with_drift(htf, info, drift)
+
+
+def drift_on(records, opts: EstimatorOptions) -> bool:
+    """Whether a transient record's drift is to be tested for (``opts.drift`` and a record
+    without steady blocks)."""
+    return opts.drift and any(r.steady is None for r in records)
 
 
 def estimate_records(records, n_harmonics, opts: EstimatorOptions) -> tuple:
@@ -453,7 +476,8 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
         def pilot_at(m):
             exps = floquet_poles([m], T, n_r // 2 + int(np.ceil(band_hz * T)) + 1)
             return HTFProblem(records, n_r, band_hz, windows, peak_exponents=exps,
-                              solver=solver, solver_options=solver_options, drift=opts.drift_transient)
+                              solver=solver, solver_options=solver_options,
+                              drift=opts.drift_transient is True)
 
         pilot = pilot_at(mu)
         residues_expected = residues is True or (residue_bytes(pilot, [mu]) * (n_harmonics / n_r) ** 2
@@ -468,7 +492,7 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
                 start = multiplier_from_peaks(
                     records, n_mu, band_hz=band_hz, solver=solver, solver_options=solver_options,
                     transient_multiplier=mu, transient_harmonics=transient_harmonics,
-                    drift=opts.drift_transient)
+                    drift=opts.drift_transient is True)
                 if start is not None:
                     mu, pilot = start, None  # the old pilot's memory goes first
                     pilot = pilot_at(mu)
@@ -489,7 +513,7 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
         return HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior,
                           input_noise_variance=s_u, solver=solver, solver_options=solver_options,
                           wide_band_hz=wide_band_hz, wide_output_hz=opts.wide_output_hz,
-                          grid_step=opts.grid_step, drift=opts.drift_transient)
+                          grid_step=opts.grid_step, drift=opts.drift_transient is True)
 
     # factored residues need residues that are the poles' own: the peak prior's zeros
     # would let the penalised rest take part of each pole (on the VHOP multisine the free

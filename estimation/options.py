@@ -70,7 +70,8 @@ class EstimatorOptions:
     solver_options : dict or None
     alphas : sequence of float > 0 or None
     floquet_multipliers : None, "auto" or tuple of complex
-    transient, peak_prior, shrink, drift, drift_transient : bool
+    transient, peak_prior, shrink, drift : bool
+    drift_transient : True, False or "auto"
     transient_harmonics : int >= 0
     input_noise : {"ignore", "correct"}
     smoothness : {"relative", "uniform"}
@@ -104,7 +105,7 @@ class EstimatorOptions:
     shrink: bool = True
     residue_form: ResidueForm = "factored"
     drift: bool = True
-    drift_transient: bool = False
+    drift_transient: bool | str = "auto"
 
     def __post_init__(self):
         def put(name, value):
@@ -143,7 +144,9 @@ class EstimatorOptions:
                 raise ValueError(f"alphas={self.alphas!r} must be a non-empty list of numbers > 0")
             put("alphas", tuple(float(x) for x in a))
         put("floquet_multipliers", _multipliers(self.floquet_multipliers))
-        for name in ("transient", "peak_prior", "shrink", "drift", "drift_transient"):
+        if self.drift_transient not in (True, False, "auto"):
+            raise ValueError(f"drift_transient={self.drift_transient!r} must be True, False or 'auto'")
+        for name in ("transient", "peak_prior", "shrink", "drift"):
             if getattr(self, name) not in (True, False):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be True or False")
         if self.residues not in (True, False, "auto"):

@@ -86,16 +86,19 @@ def test_a_transient_record_is_left_alone(clean):
     assert same is rec and est.fitted == [False]
 
 
-def test_a_transient_record_estimates_its_drift_with_the_response_when_asked(clean):
+def test_a_transient_record_estimates_its_drift_with_the_response(clean):
     # the same multisine read as a transient record (no steady blocks), its free response on
     # the system's own multiplier exp(-A0 T); the drift's columns beside it (the orbit's
     # harmonics |k| <= 2 only: the sag here on k = 1)
     ms, y = clean
     mu = (float(np.exp(-L.A0 * L.T)),)
     d = known_drift(ms.t, 10 * np.std(y), k=1)
-    base = g0_error(estimate_htf(Record(ms.t, ms.u, y, L.T), 9, floquet_multipliers=mu)[0])
-    with_columns = g0_error(estimate_htf(Record(ms.t, ms.u, y + d, L.T), 9, floquet_multipliers=mu,
-                                         drift_transient=True)[0])
-    without = g0_error(estimate_htf(Record(ms.t, ms.u, y + d, L.T), 9, floquet_multipliers=mu)[0])
-    assert with_columns < 1.5 * base
-    assert without > 20 * base
+    base, base_info = estimate_htf(Record(ms.t, ms.u, y, L.T), 9, floquet_multipliers=mu)
+    assert base_info.drift["transient_found"] == [False]  # noise alone: no drift
+    assert base_info.drift["transient_tests"][0][0] < SIGNIFICANT  # 4.6 (VHOP chirps: 0.8-1.4)
+    found, info = estimate_htf(Record(ms.t, ms.u, y + d, L.T), 9, floquet_multipliers=mu)
+    assert info.drift["transient_found"] == [True] and info.limit.startswith("drift: ")
+    without = estimate_htf(Record(ms.t, ms.u, y + d, L.T), 9, floquet_multipliers=mu,
+                           drift_transient=False)[0]
+    assert g0_error(found) < 1.5 * g0_error(base)  # 0.97 measured
+    assert g0_error(without) > 20 * g0_error(base)  # 2600 measured

@@ -484,7 +484,7 @@ def options_from_args(args):
                    transient=not args.no_transient, seed=args.seed,
                    residues=RESIDUES[args.residues], shrink=not args.no_shrink,
                    residue_form=args.residue_form, drift=not args.no_drift,
-                   drift_transient=args.drift_transient)
+                   drift_transient=True if args.drift_transient else "auto")
     if args.alpha is not None:
         changes["alpha"] = args.alpha
     return EstimatorOptions(**changes)
@@ -821,7 +821,8 @@ def build_parser():
                    help="no slow drift of the sensor or the orbit (default: found on the lines "
                    "no input reaches and taken off where it matters; SPEC 13)")
     p.add_argument("--drift-transient", action="store_true",
-                   help="for a transient record (chirps): estimate a slow drift with the response")
+                   help="for a transient record (chirps): estimate a slow drift with the response "
+                   "(default: where the first estimate's residual holds one)")
     p.add_argument("--floquet-multipliers", type=_multipliers,
                    help="for --data: multipliers of the free-response term, e.g. 0.16+0.83j; "
                    "'auto' (default) estimates the slow one from the record, 'none' drops the term")
