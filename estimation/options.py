@@ -15,6 +15,7 @@ from typing import Literal, get_args
 import numpy as np
 
 from .harmonics import N_HARMONICS_MAX
+from .record import time_windows
 from .regularisation import SMOOTHNESS, Smoothness
 from .solvers import Solver, check_solver
 
@@ -128,15 +129,10 @@ class EstimatorOptions:
                 raise ValueError(f"windows={w} must be >= 1")
             put("windows", int(w))
         elif w is not None:
-            try:
-                w = tuple((float(a), float(b)) for a, b in w)
-            except (TypeError, ValueError):
-                raise ValueError(f"windows={self.windows!r} must be None, an int >= 1 or a list "
-                                 "of (start_s, stop_s)") from None
-            if not w or any(not b > a for a, b in w):
-                raise ValueError(f"windows={list(w)} must be non-empty (start_s, stop_s) pairs with "
-                                 "start_s < stop_s")
-            put("windows", w)
+            if not hasattr(w, "__iter__"):
+                raise ValueError(f"windows={w!r} must be None, an int >= 1 or a list of "
+                                 "(start_s, stop_s)")
+            put("windows", time_windows(w, "windows", ValueError))
         check_solver(self.solver, self.solver_options)
         if self.alphas is not None:
             a = np.asarray(self.alphas, dtype=float).ravel()

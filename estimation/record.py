@@ -34,6 +34,20 @@ def read_json(path, what: str):
         raise FileError(path, f"not a text file; expected {what}") from None
 
 
+def time_windows(value, what: str, error=None) -> tuple:
+    """``value`` as a non-empty tuple of ``(start_s, stop_s)`` float pairs with ``start_s <
+    stop_s``, or ``error`` (default RecordError) naming ``what`` and the value."""
+    error = RecordError if error is None else error
+    try:
+        windows = tuple((float(a), float(b)) for a, b in value)
+    except (TypeError, ValueError):
+        raise error(f"{what} {value!r} must be (start_s, stop_s) pairs") from None
+    if not windows or any(not b > a for a, b in windows):
+        raise error(f"{what} {list(windows)} must be non-empty (start_s, stop_s) pairs with "
+                    "start_s < stop_s")
+    return windows
+
+
 STEADY_KEYS = ("steady_windows_s", "steady_realisations")  # the sidecar's keys of SteadyWindows
 
 
@@ -61,14 +75,7 @@ class SteadyWindows:
     unfit_lines: tuple = ()
 
     def __post_init__(self):
-        try:
-            windows = tuple((float(a), float(b)) for a, b in self.windows_s)
-        except (TypeError, ValueError):
-            raise RecordError(f"steady windows {self.windows_s!r} must be (start_s, stop_s) "
-                              "pairs") from None
-        if not windows or any(not b > a for a, b in windows):
-            raise RecordError(f"steady windows {list(windows)} must be non-empty (start_s, stop_s) "
-                              "pairs with start_s < stop_s")
+        windows = time_windows(self.windows_s, "steady windows")
         owners = tuple(int(o) for o in self.realisations)
         if len(owners) != len(windows):
             raise RecordError(f"{len(owners)} realisations given for {len(windows)} steady windows")
