@@ -2,7 +2,7 @@
 
 A robot's output drifts: the sensor (temperature, an integrated IMU) and the
 orbit itself (a sagging battery changes every orbit harmonic's amplitude over
-minutes). Over the span of a record's windows, with ``tau`` in [-1, 1] across it,
+minutes). Over the record, with ``tau`` in [-1, 1] across it,
 
     d(t) = sum_{p <= TREND_DEGREE} a_p P_p(tau)
          + sum_{k = 1..K} sum_{p <= ORBIT_DEGREE} P_p(tau) (b_kp cos(k wp t) + c_kp sin(k wp t)),
@@ -12,9 +12,10 @@ in them. In a periodic experiment in steady state most output lines are reached
 by no input line through any harmonic (the detection lines, the even lines, DC):
 they hold noise, distortion and the drift, never the linear response. The drift
 is fitted by least squares on those lines alone, so it takes nothing of the
-response, and is then taken off the samples over its span. Its leakage onto the
-fitted lines, compared with the noise on the detection lines, says whether it
-mattered (:attr:`DriftEstimate.leakage_over_noise`).
+response, and is taken off the samples where it is significant against the noise
+on those lines and matters on the fitted ones (:func:`remove_drift`); the few lines
+next to DC and the orbit harmonics that the free lines cannot pin down are then left
+out of the fit.
 
 A transient record (chirps) has no such lines: every output bin carries response,
 and a ramp's spectrum near an orbit harmonic has the shape of a slow Floquet pole's
@@ -191,8 +192,6 @@ class DriftFit(NamedTuple):
     coef: np.ndarray  # real coefficients, in drift_basis order (output units)
     span: tuple  # (start_s, stop_s) of the Legendre polynomials: the whole record
     n_orbit: int  # orbit harmonics modelled
-    noise: float  # mean residual power per line no input reaches (window-DFT units)
-    leakage_over_noise: float  # DriftEstimate.leakage_over_noise
     leakage_over_response: float  # DriftEstimate.leakage_over_response
 
 
@@ -209,7 +208,7 @@ def fit_drift(rec: Record) -> DriftFit | None:
     G = np.zeros((n_terms, n_terms))  # on the free lines: the fit's normal matrix
     G_reached = np.zeros((n_terms, n_terms))  # on the reached lines: the drift's leakage
     rhs = np.zeros(n_terms)
-    y2, y2_reached, n_free, n_reached = 0.0, 0.0, 0, 0
+    y2_reached = 0.0
     for a, b in wins:
         L = b - a
         m = min(L // 2, int(np.ceil((K + 1) / rec.period * L / rec.fs)) + 1)
@@ -226,20 +225,15 @@ def fit_drift(rec: Record) -> DriftFit | None:
             G += R[:, ff] @ R[:, ff].T
             G_reached += R[:, ~ff] @ R[:, ~ff].T
             rhs += R[:, ff] @ np.concatenate([Y[rows].real, Y[rows].imag])[ff]
-            y2 += float(np.sum(np.abs(Y[rows][f]) ** 2))
             y2_reached += float(np.sum(np.abs(Y[rows][~f]) ** 2))
-        n_free += int(free.sum())
-        n_reached += int((~free).sum())
     # the minimum-norm solution: terms the free lines do not see (a constant orbit
     # harmonic sits on its own even bin, which an odd design's fit never reads) stay 0
     w, V = np.linalg.eigh(G)
     keep = w > NULL_CUTOFF * w[-1]
     coef = V[:, keep] @ ((V[:, keep].T @ rhs) / w[keep])
-    # its mean power on the reached (response) lines against the noise's on the free ones
-    leak = float(coef @ G_reached @ coef) / max(n_reached, 1)
-    noise = max(y2 - 2 * float(coef @ rhs) + float(coef @ G @ coef), 0.0) / max(n_free, 1)
-    response = y2_reached / max(n_reached, 1)
-    return DriftFit(coef, span, K, noise, leak / max(noise, 1e-300), leak / max(response, 1e-300))
+    # its power on the reached (response) lines against the record's there
+    leak = float(coef @ G_reached @ coef)
+    return DriftFit(coef, span, K, leak / max(y2_reached, 1e-300))
 
 
 def drift_signal(coef, t, span, period: float, n_orbit: int) -> np.ndarray:
