@@ -40,6 +40,7 @@ from .spectra import UNREACHED, line_reach, modulated_spectra, record_windows
 TREND_DEGREE = 4  # the sensor's trend: Legendre degree of the k = 0 term
 ORBIT_DEGREE = 2  # each orbit harmonic's amplitude: quadratic in time (SPEC 13)
 DRIFT_HARMONICS = 40  # orbit harmonics k = 1..K modelled (below Nyquist less 1 Hz)
+TRANSIENT_HARMONICS = 2  # ... on a transient record, fitted with the response: |k| <= 2
 NULL_CUTOFF = 1e-9  # eigenvalues of the fit's normal matrix left out, relative to its largest
 # the drift's significance (DriftEstimate.significance: about 1 for a fit to noise alone,
 # white or low-frequency; 1.0-1.2 measured) above which it is taken off: a 0.1 % sag of the
@@ -90,6 +91,9 @@ class DriftEstimate:
         ``AGAINST_RESPONSE`` it mattered too.
     unfit_lines : list of int
         Lines left out of the fit where the drift was taken off (see :func:`drift_on_lines`).
+    models : list of dict or None
+        Per record, what was taken off (``coef``, ``span``, ``n_orbit`` of
+        :func:`drift_signal`), or None.
     transient_tests : list
         Per record, ``[significance, over_response]`` of :func:`transient_drift_test` (a
         transient record's), or None.
@@ -108,6 +112,7 @@ class DriftEstimate:
     significance: list = field(default_factory=list)
     leakage_over_response: list = field(default_factory=list)
     unfit_lines: list = field(default_factory=list)
+    models: list = field(default_factory=list)
     transient_tests: list = field(default_factory=list)
     transient_found: list = field(default_factory=list)
     n_terms: int = 0
@@ -139,7 +144,8 @@ class DriftEstimate:
                 "leakage_over_noise": list(self.leakage_over_noise),
                 "significance": list(self.significance),
                 "leakage_over_response": list(self.leakage_over_response),
-                "unfit_lines": list(self.unfit_lines), "transient_tests": list(self.transient_tests),
+                "unfit_lines": list(self.unfit_lines), "models": list(self.models),
+                "transient_tests": list(self.transient_tests),
                 "transient_found": list(self.transient_found), "n_terms": self.n_terms,
                 "statement": self.statement()}
 
@@ -159,25 +165,42 @@ def drift_basis(t, span, period: float, n_orbit: int):
     return np.array(out)
 
 
+def basis_spectra(t, span, period: float, ks, m: int):
+    """The window DFTs (bins ``0..m-1``) of the drift's pieces on samples at ``t`` (s):
+    ``(trend, orbit)``, the Legendre polynomials over ``span`` to ``TREND_DEGREE``
+    (``(TREND_DEGREE + 1, m)``) and those to ``ORBIT_DEGREE`` times ``exp(j k wp t)`` for
+    each ``k`` of ``ks`` (``(ORBIT_DEGREE + 1, len(ks), m)``, by
+    :func:`~estimation.spectra.modulated_spectra`: exact shifts where the window holds whole
+    periods)."""
+    tau = (2 * np.asarray(t, float) - (span[0] + span[1])) / (span[1] - span[0])
+    trend = np.array([np.fft.fft(legendre.legval(tau, np.eye(TREND_DEGREE + 1)[p]))[:m]
+                      for p in range(TREND_DEGREE + 1)])
+    wp = 2 * np.pi / period
+    orbit = np.array([modulated_spectra(legendre.legval(tau, np.eye(ORBIT_DEGREE + 1)[p]), t, ks,
+                                        wp, m) for p in range(ORBIT_DEGREE + 1)])
+    return trend, orbit
+
+
 def window_columns(rec: Record, a: int, b: int, span, n_orbit: int, m: int) -> np.ndarray:
-    """The window DFT (bins ``0..m-1``) of each basis function on samples ``a:b``:
-    complex ``(n_terms, m)``, by :func:`~estimation.spectra.modulated_spectra` of the
-    Legendre polynomials (exact shifts where the window holds whole periods)."""
-    t = rec.t[a:b]
-    tau = (2 * t - (span[0] + span[1])) / (span[1] - span[0])
-    wp = 2 * np.pi / rec.period
-    ks = np.arange(-n_orbit, n_orbit + 1)
-    cols = []
-    for p in range(TREND_DEGREE + 1):
-        P = legendre.legval(tau, np.eye(TREND_DEGREE + 1)[p])
-        cols.append(np.fft.fft(P)[:m])
-    spectra = {p: modulated_spectra(legendre.legval(tau, np.eye(ORBIT_DEGREE + 1)[p]), t, ks, wp, m)
-               for p in range(ORBIT_DEGREE + 1)}
+    """The window DFT (bins ``0..m-1``) of each basis function (:func:`drift_basis` order,
+    real coefficients) on samples ``a:b``: complex ``(n_terms, m)``."""
+    trend, orbit = basis_spectra(rec.t[a:b], span, rec.period, np.arange(-n_orbit, n_orbit + 1), m)
+    cols = list(trend)
     for k in range(1, n_orbit + 1):
         for p in range(ORBIT_DEGREE + 1):
-            up, down = spectra[p][n_orbit + k], spectra[p][n_orbit - k]
+            up, down = orbit[p, n_orbit + k], orbit[p, n_orbit - k]
             cols += [(up + down) / 2, (up - down) / 2j]
     return np.array(cols)
+
+
+def transient_drift_columns(t, period: float, m: int) -> np.ndarray:
+    """The window DFTs (bins ``0..m-1``) of a transient window's drift on samples at ``t``
+    (s), for :class:`~estimation.problem.HTFProblem`'s free columns: the trend over the
+    window and the orbit harmonics ``0 < |k| <= TRANSIENT_HARMONICS`` with complex
+    coefficients (only ``w >= 0`` is fitted), shape (n_basis, m)."""
+    ks = np.array([k for k in range(-TRANSIENT_HARMONICS, TRANSIENT_HARMONICS + 1) if k])
+    trend, orbit = basis_spectra(t, (t[0], t[-1]), period, ks, m)
+    return np.concatenate([trend, orbit.reshape(-1, m)])
 
 
 def orbit_harmonics(rec: Record) -> int:
@@ -311,7 +334,8 @@ def remove_drift(records) -> tuple:
             for name, value in (("fitted", False), ("removed", False), ("rms", 0.0),
                                 ("output_rms", float("nan")), ("leakage_over_noise", 0.0),
                                 ("significance", 0.0),
-                                ("leakage_over_response", 0.0), ("unfit_lines", 0)):
+                                ("leakage_over_response", 0.0), ("unfit_lines", 0),
+                                ("models", None)):
                 getattr(est, name).append(value)
             continue
         d = drift_signal(found.coef, rec.t, found.span, rec.period, found.n_orbit)
@@ -329,36 +353,24 @@ def remove_drift(records) -> tuple:
         est.significance.append(float(significance))
         est.leakage_over_response.append(float(found.leakage_over_response))
         est.unfit_lines.append(len(unfit))
+        est.models.append({"coef": found.coef.tolist(), "span": list(found.span),
+                           "n_orbit": found.n_orbit} if removed else None)
         est.n_terms = len(found.coef)
         out.append(dataclasses.replace(rec, y=y, steady=dataclasses.replace(rec.steady, unfit_lines=unfit))
                    if removed else rec)
     return out, est
 
 
-def transient_drift_basis(t, period: float) -> np.ndarray:
-    """The drift's real basis on a transient record's samples ``t`` (s), shape (n, p):
-    Legendre polynomials over the record to ``TREND_DEGREE`` and, to ``ORBIT_DEGREE``,
-    times ``cos`` and ``sin`` of the orbit harmonics ``k = 1, 2`` (the columns
-    :func:`estimation.problem.transient_drift_columns` fits with the response)."""
-    tau = (2 * t - (t[0] + t[-1])) / (t[-1] - t[0])
-    wp = 2 * np.pi / period
-    cols = [legendre.legval(tau, np.eye(TREND_DEGREE + 1)[p]) for p in range(TREND_DEGREE + 1)]
-    for k in (1, 2):
-        for p in range(ORBIT_DEGREE + 1):
-            P = legendre.legval(tau, np.eye(ORBIT_DEGREE + 1)[p])
-            cols += [P * np.cos(k * wp * t), P * np.sin(k * wp * t)]
-    return np.array(cols).T
-
-
 def transient_drift_test(rec: Record, htf) -> tuple:
     """``(significance, over_response)`` of a drift in a transient record's residual
     ``y - htf.predict(u)`` (a first estimate without the drift): the power its least
-    squares fit on :func:`transient_drift_basis` explains, per term, over the residual's
+    squares fit on :func:`drift_basis` (``TRANSIENT_HARMONICS`` orbit harmonics) explains,
+    per term, over the residual's
     white level below ``TEST_BAND_HZ`` (about 1 for noise alone), and over the
     prediction's power."""
     yhat = htf.predict(rec.u, fs=rec.fs, t0=rec.t[0])
     r = rec.y - yhat
-    B = transient_drift_basis(rec.t, rec.period)
+    B = drift_basis(rec.t, (rec.t[0], rec.t[-1]), rec.period, TRANSIENT_HARMONICS).T
     c, *_ = np.linalg.lstsq(B, r, rcond=None)
     explained = float(np.sum((B @ c) ** 2))
     R2 = np.abs(np.fft.rfft(r)) ** 2
@@ -368,10 +380,23 @@ def transient_drift_test(rec: Record, htf) -> tuple:
     return explained / (B.shape[1] * white), explained / float(np.sum(yhat ** 2))
 
 
-def transient_drift_found(est, tests, found):
-    """``est`` (a :class:`DriftEstimate` or None) with the transient records' tests
-    (:func:`transient_drift_test`; None for a steady record) and whether each found one."""
+def transient_drift_found(records, htf, est=None) -> "DriftEstimate":
+    """``est`` (a :class:`DriftEstimate` or None) with each transient record's
+    :func:`transient_drift_test` against ``htf`` (None for a steady record) and whether it
+    found a drift: significance above ``SIGNIFICANT`` and power above ``AGAINST_RESPONSE``
+    of the prediction's."""
     est = DriftEstimate() if est is None else est
+    tests = [None if r.steady is not None else transient_drift_test(r, htf) for r in records]
     est.transient_tests = [None if t is None else [float(t[0]), float(t[1])] for t in tests]
-    est.transient_found = [bool(f) for f in found]
+    est.transient_found = [bool(t is not None and t[0] > SIGNIFICANT and t[1] > AGAINST_RESPONSE)
+                           for t in tests]
     return est
+
+
+def drift_taken_off(rec: Record, model) -> Record:
+    """``rec`` with the drift ``model`` (a :attr:`DriftEstimate.models` entry, or None)
+    taken off its output, as the estimate saw it."""
+    if model is None:
+        return rec
+    d = drift_signal(np.asarray(model["coef"]), rec.t, model["span"], rec.period, model["n_orbit"])
+    return dataclasses.replace(rec, y=rec.y - d)

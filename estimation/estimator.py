@@ -67,8 +67,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .drift import (AGAINST_RESPONSE, SIGNIFICANT, remove_drift, transient_drift_found,
-                    transient_drift_test)
+from .drift import remove_drift, transient_drift_found
 from .gaps import check_inputs, first_fill, refill
 from .factored_residues import factored_residue_map
 from .floquet import floquet_poles
@@ -137,8 +136,6 @@ class EstimateInfo:
 def check_arguments(records, n_harmonics, opts: EstimatorOptions) -> EstimatorOptions:
     """Refuse records and a model order that :func:`estimate_htf` cannot use; returns
     ``opts`` with the bands (Hz) and the grid step the records imply resolved."""
-    if not records or not all(isinstance(r, Record) for r in records):
-        raise ValueError("records must be a Record or a non-empty list of Records")
     if isinstance(n_harmonics, str):
         if n_harmonics != "auto":
             raise ValueError(f"n_harmonics={n_harmonics!r} must be an odd integer >= 1 or 'auto'")
@@ -371,19 +368,15 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
     drift = None
     if opts.drift:  # before anything reads the records: the multiplier, the harmonics
         records, drift = remove_drift(records)
-    if opts.drift_transient == "auto":
+    test = opts.drift_transient == "auto"
+    if test:
         opts = opts.replace(drift_transient=False)
-        htf, info = estimate_records(records, n_harmonics, opts)
-        if drift_on(records, opts):
-            tests = [transient_drift_test(r, htf) if r.steady is None else None for r in records]
-            found = [t is not None and t[0] > SIGNIFICANT and t[1] > AGAINST_RESPONSE
-                     for t in tests]
-            if any(found):  # the estimate again, the drift's columns beside the response
-                opts = opts.replace(drift_transient=True)
-                htf, info = estimate_records(records, n_harmonics, opts)
-            drift = transient_drift_found(drift, tests, found)
-    else:
-        htf, info = estimate_records(records, n_harmonics, opts)
+    htf, info = estimate_records(records, n_harmonics, opts)
+    if test and opts.drift and any(r.steady is None for r in records):
+        drift = transient_drift_found(records, htf, drift)
+        if any(drift.transient_found):  # the estimate again, the drift's columns beside the response
+            opts = opts.replace(drift_transient=True)
+            htf, info = estimate_records(records, n_harmonics, opts)
     if any(m is not None for m in missing):
         # the dropped outputs as unknowns (estimation.gaps): the first estimate's own
         # output there, and the estimate again with its harmonics (the multiplier found
@@ -394,12 +387,6 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
         info.n_harmonics_auto = auto
     info.missing_samples = [0 if m is None else int(m.sum()) for m in missing]
     return with_drift(htf, info, drift)
-
-
-def drift_on(records, opts: EstimatorOptions) -> bool:
-    """Whether a transient record's drift is to be tested for (``opts.drift`` and a record
-    without steady blocks)."""
-    return opts.drift and any(r.steady is None for r in records)
 
 
 def estimate_records(records, n_harmonics, opts: EstimatorOptions) -> tuple:

@@ -19,7 +19,7 @@ import scipy.signal
 
 from .errors import VhopError
 from .excitation import design_input, match_design
-from .record import Record
+from .record import Record, csv_header, read_csv
 
 PLAN_FREQUENCIES_HZ = (0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 4.0)
 SINE_AMPLITUDE = 0.1  # N: the sinusoids whose E_rms a plan predicts
@@ -39,26 +39,11 @@ def load_quiet(path, period: float) -> Record:
     zero), or a record's ``.npz``."""
     from pathlib import Path
 
-    from .errors import FileError
-
-    path = Path(path)
-    if path.suffix != ".csv":
+    if Path(path).suffix != ".csv" or "u" in csv_header(path):
         return Record.load(path, period=period)
-    if not path.exists():
-        raise FileError(path, "no such quiet record")
-    head = path.read_text().lstrip().partition("\n")[0]
-    names = [c.strip() for c in head.split(",")]
-    if "u" in names:
-        return Record.load(path, period=period)
-    if not {"t", "y"} <= set(names):
-        raise FileError(path, f"a quiet record has columns t,y (or t,u,y), got {head!r}")
-    try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2,
-                          usecols=[names.index("t"), names.index("y")])
-    except ValueError as err:
-        raise FileError(path, f"rows of numbers under the header t,y expected ({err})") from None
-    t, y = data.T.copy()
-    return Record(t, np.zeros_like(y), y, period, {"source": str(path)})
+    columns = read_csv(path, ("t", "y"))
+    return Record(columns["t"], np.zeros_like(columns["y"]), columns["y"], period,
+                  {"source": str(path)})
 
 
 def quiet_output(rec: Record) -> np.ndarray:
@@ -153,7 +138,6 @@ def noise_shape(quiet: Record, f_max_hz: float, pilot=None, *, step_hz: float = 
     f_hz, psd = noise_spectrum(quiet_output(quiet), quiet.fs)
     f = np.arange(0.0, f_max_hz + step_hz, step_hz)
     gain = np.sqrt(np.interp(f, f_hz, psd))
-    g0 = None
     if pilot is not None:
         g0 = np.abs(pilot.evaluate(0, 2 * np.pi * np.maximum(f, f_hz[1])))
         if not np.all(g0 > 0):

@@ -7,6 +7,7 @@ import scipy.sparse as sp
 
 from .band import FoldedBand, add_sparse, band_to_sparse, band_width, complex_gram_band
 from .band_kernels import scatter_add
+from .drift import transient_drift_columns
 from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
@@ -14,7 +15,6 @@ from .solvers import BandedFactor, IndefiniteFactor, Solver, check_solver, linea
 from .spectra import (DC, DETECTION, DRIFT, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
                       Window, input_lines, line_reach, modulated_spectra, record_windows)
 
-TRANSIENT_DRIFT_HARMONICS = 2  # a transient window's drift: the orbit harmonics |k| <= 2 (and the trend)
 NOISE_SMOOTH_HZ = 0.5  # smoothing of the residual power for the noise level
 RIDGE = 1e-10  # of the largest data weight on the diagonal
 COLUMN_BLOCK = 2  # columns of the n_unknowns-long complex temporaries made at a time
@@ -142,8 +142,7 @@ class HTFProblem:
             if drift and not steady:
                 # a slow drift of the sensor and of the orbit, fitted with the response
                 # (estimation.drift: the steady windows' is taken off beforehand)
-                self.windows[-1].drift = transient_drift_columns(rec.t[a:b], self.period, m,
-                                                                f_top)
+                self.windows[-1].drift = transient_drift_columns(rec.t[a:b], self.period, m)
         self._drop_unmeasured_segments()
         self._unfit_out_of_band_lines()
         self.fine_index = bin_major_index(self.active)
@@ -303,7 +302,8 @@ class HTFProblem:
 
     def _free_columns(self, transient_poles):
         """The free-response columns (sparse, n_rows x n_p per transient window), then
-        the drift's (:func:`transient_drift_columns`) where the problem has them."""
+        the drift's (:func:`~estimation.drift.transient_drift_columns`) where the problem
+        has them."""
         # Free response of each window, sum_p c_{r,p} exp(p t): its DFT on the
         # window grid in closed form (a geometric sum; exp(-j w_m L dt) = 1).
         poles = np.zeros(0, complex) if transient_poles is None else np.asarray(transient_poles, complex)
@@ -840,27 +840,6 @@ class HTFProblem:
             out[offset:offset + m] = moving_average(x[offset:offset + m], n_s)
             offset += m
         return out
-
-
-def transient_drift_columns(t, period: float, m: int, f_top: float) -> np.ndarray:
-    """The window DFTs (bins ``0..m-1``) of a drift's basis on samples at ``t`` (s): the
-    Legendre polynomials over the window to ``TREND_DEGREE`` (the sensor), and to
-    ``ORBIT_DEGREE`` times ``exp(j k wp t)`` for the orbit harmonics ``0 < |k| <= K``,
-    ``K`` one past the highest fitted output (``f_top``, Hz) in periods; complex
-    coefficients (only ``w >= 0`` is fitted), shape (n_basis, m)."""
-    from numpy.polynomial import legendre
-
-    from .drift import ORBIT_DEGREE, TREND_DEGREE
-
-    tau = (2 * t - (t[0] + t[-1])) / (t[-1] - t[0])
-    K = min(int(np.ceil(f_top * period)) + 1, TRANSIENT_DRIFT_HARMONICS)
-    ks = np.array([k for k in range(-K, K + 1) if k])
-    wp = 2 * np.pi / period
-    out = [np.fft.fft(legendre.legval(tau, np.eye(TREND_DEGREE + 1)[p]))[:m]
-           for p in range(TREND_DEGREE + 1)]
-    for p in range(ORBIT_DEGREE + 1 if len(ks) else 0):
-        out += list(modulated_spectra(legendre.legval(tau, np.eye(ORBIT_DEGREE + 1)[p]), t, ks, wp, m))
-    return np.array(out)
 
 
 def schur_factor(S):

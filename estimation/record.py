@@ -48,6 +48,37 @@ def time_windows(value, what: str, error=None) -> tuple:
     return windows
 
 
+def csv_header(path) -> list:
+    """The column names of the CSV ``path``'s first row, or FileError."""
+    path = Path(path)
+    if not path.exists():
+        raise FileError(path, "no such file")
+    text = path.read_text()
+    if not text.strip():
+        raise FileError(path, "the file is empty: expected a header row and data rows")
+    return [c.strip() for c in text.lstrip().partition("\n")[0].split(",")]
+
+
+def read_csv(path, names) -> dict:
+    """``{name: column}`` of the CSV ``path`` for the column ``names`` (its header row
+    names them, in any order), or FileError naming the file and what is wrong."""
+    header = csv_header(path)
+    lacking = [c for c in names if c not in header]
+    if lacking:
+        raise FileError(path, f"expected a header row with columns {','.join(names)}, got "
+                              f"{','.join(header)!r} (no {', '.join(lacking)})")
+    body = Path(path).read_text().lstrip().partition("\n")[2]
+    if not body.strip():
+        raise FileError(path, "a header but no data rows")
+    try:
+        data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2,
+                          usecols=[header.index(c) for c in names])
+    except ValueError as err:
+        raise FileError(path, f"rows of numbers under the header {','.join(names)} expected "
+                              f"({err})") from None
+    return {c: data[:, k].copy() for k, c in enumerate(names)}
+
+
 STEADY_KEYS = ("steady_windows_s", "steady_realisations")  # the sidecar's keys of SteadyWindows
 
 
@@ -313,25 +344,8 @@ class Record:
         if path.suffix == ".csv":
             if period is None:
                 raise FileError(path, "a CSV record needs the period (--period T, s)")
-            text = path.read_text()
-            if not text.strip():
-                raise FileError(path, "the file is empty: expected a header row t,u,y and data rows")
-            head, _, body = text.lstrip().partition("\n")
-            names = [c.strip() for c in head.split(",")]
-            missing = [c for c in ("t", "u", "y") if c not in names]
-            if missing:
-                raise FileError(path, f"expected a header row with columns t,u,y, got "
-                                      f"{','.join(names)!r} (no {', '.join(missing)})")
-            if not body.strip():
-                raise FileError(path, "a header but no data rows")
-            try:
-                data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2,
-                                  usecols=[names.index(c) for c in ("t", "u", "y")])
-            except ValueError as err:
-                raise FileError(path, f"rows of numbers under the header t,u,y expected "
-                                      f"({err})") from None
-            t, u, y = data.T.copy()
-            return cls(t, u, y, period, {"source": str(path)})
+            columns = read_csv(path, ("t", "u", "y"))
+            return cls(columns["t"], columns["u"], columns["y"], period, {"source": str(path)})
         if path.suffix != ".npz":
             raise FileError(path, "a record is a .npz or a .csv file")
         if not zipfile.is_zipfile(path):

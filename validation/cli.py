@@ -572,13 +572,12 @@ def cmd_identify(args) -> int:
         log(f"estimating n_h = {cfg.n_harmonics} (alpha {cfg.alpha}, band {cfg.band:g} Hz) ...")
         htf, info, _ = identify(cfg, params, record=rec)
     htf.save(args.out)
-    drifted = any(info.drift.get("removed", []))
+    model = (info.drift.get("models") or [None])[0]
+    drifted = model is not None
     if drifted:  # judged against the output with its drift taken off, as estimated
-        from estimation.drift import remove_drift
-        from estimation.gaps import first_fill
+        from estimation.drift import drift_taken_off
 
-        (rec_fit,), _ = remove_drift([first_fill(rec)])
-        rec = dataclasses.replace(rec_fit, missing=rec.missing)
+        rec = drift_taken_off(rec, model)
     fit = training_fit(htf, rec)
     print(f"HTF written to {args.out}: n_h = {htf.n_harmonics}, {len(htf.omega)} frequencies, "
           f"df = {info.df_hz:.5f} Hz, alpha = {info.alpha:g} Hz^4, band {info.band_hz:g} Hz")
