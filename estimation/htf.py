@@ -183,6 +183,31 @@ class HTF:
             raise ValueError(f"G_{k} is identified at fewer than 2 positive input frequencies")
         return control.FrequencyResponseData(self.G[i, sel], nu[sel], smooth=smooth)
 
+    def harmonic_matrix(self, nu: float) -> np.ndarray:
+        """``H(nu)[n, m] = G_(n-m)(nu + n wp)`` for ``n, m = -M..M`` (``nu`` in rad/s), the
+        lines from the input's ``nu + m wp`` to the output's ``nu + n wp``
+        (:mod:`estimation.closed_loop`)."""
+        from .closed_loop import harmonic_matrices
+
+        return harmonic_matrices(self, [float(nu)])[0]
+
+    def feedback(self, controller, *, delay_samples: int = 0, fs: float | None = None) -> "HTF":
+        """The closed loop ``u = r - c y`` from the reference ``r`` to ``y``, as an HTF.
+
+        ``controller``: a gain (with ``fs``, a digital one: ``delay_samples`` of delay and a
+        first-order hold at ``fs`` Hz), an :class:`estimation.closed_loop.DigitalGain` or a
+        python-control ``TransferFunction`` / ``StateSpace``. An unstable closed loop is
+        refused (:func:`estimation.closed_loop.closed_loop_htf`).
+        """
+        from .closed_loop import DigitalGain, closed_loop_htf
+
+        if np.isscalar(controller) and fs is not None:
+            controller = DigitalGain(float(controller), delay_samples, fs, True)
+        elif delay_samples:
+            raise ValueError(f"delay_samples={delay_samples} needs a gain and fs (the "
+                             "controller's rate)")
+        return closed_loop_htf(self, controller)
+
     def predict(self, u, *, fs: float, t0: float = 0.0, pad_s: float | None = None,
                 return_std: bool = False):
         """Output ``yhat`` for input samples ``u`` at rate ``fs`` (Hz) from time ``t0`` (s).

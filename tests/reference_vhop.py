@@ -56,3 +56,52 @@ def simulate(x0, mode, t_end, uc, t_eval, rtol=1e-11, atol=1e-13):
             mode = "stance"
         # step off the event so it does not refire at the start
     return np.concatenate(ts), np.concatenate(hs), events
+
+
+def step(x, mode, t0, t1, uc, rtol=1e-12, atol=1e-14):
+    """The state and mode at ``t1`` from ``x`` in ``mode`` at ``t0`` (s), events on the way."""
+    t, x = t0, np.array(x, float)
+    while True:
+        if mode == "stance":
+            def f(t, x):
+                return [x[2], 0.0, -P["g"] + force(t, x, uc) / P["M"], 0.0]
+
+            def ev(t, x):
+                return force(t, x, uc) + P["m"] * P["g"]
+        else:
+            def f(t, x):
+                F = force(t, x, uc)
+                return [x[2], x[3], -P["g"] + F / P["M"], -P["g"] - F / P["m"]]
+
+            def ev(t, x):
+                return x[1]
+        ev.terminal, ev.direction = True, -1
+        sol = solve_ivp(f, (t, t1), x, method="DOP853", rtol=rtol, atol=atol, events=ev)
+        if not sol.t_events[0].size or sol.t_events[0][0] >= t1:
+            return sol.y[:, -1], mode
+        t = sol.t_events[0][0]
+        x = sol.y_events[0][0].copy()
+        if mode == "stance":
+            mode = "flight"
+        else:
+            x[1] = x[3] = 0.0
+            mode = "stance"
+
+
+def closed_loop_period_map(z, gain, y_orbit, fs=1000.0):
+    """``(x, y[-1]) -> `` one period later under ``u[n] = -gain y[n-1]``, the input
+    interpolated linearly between samples; ``y_orbit`` the orbit's height at the samples of
+    one period (m), from phase 0."""
+    n = len(y_orbit)
+    h = 1.0 / fs
+    x, mode = np.array(z[:4], float), "stance"
+    y_prev, y = z[4], x[0] - y_orbit[0]
+    for i in range(n):
+        t0 = i * h
+
+        def uc(t, a=-gain * y_prev, b=-gain * y, t0=t0):
+            return a + (b - a) * (t - t0) / h
+
+        x, mode = step(x, mode, t0, t0 + h, uc)
+        y_prev, y = y, x[0] - y_orbit[(i + 1) % n]
+    return np.concatenate([x, [y_prev]])

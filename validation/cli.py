@@ -304,6 +304,11 @@ def cmd_limit_cycle(args) -> int:
     elif args.map:
         refuse_given(args, ["along"], "with --map: the curve drawn over a map runs along the "
                      "map's second parameter")
+    if args.sweep or args.map or args.basins or args.curve:
+        refuse_given(args, ["feedback_gain"], "with --sweep, --map, --basins or --curve: the "
+                     "closed loop is of one orbit")
+    if args.feedback_gain is None:
+        refuse_given(args, ["feedback_delay_samples", "feedback_fs"], "without --feedback-gain")
     if args.map:
         return _limit_cycle_map(args, base)
     if args.curve:
@@ -349,10 +354,27 @@ def cmd_limit_cycle(args) -> int:
     rep.attractors = found
     if args.lyapunov:
         rep.lyapunov = _drop_lyapunov(base)
+    closed = None
+    if args.feedback_gain is not None:
+        from vhop_casadi.continuation import multiplier_pairs
+        from vhop_casadi.feedback import ClosedLoop, OutputFeedback
+
+        fb = OutputFeedback(args.feedback_gain, args.feedback_delay_samples)
+        mu = ClosedLoop(lc, fb, args.feedback_fs).multipliers()
+        closed = {"gain": fb.gain, "delay_samples": fb.delay_samples, "fs": args.feedback_fs,
+                  "floquet_multipliers": multiplier_pairs(mu),
+                  "spectral_radius": float(np.max(np.abs(mu))),
+                  "stable": bool(np.max(np.abs(mu)) < 1)}
     if args.json:
-        print(json.dumps(rep.to_dict()))
+        print(json.dumps(rep.to_dict() | ({"closed_loop": closed} if closed else {})))
     else:
         _print_orbit(rep)
+        if closed:
+            print(f"closed loop u[n] = -{closed['gain']:g} y[n-{closed['delay_samples']}] at "
+                  f"{closed['fs']:g} Hz: multipliers "
+                  + ", ".join(f"{complex(a, b):.5f}" for a, b in closed["floquet_multipliers"])
+                  + f" (radius {closed['spectral_radius']:.5f}, "
+                  + ("stable)" if closed["stable"] else "unstable)"))
         if rep.lyapunov is not None:
             rate = np.log(rep.spectral_radius) / (rep.periods * rep.period)
             print(f"largest Lyapunov exponent of the motion a 0.1 m drop settles on: "
@@ -671,6 +693,58 @@ def cmd_predict(args) -> int:
     return 0
 
 
+def cmd_closed_loop(args) -> int:
+    from estimation import HTF
+    from estimation.closed_loop import (DigitalGain, closed_loop_htf, critical_gains,
+                                        unstable_exponents)
+
+    htf = HTF.load(args.htf)
+    if args.fs is None:
+        refuse_given(args, ["delay_samples"], "without --fs: a delay in samples needs the "
+                     "controller's rate")
+    if args.gain is None:
+        refuse_given(args, ["out"], "without --gain")
+        if not (args.critical_gains or args.plot):
+            raise ValueError("give --gain, --critical-gains or --plot")
+    d = (DigitalGain(1.0, args.delay_samples, args.fs, True) if args.fs is not None
+         else DigitalGain(1.0, 0, None, False))
+    out = {"htf": str(args.htf), "controller": {"fs": args.fs, "delay_samples": args.delay_samples,
+                                                 "hold": "first-order" if args.fs else None}}
+    if args.gain is not None:
+        c = d.with_gain(args.gain)
+        z = unstable_exponents(htf, c)
+        out.update(gain=args.gain, unstable_exponents=z, stable=z == 0)
+        if args.out:
+            cl = closed_loop_htf(htf, c)
+            cl.save(args.out)
+            out["out"] = str(args.out)
+    cgs = critical_gains(htf, d) if args.critical_gains else None
+    if cgs is not None:
+        out["critical_gains"] = [c.to_dict() for c in cgs]
+    if args.plot:
+        import matplotlib
+        matplotlib.use("Agg")
+        from validation.nyquist_plot import plot_nyquist
+        ax = plot_nyquist(htf, d, gain=args.gain, critical=cgs)
+        ax.figure.savefig(args.plot, dpi=120, bbox_inches="tight")
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    if args.gain is not None:
+        print(f"u = r - {args.gain:g} y: {out['unstable_exponents']} unstable closed-loop "
+              f"exponent(s): {'stable' if out['stable'] else 'unstable'}")
+        if args.out:
+            print(f"closed loop's HTF (r to y) written to {args.out}")
+    for c in cgs or []:
+        mu = complex(c.multiplier)
+        kind = f"{mu.real:+.0f}" if abs(mu.imag) < 1e-12 else f"{mu:.4f} (a complex pair)"
+        lo, hi = c.interval
+        print(f"critical gain {c.gain:.6g}: a multiplier through {kind} at nu = {c.nu_hz:.4g} Hz; "
+              f"2-sigma interval [{lo:.6g}, {hi:.6g}] from G_std; "
+              f"{100 * c.band_change:.2g} % from halving the input band")
+    return 0
+
+
 def cmd_htf_theory(args) -> int:
     from estimation.htf import check_n_harmonics
     from validation.theory_htf import theory_htf
@@ -736,7 +810,32 @@ def build_parser():
     p.add_argument("--workers", type=int,
                    help="--map/--basins: local worker processes (default: all cores)")
     p.add_argument("--quiet", action="store_true", help="--map/--basins: no progress")
+    p.add_argument("--feedback-gain", type=float, metavar="K",
+                   help="also the multipliers of the closed loop u[n] = -K y[n-d] (N/m), y the "
+                        "height's deviation from the orbit, first-order hold")
+    p.add_argument("--feedback-delay-samples", type=int, default=1, metavar="D",
+                   help="--feedback-gain: the delay d in samples (>= 1), default 1")
+    p.add_argument("--feedback-fs", type=float, default=1000.0, metavar="HZ",
+                   help="--feedback-gain: the controller's rate (Hz), default 1000")
     p.set_defaults(func=cmd_limit_cycle, subparser=p)
+
+    p = sub.add_parser("closed-loop", help="feedback from an identified HTF: stability, critical "
+                                           "gains, the closed loop's HTF")
+    p.add_argument("--htf", required=True, help="the open loop (vhop identify --out)")
+    p.add_argument("--gain", type=float, metavar="K",
+                   help="u = r - K y: the number of unstable closed-loop exponents, and with "
+                        "--out the closed loop's HTF from r to y")
+    p.add_argument("--fs", type=float, metavar="HZ",
+                   help="a digital controller's rate: its delay and first-order hold (default: "
+                        "a continuous gain)")
+    p.add_argument("--delay-samples", type=int, default=0, metavar="D",
+                   help="--fs: the controller's delay in samples, u[n] = r[n] - K y[n-D]")
+    p.add_argument("--critical-gains", action="store_true",
+                   help="the gains nearest 0 on either side at which the orbit loses stability")
+    p.add_argument("--out", metavar="FILE.npz", help="--gain: write the closed loop's HTF")
+    p.add_argument("--plot", metavar="FILE.png", help="the harmonic Nyquist plot")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_closed_loop, subparser=p)
 
     p = sub.add_parser("excite", help="write an identification input and its design for a robot")
     p.add_argument("--excitation", choices=["multisine", "chirp"], default="multisine")
