@@ -253,3 +253,19 @@ def test_limit_cycle_cli_closed_loop(vhop_lc, capsys):
     with pytest.raises(SystemExit):
         main(["limit-cycle", "--feedback-delay-samples", "2"])
     assert "--feedback-delay-samples does not apply without" in capsys.readouterr().err
+
+
+def test_python_control_controllers_match_the_digital_gain(hill_htf):
+    control = pytest.importorskip("control")
+    fs = 50.0
+    # z^-1 at dt = 1/fs is the delay of one sample exactly (no hold): the same loop
+    delay = control.tf([2.0], [1.0, 0.0], 1 / fs)
+    a = closed_loop_htf(hill_htf, delay)
+    b = closed_loop_htf(hill_htf, DigitalGain(2.0, 1, fs, hold=False))
+    np.testing.assert_allclose(a.G, b.G, atol=1e-12)
+    # a continuous state-space gain is the number
+    ss = control.ss([], [], [], [[1.5]])
+    np.testing.assert_allclose(closed_loop_htf(hill_htf, ss).G, closed_loop_htf(hill_htf, 1.5).G,
+                               atol=1e-14)
+    with pytest.raises(TypeError, match="must be a number, a DigitalGain"):
+        closed_loop_htf(hill_htf, "1.5")

@@ -97,5 +97,17 @@ def _design_numbers(stdout):
     assert len(mus) == 2 and all(abs(m + 1) < 1e-8 for m in mus), mus
 
 
+def _closed_loop_numbers(stdout):
+    # the 440 s, 80 Hz multisine noise-free, u[n] = -K y[n-1] at 1 kHz: the critical gains from
+    # the identified HTF against the simulated loop's (measured -0.30 % at +1, -0.23 % at -1),
+    # the closed loop's response at 60 % of the +1 gain (measured 0.03 / 0.41 / 0.65 %)
+    errs = {m: float(e) for m, e in re.findall(r"multiplier ([+-]1): simulated .*: ([+-][0-9.]+) %",
+                                               stdout)}
+    assert set(errs) == {"+1", "-1"} and all(abs(e) < 1.0 for e in errs.values()), errs
+    e = [float(v) for v in re.findall(r"Hz reference: E_rms = ([0-9.]+) %", stdout)]
+    assert len(e) == 3 and max(e) < 1.0, e
+
+
 NUMBERS = {"01_limit_cycle_design": _design_numbers, "02_identification": _identification_numbers, "03_validation": _validation_numbers,
-           "04_your_own_model": _own_model_numbers, "05_measured_record": _measured_record_numbers}
+           "04_your_own_model": _own_model_numbers, "05_measured_record": _measured_record_numbers,
+           "07_closed_loop": _closed_loop_numbers}
