@@ -249,8 +249,7 @@ class CriticalGain:
     band_change : float
         ``|K_half - K| / |K|``, ``K_half`` from the HTF cut to the lower half of its input
         band: how much the band's edge still moves the gain (inf where the half band has
-        no such crossing or keeps every line of the whole; NaN for a complex pair, not
-        measured).
+        no such crossing or, at +1 and -1, keeps every line of the whole).
     """
 
     gain: float
@@ -263,8 +262,8 @@ class CriticalGain:
         mu = complex(self.multiplier)
         return {"gain": self.gain,
                 "multiplier": mu.real if abs(mu.imag) < 1e-12 else [mu.real, mu.imag],
-                "nu_hz": self.nu_hz, "interval": [float(v) for v in self.interval],
-                "band_change": self.band_change}
+                "nu_hz": float(self.nu_hz), "interval": [float(v) for v in self.interval],
+                "band_change": float(self.band_change)}
 
 
 def _eigen(htf, d, nu, input_limit=None):
@@ -318,21 +317,22 @@ def _interval(lam, sigma):
     return tuple(sorted((-1.0 / lo, -1.0 / hi)))
 
 
-def _complex_crossings(htf, d, n_scan, bounds):
+def _complex_crossings(htf, d, n_scan, bounds, input_limit=None):
     """``(nu, lambda, sigma)`` where an eigenlocus of ``H D`` crosses the real axis for ``nu``
     in ``(0, wp/2)`` at a gain ``-1/lambda`` within ``bounds`` (``K_min < 0 < K_max``): the
     eigenvalues tracked between scan points by the nearest match, the crossing bisected on
     ``nu``."""
     wp = htf.omega_p
     nus = np.linspace(0, wp / 2, n_scan + 1)[1:-1]
-    H = harmonic_matrices(htf, nus)
+    H = harmonic_matrices(htf, nus, input_limit=input_limit)
     D = controller_matrices(htf, d, nus)
     lams = np.linalg.eigvals(H * D[:, None, :])
-    Hs = harmonic_matrices(htf, nus, std=True) * np.abs(D)[:, None, :]
+    Hs = harmonic_matrices(htf, nus, std=True, input_limit=input_limit) * np.abs(D)[:, None, :]
     radius = np.sqrt(np.sum(Hs ** 2, axis=(1, 2)) / Hs.shape[1])  # as in _eigen
 
     def eig_near(nu, target):
-        Hn = harmonic_matrices(htf, [nu])[0] * controller_matrices(htf, d, [nu])[0][None, :]
+        Hn = (harmonic_matrices(htf, [nu], input_limit=input_limit)[0]
+              * controller_matrices(htf, d, [nu])[0][None, :])
         lam = np.linalg.eigvals(Hn)
         return lam[np.argmin(np.abs(lam - target))]
 
@@ -358,7 +358,7 @@ def _complex_crossings(htf, d, n_scan, bounds):
                 else:
                     hi = mid
             nu = 0.5 * (lo + hi)
-            lam, sigma, significant = _eigen(htf, d, nu)
+            lam, sigma, significant = _eigen(htf, d, nu, input_limit)
             i = np.argmin(np.abs(lam - llo))
             if significant[i]:
                 found.append((nu, lam[i], float(sigma[i])))
@@ -406,14 +406,18 @@ def critical_gains(htf: HTF, controller=None, *, n_scan: int = 64,
                                       float(change)))
     bounds = (max([c.gain for c in cands if c.gain < 0], default=-np.inf),
               min([c.gain for c in cands if c.gain > 0], default=np.inf))
+    cut = [-1.0 / lam.real for _, lam, _ in _complex_crossings(htf, d, n_scan, bounds, half)]
     for nu, lam, sig in _complex_crossings(htf, d, n_scan, bounds):
-        cands.append(CriticalGain(float(-1.0 / lam.real), complex(np.exp(1j * nu * htf.period)),
-                                  nu / (2 * np.pi), _interval(lam.real, sig), np.nan))
+        K = -1.0 / lam.real
+        near = [Kc for Kc in cut if np.sign(Kc) == np.sign(K)]
+        change = min(abs(Kc - K) for Kc in near) / abs(K) if near else np.inf
+        cands.append(CriticalGain(float(K), complex(np.exp(1j * nu * htf.period)),
+                                  nu / (2 * np.pi), _interval(lam.real, sig), float(change)))
     out = [min(side, key=lambda c: abs(c.gain))
            for side in ([c for c in cands if c.gain > 0], [c for c in cands if c.gain < 0]) if side]
     out.sort(key=lambda c: abs(c.gain))
     for c in out:
-        if c.band_change > band_change_limit:  # NaN (a complex pair's, not measured) passes
+        if c.band_change > band_change_limit:
             moves = (f"moves by {100 * c.band_change:.3g} %" if np.isfinite(c.band_change)
                      else "cannot be checked (the half band has no such crossing, or no fewer lines)")
             raise ValueError(

@@ -167,13 +167,17 @@ def vhop_model_htf(vhop_lc):
     return theory_htf(vhop_lc, 41, band_hz=60.0, df_hz=1 / (64 * vhop_lc.period))
 
 
-def test_vhop_critical_gains_from_the_model_htf_match_the_simulated_loop(vhop_lc, vhop_model_htf):
-    from vhop_casadi.feedback import critical_feedback_gains
+def test_vhop_critical_gains_from_the_model_htf_match_the_simulated_loop(vhop_model_htf, capsys):
+    import json
+
+    from validation.cli import main
 
     # the simulator's: its closed-loop multipliers (checked against the reference above) over
     # a grid of gains, each crossing located by Brent's method to 1e-6
-    sim = {c["multiplier"]: c["gain"] for c in
-           critical_feedback_gains(vhop_lc, [-1000.0, -500.0, 0.0, 300.0, 700.0])}
+    assert main(["limit-cycle", "--feedback-sweep=-1000:1000:5", "--json"]) == 0
+    sweep = json.loads(capsys.readouterr().out)
+    assert [r["stable"] for r in sweep["rows"]] == [False, True, True, False, False]
+    sim = {c["multiplier"]: c["gain"] for c in sweep["critical_gains"]}
     assert sim[1.0] == pytest.approx(463.44, abs=0.01) and sim[-1.0] == pytest.approx(-703.31, abs=0.01)
     cgs = critical_gains(vhop_model_htf, DigitalGain(1.0, 1, 1000.0))
     by = {c.multiplier.real: c.gain for c in cgs}

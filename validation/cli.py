@@ -305,10 +305,13 @@ def cmd_limit_cycle(args) -> int:
         refuse_given(args, ["along"], "with --map: the curve drawn over a map runs along the "
                      "map's second parameter")
     if args.sweep or args.map or args.basins or args.curve:
-        refuse_given(args, ["feedback_gain"], "with --sweep, --map, --basins or --curve: the "
-                     "closed loop is of one orbit")
-    if args.feedback_gain is None:
-        refuse_given(args, ["feedback_delay_samples", "feedback_fs"], "without --feedback-gain")
+        refuse_given(args, ["feedback_gain", "feedback_sweep"], "with --sweep, --map, --basins "
+                     "or --curve: the closed loop is of one orbit")
+    if args.feedback_gain is not None and args.feedback_sweep:
+        raise ValueError("give one of --feedback-gain and --feedback-sweep")
+    if args.feedback_gain is None and not args.feedback_sweep:
+        refuse_given(args, ["feedback_delay_samples", "feedback_fs"], "without --feedback-gain "
+                     "or --feedback-sweep")
     if args.map:
         return _limit_cycle_map(args, base)
     if args.curve:
@@ -355,6 +358,8 @@ def cmd_limit_cycle(args) -> int:
     if args.lyapunov:
         rep.lyapunov = _drop_lyapunov(base)
     closed = None
+    if args.feedback_sweep:
+        return _feedback_sweep(args, lc)
     if args.feedback_gain is not None:
         from vhop_casadi.continuation import multiplier_pairs
         from vhop_casadi.feedback import ClosedLoop, OutputFeedback
@@ -461,6 +466,32 @@ def _multipliers(text):
 def _median_relative_std(htf) -> float:
     ok = htf.identified & (np.abs(htf.G) > 0)
     return float(np.median(htf.G_std[ok] / np.abs(htf.G[ok]))) if ok.any() else float("nan")
+
+
+def _feedback_sweep(args, lc) -> int:
+    from vhop_casadi.feedback import feedback_sweep
+
+    try:
+        a, b, n = args.feedback_sweep.split(":")
+        gains = np.linspace(float(a), float(b), int(n))
+    except ValueError:
+        raise ValueError(f"--feedback-sweep {args.feedback_sweep!r} must be START:STOP:N, "
+                         "e.g. -1000:1000:9") from None
+    result = feedback_sweep(lc, gains, delay_samples=args.feedback_delay_samples,
+                            fs=args.feedback_fs)
+    if args.json:
+        print(json.dumps(result.to_dict()))
+        return 0
+    print(f"closed loop u[n] = -K y[n-{args.feedback_delay_samples}] at {args.feedback_fs:g} Hz")
+    print(f"{'K':>10s}  {'radius':>8s}  stable")
+    for r in result.rows:
+        print(f"{r['gain']:10.5g}  {r['spectral_radius']:8.5f}  {r['stable']}")
+    for c in result.crossings:
+        mu = complex(c["multiplier"])
+        kind = f"{mu.real:+.0f}" if mu.imag == 0 else f"{mu:.4f} (a complex pair)"
+        print(f"critical gain {c['gain']:.6g}: a multiplier through {kind}, the orbit "
+              f"{'stable' if c['stable_below'] else 'unstable'} below it")
+    return 0
 
 
 def cmd_excite(args) -> int:
@@ -813,10 +844,15 @@ def build_parser():
     p.add_argument("--feedback-gain", type=float, metavar="K",
                    help="also the multipliers of the closed loop u[n] = -K y[n-d] (N/m), y the "
                         "height's deviation from the orbit, first-order hold")
+    p.add_argument("--feedback-sweep", metavar="START:STOP:N",
+                   help="the closed loop's multipliers over N gains and the critical gains "
+                        "between them (the orbit is the same at every gain)")
     p.add_argument("--feedback-delay-samples", type=int, default=1, metavar="D",
-                   help="--feedback-gain: the delay d in samples (>= 1), default 1")
+                   help="--feedback-gain/--feedback-sweep: the delay d in samples (>= 1), "
+                        "default 1")
     p.add_argument("--feedback-fs", type=float, default=1000.0, metavar="HZ",
-                   help="--feedback-gain: the controller's rate (Hz), default 1000")
+                   help="--feedback-gain/--feedback-sweep: the controller's rate (Hz), "
+                        "default 1000")
     p.set_defaults(func=cmd_limit_cycle, subparser=p)
 
     p = sub.add_parser("closed-loop", help="feedback from an identified HTF: stability, critical "

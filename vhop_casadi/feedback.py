@@ -151,21 +151,39 @@ class ClosedLoop:
         return mu[np.argsort(-np.abs(mu), kind="stable")]
 
 
-def critical_feedback_gains(lc: LimitCycle, gains, *, delay_samples: int = 1,
-                            fs: float = 1000.0, xtol: float = 1e-6) -> list:
-    """The gains in the range of ``gains`` (a grid, increasing) where a closed-loop
-    multiplier crosses the unit circle, located between the grid's points.
+@dataclass
+class FeedbackSweep:
+    """The closed loop over a grid of gains: ``rows`` (``gain``, ``multipliers`` by
+    decreasing modulus, ``spectral_radius``, ``stable``) and the ``crossings`` located
+    between them (see :func:`feedback_sweep`)."""
 
-    A real multiplier crossing +1 (``det(M - I)`` changes sign) or -1 (``det(M + I)``)
-    is located by Brent's method to ``xtol`` relative; a complex pair crossing (the
-    spectral radius passes 1 with no real crossing) by the same on ``rho - 1``.
+    rows: list
+    crossings: list
 
-    Returns a list of dicts ``gain``, ``multiplier`` (``1``, ``-1`` or the complex
-    multiplier) and ``stable_below`` (whether the orbit is stable on the lower side).
+    def to_dict(self) -> dict:
+        from .continuation import multiplier_pairs
+
+        rows = [dict(r, multipliers=multiplier_pairs(r["multipliers"])) for r in self.rows]
+        cross = [dict(c, multiplier=c["multiplier"] if np.isreal(c["multiplier"])
+                      else [c["multiplier"].real, c["multiplier"].imag]) for c in self.crossings]
+        return {"rows": rows, "critical_gains": cross}
+
+
+def feedback_sweep(lc: LimitCycle, gains, *, delay_samples: int = 1, fs: float = 1000.0,
+                   xtol: float = 1e-6) -> FeedbackSweep:
+    """The closed loop's multipliers at each of ``gains`` (an increasing grid) and the gains
+    between them where a multiplier crosses the unit circle.
+
+    The orbit is the same at every gain (the feedback of a deviation vanishes on it): the
+    continuation in the gain is of the multipliers alone. A real multiplier crossing +1
+    (``det(M - I)`` changes sign) or -1 (``det(M + I)``) is located by Brent's method to
+    ``xtol`` relative; a complex pair (the spectral radius passes 1 with no real crossing)
+    by the same on ``rho - 1``. Each crossing is a dict ``gain``, ``multiplier`` (1, -1 or
+    the complex one) and ``stable_below`` (whether the orbit is stable on the lower side).
     """
     gains = np.asarray(gains, dtype=float)
     if gains.ndim != 1 or len(gains) < 2 or np.any(np.diff(gains) <= 0):
-        raise ValueError("gains must be an increasing grid of at least 2 values")
+        raise ValueError(f"gains {gains} must be an increasing grid of at least 2 values")
 
     def mono(K):
         return ClosedLoop(lc, OutputFeedback(float(K), delay_samples), fs).monodromy()
@@ -178,20 +196,31 @@ def critical_feedback_gains(lc: LimitCycle, gains, *, delay_samples: int = 1,
         return float(np.max(np.abs(np.linalg.eigvals(mono(K))))) - 1.0
 
     Ms = [mono(K) for K in gains]
+    rows = []
+    for K, M in zip(gains, Ms):
+        mu = np.linalg.eigvals(M)
+        mu = mu[np.argsort(-np.abs(mu), kind="stable")]
+        rows.append({"gain": float(K), "multipliers": mu,
+                     "spectral_radius": float(np.abs(mu[0])), "stable": bool(np.abs(mu[0]) < 1)})
     I = np.eye(len(Ms[0]))
     out = []
-    for a, b, Ma, Mb in zip(gains[:-1], gains[1:], Ms[:-1], Ms[1:]):
-        ra = np.max(np.abs(np.linalg.eigvals(Ma))) - 1.0
-        rb = np.max(np.abs(np.linalg.eigvals(Mb))) - 1.0
+    for a, b, ra, rb, Ma, Mb in zip(gains[:-1], gains[1:], rows[:-1], rows[1:], Ms[:-1], Ms[1:]):
         found = False
+        tol = xtol * max(abs(a), abs(b))
         for s in (1.0, -1.0):
             if np.linalg.det(Ma - s * I) * np.linalg.det(Mb - s * I) < 0:
-                K = scipy.optimize.brentq(det_minus, a, b, args=(s,), xtol=xtol * max(abs(a), abs(b)))
-                out.append({"gain": K, "multiplier": s, "stable_below": bool(ra < 0)})
+                K = scipy.optimize.brentq(det_minus, a, b, args=(s,), xtol=tol)
+                out.append({"gain": K, "multiplier": s, "stable_below": ra["stable"]})
                 found = True
-        if not found and ra * rb < 0:
-            K = scipy.optimize.brentq(radius, a, b, xtol=xtol * max(abs(a), abs(b)))
+        if not found and ra["stable"] != rb["stable"]:
+            K = scipy.optimize.brentq(radius, a, b, xtol=tol)
             mu = np.linalg.eigvals(mono(K))
             out.append({"gain": K, "multiplier": complex(mu[np.argmax(np.abs(mu))]),
-                        "stable_below": bool(ra < 0)})
-    return out
+                        "stable_below": ra["stable"]})
+    return FeedbackSweep(rows, out)
+
+
+def critical_feedback_gains(lc: LimitCycle, gains, *, delay_samples: int = 1,
+                            fs: float = 1000.0, xtol: float = 1e-6) -> list:
+    """The crossings of :func:`feedback_sweep` over ``gains``."""
+    return feedback_sweep(lc, gains, delay_samples=delay_samples, fs=fs, xtol=xtol).crossings
