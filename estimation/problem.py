@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 import scipy.sparse as sp
 
 from .band import FoldedBand, add_sparse, band_to_sparse, band_width, complex_gram_band
@@ -11,7 +10,8 @@ from .drift import transient_drift_columns
 from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
-from .solvers import BandedFactor, IndefiniteFactor, Solver, check_solver, linear_solver
+from .factorisation import Factorisation
+from .solvers import Solver, check_solver
 from .spectra import (DC, DETECTION, DRIFT, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
                       Window, input_lines, line_reach, modulated_spectra, record_windows)
 
@@ -20,10 +20,6 @@ RIDGE = 1e-10  # of the largest data weight on the diagonal
 COLUMN_BLOCK = 2  # columns of the n_unknowns-long complex temporaries made at a time
 ROW_BLOCK = 65536  # rows of a tall product done at a time (temporaries of a few MB)
 MIN_SEGMENT_LINES = 4  # lines a stretch of unknowns needs in a steady-state design
-SCHUR_CUTOFF = 1e-9  # eigenvalues of an indefinite Schur complement left out, relative to its largest
-# the most negative eigenvalue rounding leaves it, relative to its largest (seen: -1.3e-6;
-# an input-noise correction larger than the input: -0.078)
-SCHUR_ROUNDING = 1e-4
 KEEP_COUPLING_BYTES = 2 ** 28  # Kgc of residue columns kept across factors up to this size
 RESIDUE_MARGIN_HZ = 1.0  # poles this far outside a harmonic's band still get a residue column
 
@@ -168,7 +164,6 @@ class HTFProblem:
         self.prior = (np.ones(n_bins, complex) if peak_exponents is None
                       else peak_prior(self.omega, peak_exponents))
         self.input_noise_variance = float(input_noise_variance)
-        self.indefinite_factors = 0  # factors made by LU: the corrected K was indefinite
         self.A, A_noise = self._design(noise_design=bool(input_noise_variance))
         if self.interpolation is not None:
             self.A = (self.A @ self.interpolation).tocsr()
@@ -195,6 +190,9 @@ class HTFProblem:
         # penalty too: a linear trend over fewer than two lines), a ridge of 1e-10 of the
         # largest data weight sends them to 0
         self.ridge = RIDGE * float(np.max(self.data_band.diagonal()))
+        # only the input-noise correction (a subtraction) can make K indefinite
+        self.factors = Factorisation(self.solver, self.solver_options, ridge=self.ridge,
+                                     allow_indefinite=self.input_noise_variance > 0)
         self._set_penalty(penalty)
         del penalty
         self.Ys = np.concatenate([w.Y for w in self.windows]) * np.sqrt(self.norm)
@@ -427,17 +425,10 @@ class HTFProblem:
         if self.n_c:
             K = self.Ac.conj().T @ self.Ac
             self.Kcc = real_form_dense(K if isinstance(K, np.ndarray) else K.toarray())
-        self._keep_spare_columns()
-        self._schur = {}
-
-    def _keep_spare_columns(self):
-        """Keep the Schur columns' array (``U^-T Kgc``) of the factor about to go, where the
-        next one has its shape, as storage for the next coupling: a fresh array of that
-        size costs its page faults each time (0.1 s for the 188 MB of an n_h 81 estimate,
-        at each of GCV's factors and each pole a multiplier search tries)."""
-        shape = (self.P.shape[1], 2 * self.n_c)
-        old = [v[1] for v in self._schur.values() if v[1].shape == shape and v[1].flags.c_contiguous]
-        self._spare_columns = old[0] if old else None
+        # the Schur columns' array (U^-T Kgc) stays as storage where the new columns have its
+        # shape: a fresh array costs its page faults each time (0.1 s for the 188 MB of an
+        # n_h 81 estimate, at each pole a multiplier search tries)
+        self.factors.drop_schur((self.P.shape[1], 2 * self.n_c))
 
     def residues(self, cr):
         """The complex residue coefficients (n_res[, n]) in the Schur unknowns ``cr``."""
@@ -464,7 +455,7 @@ class HTFProblem:
         if self._kgc is not None:  # the model is linear in p: Kgc maps through T's real form
             self._kgc = np.concatenate([self._kgc[:, :2 * f], self._kgc[:, 2 * f:] @ real_form_dense(T)],
                                        axis=1)
-        self._schur, self._spare_columns = {}, None  # n_c changed: no storage to reuse
+        self.factors.drop_schur()  # n_c changed: no storage to reuse
         self.Kcc = real_form_dense(self.Ac.conj().T @ self.Ac)
 
     def coupling(self, out=None):
@@ -539,8 +530,7 @@ class HTFProblem:
             kept[self.index[self.node_active]] = np.asarray(weight, dtype=float)[self.node_active]
             weight = kept
         self._weight = weight
-        # the factors' memory goes before the penalty's
-        self._factors, self._schur, self._spare_columns = {}, {}, None
+        self.factors.clear()  # the factors' memory goes before the penalty's
         self._set_penalty(self._curvature())
 
     def _set_penalty(self, penalty):
@@ -556,7 +546,7 @@ class HTFProblem:
         # int32 where the band allows (a quarter of the pair's memory, kept through every solve)
         kind = np.int32 if u1 * self.data_band.shape[1] < 2 ** 31 else np.int64
         self._penalty_at = (at[order].astype(kind), c.data[order])
-        self._factors, self._schur, self._spare_columns = {}, {}, None
+        self.factors.clear()
 
     def keep_only_factor(self, alpha: float):
         """Make the factor of ``alpha`` and let go of what only another ``alpha``'s factor
@@ -572,7 +562,7 @@ class HTFProblem:
         n_c``: 510 MB at n_h 81 on a 423 s record) once the last solve is done. Values,
         residuals and fitted rows go on; a solve makes the factor again, which a problem
         that :meth:`keep_only_factor` thinned refuses."""
-        self._factors, self._schur, self._spare_columns = {}, {}, None
+        self.factors.clear()
 
     def normal_band(self, alpha: float, out=None) -> np.ndarray:
         """``K = A^H A + alpha D^T D`` (reduced real form) in upper band storage: a new
@@ -681,21 +671,14 @@ class HTFProblem:
         return out
 
     def factor(self, alpha: float):
-        """The :class:`~estimation.solvers.Factor` of ``K = A^H A + alpha D^T D`` (cached for
-        the last alpha; a factor of another alpha takes over its storage, so a factor is
-        valid until this is called with another alpha)."""
-        key = float(alpha)
-        if key not in self._factors:
-            spare = [f.release() for f in self._factors.values() if isinstance(f, BandedFactor)]
-            self._keep_spare_columns()
-            self._factors, self._schur = {}, {}  # the old memory goes before the new is made
-            out = spare[0] if spare else None
-            # only the input-noise correction (a subtraction) can make K indefinite
-            self._factors = {key: linear_solver(lambda: self.normal_band(key, out), self.solver,
-                                                self.solver_options, ridge=self.ridge,
-                                                allow_indefinite=self.input_noise_variance > 0)}
-            self.indefinite_factors += isinstance(self._factors[key], IndefiniteFactor)
-        return self._factors[key]
+        """The :class:`~estimation.solvers.Factor` of ``K = A^H A + alpha D^T D`` (see
+        :class:`~estimation.factorisation.Factorisation`: valid until another alpha's)."""
+        return self.factors.factor(alpha, self.normal_band)
+
+    @property
+    def indefinite_factors(self) -> int:
+        """Factors made by LU: the input-noise corrected ``K`` was indefinite."""
+        return self.factors.indefinite_factors
 
     def prepare(self, alpha: float):
         """Make what a solve with ``alpha`` needs (the factor and, with dense columns, the
@@ -727,14 +710,7 @@ class HTFProblem:
     def schur(self, alpha: float):
         """``(left, right, S^-1)`` of the dense columns for ``alpha`` (cached with its factor):
         ``K^-1 Kgc = U^-1 right`` and ``S = Kcc - left^T right`` (see :meth:`solve`)."""
-        F = self.factor(alpha)
-        key = float(alpha)
-        if key not in self._schur:
-            Kgc, self._spare_columns = self.coupling(self._spare_columns), None
-            right = F.forward(Kgc, overwrite=True)
-            left = right if F.halves else Kgc
-            self._schur[key] = (left, right, schur_factor(self.Kcc - left.T @ right))
-        return self._schur[key]
+        return self.factors.schur(alpha, self.normal_band, self.coupling, self.Kcc)
 
     def unknowns(self, theta):
         """Complex ``Gt`` at the nodes (n_unknowns[, n]) from the reduced real ``theta``."""
@@ -840,36 +816,6 @@ class HTFProblem:
             out[offset:offset + m] = moving_average(x[offset:offset + m], n_s)
             offset += m
         return out
-
-
-def schur_factor(S):
-    """A solver ``b -> S^-1 b`` for the Schur complement ``S`` of the dense columns.
-
-    Cholesky with a relative ridge of 1e-12 of the mean diagonal, which keeps nearly
-    collinear free-response columns from making ``S`` singular (it moves ``c`` by
-    ~1e-12). Where rounding in ``Kcc - W^T W`` leaves ``S`` indefinite even so (``K``
-    nearly singular along unknowns the data barely set, and columns that nearly repeat
-    each other: residue columns 2 Hz outside the band, or 252 free-response and residue
-    columns at n_h 57, which left an eigenvalue of -2.5e-7), the columns are collinear
-    to working precision: the minimum-norm solution, with the eigenvalues below
-    ``SCHUR_CUTOFF`` of the largest left out, splits the fit among them. A negative
-    eigenvalue beyond ``SCHUR_ROUNDING`` of the largest is no rounding: LinAlgError.
-    """
-    scale = np.trace(S) / len(S)
-    try:
-        f = scipy.linalg.cho_factor(S + 1e-12 * scale * np.eye(len(S)))
-        return lambda b: scipy.linalg.cho_solve(f, b)
-    except np.linalg.LinAlgError:
-        pass
-    w, V = np.linalg.eigh(S)
-    if w[0] < -SCHUR_ROUNDING * w[-1]:
-        # not rounding: the normal equations are not positive semi-definite (an input
-        # noise correction larger than the input)
-        raise np.linalg.LinAlgError(f"the Schur complement has an eigenvalue {w[0]:.3g} "
-                                    f"against a largest {w[-1]:.3g}")
-    keep = w > SCHUR_CUTOFF * w[-1]
-    V, inv = V[:, keep], 1.0 / w[keep]
-    return lambda b: V @ ((V.T @ b) * (inv if b.ndim == 1 else inv[:, None]))
 
 
 def check_grid_step(grid_step):

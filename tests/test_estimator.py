@@ -344,7 +344,7 @@ def test_an_indefinite_schur_complement_gets_the_minimum_norm_solution():
     # collinear dense columns: S = B B^T of rank 4 in 6, with rounding-sized negative
     # curvature along its null space (what Kcc - W^T W leaves); the solve must be the
     # minimum-norm least-squares solution of the positive part, not a failure
-    from estimation.problem import schur_factor
+    from estimation.factorisation import schur_factor
     rng = np.random.default_rng(3)
     B = rng.standard_normal((6, 4))
     S0 = B @ B.T
