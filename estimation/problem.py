@@ -4,13 +4,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .band import FoldedBand, add_sparse, band_to_sparse, band_width, complex_gram_band
-from .band_kernels import scatter_add
+from .band import FoldedBand, add_sparse, band_width, complex_gram_band
 from .drift import transient_drift_columns
 from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
 from .factorisation import Factorisation
+from .normal_equations import NormalEquations
 from .solvers import Solver, check_solver
 from .spectra import (DC, DETECTION, DRIFT, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
                       Window, input_lines, line_reach, modulated_spectra, record_windows)
@@ -183,18 +183,17 @@ class HTFProblem:
         # (n0, d, the corner of P): P is the identity shifted by d past its first n0 rows
         d = self.P.shape[0] - self.P.shape[1]
         self._corner = (n0, d, self.P[:n0, :n0 - d].toarray())
-        # kept complex: half the memory of its real band, unfolded for each factor
-        self.data_band = FoldedBand(Bc, self.P, n0, band_width(penalty))
+        data_band = FoldedBand(Bc, self.P, n0, band_width(penalty))
         del Bc
         # where the normal matrix is singular (unknowns that the lines leave free and the
         # penalty too: a linear trend over fewer than two lines), a ridge of 1e-10 of the
         # largest data weight sends them to 0
-        self.ridge = RIDGE * float(np.max(self.data_band.diagonal()))
+        self.ridge = RIDGE * float(np.max(data_band.diagonal()))
         # only the input-noise correction (a subtraction) can make K indefinite
         self.factors = Factorisation(self.solver, self.solver_options, ridge=self.ridge,
                                      allow_indefinite=self.input_noise_variance > 0)
-        self._set_penalty(penalty)
-        del penalty
+        self.normal = NormalEquations(data_band, penalty)
+        del penalty, data_band
         self.Ys = np.concatenate([w.Y for w in self.windows]) * np.sqrt(self.norm)
         for w in self.windows:
             if not w.steady:
@@ -531,22 +530,7 @@ class HTFProblem:
             weight = kept
         self._weight = weight
         self.factors.clear()  # the factors' memory goes before the penalty's
-        self._set_penalty(self._curvature())
-
-    def _set_penalty(self, penalty):
-        if self.data_band is None:
-            raise RuntimeError(f"this problem kept only the factor of alpha={self._final_alpha:g} "
-                               "(keep_only_factor); a new penalty needs a new problem")
-        c = sp.triu(penalty).tocoo()
-        c.sum_duplicates()
-        # flat positions in the F-ordered band, ascending: one pass through memory
-        u1 = self.data_band.shape[0]
-        at = (u1 - 1 + c.row - c.col) + c.col.astype(np.int64) * u1
-        order = np.argsort(at)
-        # int32 where the band allows (a quarter of the pair's memory, kept through every solve)
-        kind = np.int32 if u1 * self.data_band.shape[1] < 2 ** 31 else np.int64
-        self._penalty_at = (at[order].astype(kind), c.data[order])
-        self.factors.clear()
+        self.normal.set_penalty(self._curvature())
 
     def keep_only_factor(self, alpha: float):
         """Make the factor of ``alpha`` and let go of what only another ``alpha``'s factor
@@ -554,8 +538,7 @@ class HTFProblem:
         on a 30-minute record at n_h 41). Solves with ``alpha`` go on; a factor of any other
         ``alpha`` (or a new penalty weight) is refused after this."""
         self.factor(alpha)
-        self._final_alpha = float(alpha)
-        self.data_band = self._penalty_at = None
+        self.normal.thin(alpha)
 
     def release_factor(self):
         """Let the factor and the Schur complement's columns go (the band and ``n_theta x 2
@@ -567,17 +550,11 @@ class HTFProblem:
     def normal_band(self, alpha: float, out=None) -> np.ndarray:
         """``K = A^H A + alpha D^T D`` (reduced real form) in upper band storage: a new
         array, or written into ``out`` (an F-ordered array of the band's shape)."""
-        if self.data_band is None:
-            raise RuntimeError(f"this problem kept only the factor of alpha={self._final_alpha:g} "
-                               f"(keep_only_factor); alpha={alpha:g} needs a new problem")
-        if out is None or out.shape != self.data_band.shape or not out.flags.f_contiguous:
-            out = np.empty(self.data_band.shape, order="F")
-        at, v = self._penalty_at
-        return scatter_add(self.data_band.write(out), at, v, alpha)
+        return self.normal.band(alpha, out)
 
     def normal_matrix(self, alpha: float):
         """``K`` of :meth:`normal_band` as a sparse matrix."""
-        return band_to_sparse(self.normal_band(alpha))
+        return self.normal.matrix(alpha)
 
     def _stencils(self, reduced: bool = True):
         """``(S, node)``: the second differences ``D2 P`` of the reduced real unknowns, one
