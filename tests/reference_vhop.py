@@ -15,26 +15,32 @@ def force(t, x, uc):
     return P["k"] * (P["l0"] - (h - ht)) - P["d"] * (hd - htd) + P["a"] * np.cos(wp * t) + uc(t)
 
 
+def mode_functions(mode, uc):
+    """``(flow, guard)`` of ``mode`` for ``solve_ivp``, the guard a terminal falling event."""
+    if mode == "stance":
+        def f(t, x):
+            return [x[2], 0.0, -P["g"] + force(t, x, uc) / P["M"], 0.0]
+
+        def ev(t, x):
+            return force(t, x, uc) + P["m"] * P["g"]
+    else:
+        def f(t, x):
+            F = force(t, x, uc)
+            return [x[2], x[3], -P["g"] + F / P["M"], -P["g"] - F / P["m"]]
+
+        def ev(t, x):
+            return x[1]
+    ev.terminal, ev.direction = True, -1
+    return f, ev
+
+
 def simulate(x0, mode, t_end, uc, t_eval, rtol=1e-11, atol=1e-13):
     """Returns (h at t_eval, list of (kind, time))."""
     t, x = 0.0, np.array(x0, float)
     events = []
     ts, hs = [], []
     while t < t_end:
-        if mode == "stance":
-            def f(t, x):
-                return [x[2], 0.0, -P["g"] + force(t, x, uc) / P["M"], 0.0]
-
-            def ev(t, x):
-                return force(t, x, uc) + P["m"] * P["g"]
-        else:
-            def f(t, x):
-                F = force(t, x, uc)
-                return [x[2], x[3], -P["g"] + F / P["M"], -P["g"] - F / P["m"]]
-
-            def ev(t, x):
-                return x[1]
-        ev.terminal, ev.direction = True, -1
+        f, ev = mode_functions(mode, uc)
         sel = t_eval[(t_eval >= t) & (t_eval <= t_end)]
         sol = solve_ivp(f, (t, t_end), x, method="DOP853", rtol=rtol, atol=atol, events=ev,
                         dense_output=True)
@@ -62,20 +68,7 @@ def step(x, mode, t0, t1, uc, rtol=1e-12, atol=1e-14):
     """The state and mode at ``t1`` from ``x`` in ``mode`` at ``t0`` (s), events on the way."""
     t, x = t0, np.array(x, float)
     while True:
-        if mode == "stance":
-            def f(t, x):
-                return [x[2], 0.0, -P["g"] + force(t, x, uc) / P["M"], 0.0]
-
-            def ev(t, x):
-                return force(t, x, uc) + P["m"] * P["g"]
-        else:
-            def f(t, x):
-                F = force(t, x, uc)
-                return [x[2], x[3], -P["g"] + F / P["M"], -P["g"] - F / P["m"]]
-
-            def ev(t, x):
-                return x[1]
-        ev.terminal, ev.direction = True, -1
+        f, ev = mode_functions(mode, uc)
         sol = solve_ivp(f, (t, t1), x, method="DOP853", rtol=rtol, atol=atol, events=ev)
         if not sol.t_events[0].size or sol.t_events[0][0] >= t1:
             return sol.y[:, -1], mode
