@@ -40,6 +40,7 @@ BAND_CHANGE_LIMIT = 0.05
 # an eigenvalue is taken as the system's, not the noise's, beyond this many times the radius
 # of the disc that the errors' own eigenvalues fill, and beyond 2 sigma
 NOISE_DISC = 3.0
+NU_CHUNK = 32  # input frequencies whose harmonic matrices are held at a time
 
 
 @dataclass(frozen=True)
@@ -199,14 +200,6 @@ def closed_loop_htf(htf: HTF, controller, *, check_stable: bool = True) -> HTF:
     M = matrix_order(htf)
     S_n = 2 * M + 1
     N = htf.n_harmonics // 2
-    H = harmonic_matrices(htf, nu)
-    Hs = harmonic_matrices(htf, nu, std=True)
-    C = controller_matrices(htf, controller, nu)
-    eye = np.eye(S_n)
-    Sens = np.linalg.inv(eye + H * C[:, None, :])  # (I + H C)^-1
-    T = Sens @ H
-    Sens2 = np.linalg.inv(eye + C[:, :, None] * H)  # (I + C H)^-1
-    Tvar = (np.abs(Sens) ** 2) @ (Hs ** 2) @ (np.abs(Sens2) ** 2)
     # output line n of nu_j is the grid point (j + n P) of step wp / P
     w_max = np.max(np.abs(htf.omega))
     n_out = int(np.floor(w_max / wp))
@@ -214,13 +207,22 @@ def closed_loop_htf(htf: HTF, controller, *, check_stable: bool = True) -> HTF:
     omega = (np.arange(P)[None, :] + lines[:, None] * P).ravel() * (wp / P)
     G = np.zeros((2 * N + 1, len(omega)), complex)
     Gv = np.zeros(G.shape)
-    for a, n in enumerate(lines):
-        i = n + M
-        cols = slice(a * P, (a + 1) * P)
-        for k in range(-N, N + 1):
-            if 0 <= i - k < S_n:
-                G[k + N, cols] = T[:, i, i - k]
-                Gv[k + N, cols] = Tvar[:, i, i - k]
+    eye = np.eye(S_n)
+    for j0 in range(0, P, NU_CHUNK):  # a chunk of nu at a time: (chunk, S, S) arrays
+        sel = slice(j0, min(j0 + NU_CHUNK, P))
+        H = harmonic_matrices(htf, nu[sel])
+        C = controller_matrices(htf, controller, nu[sel])
+        Sens = np.linalg.inv(eye + H * C[:, None, :])  # (I + H C)^-1
+        T = Sens @ H
+        Tvar = (np.abs(Sens) ** 2) @ (harmonic_matrices(htf, nu[sel], std=True) ** 2) \
+            @ (np.abs(np.linalg.inv(eye + C[:, :, None] * H)) ** 2)  # S' = (I + C H)^-1
+        for a, n in enumerate(lines):
+            i = n + M
+            cols = slice(a * P + sel.start, a * P + sel.stop)
+            for k in range(-N, N + 1):
+                if 0 <= i - k < S_n:
+                    G[k + N, cols] = T[:, i, i - k]
+                    Gv[k + N, cols] = Tvar[:, i, i - k]
     keep = np.abs(omega) <= w_max
     omega, G, Gv = omega[keep], G[:, keep], Gv[:, keep]
     band = input_band(htf)

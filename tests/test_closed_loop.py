@@ -136,7 +136,7 @@ def test_gain_interval_is_the_spread_of_noisy_htfs(hill_htf):
 def test_vhop_closed_loop_multipliers_match_the_reference_simulator(vhop_lc):
     # u[n] = -K y[n-1], first-order hold, 1 kHz; the reference: scipy's DOP853 stepped sample by
     # sample, its period map by central differences (eps 1e-6: error ~1e-9 on both)
-    for K in (300.0, -500.0):
+    for K in (300.0, 450.0, -500.0, -690.0):  # two of either sign, two near the crossings
         cl = ClosedLoop(vhop_lc, OutputFeedback(K, 1), 1000.0)
         z0 = np.r_[vhop_lc.state0, 0.0]
         J = np.zeros((5, 5))
