@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import scipy.fft
 
 from .atomic import atomic_write
 
@@ -231,19 +232,19 @@ class HTF:
             raise ValueError(f"u must be a one-dimensional array of finite samples (shape {u.shape})")
         n = len(u)
         pad = max(30 * self.period, n / fs) if pad_s is None else float(pad_s)
-        n_fft = int(2 ** np.ceil(np.log2(n + int(pad * fs))))
+        n_fft = prediction_length(n + int(pad * fs), self.period * fs)
         w = 2 * np.pi * np.fft.fftfreq(n_fft, 1 / fs)
         # G_k is zero off its grid and the grid's mirror: only those bins are summed
         sel = np.flatnonzero(np.abs(w) <= np.max(np.abs(self.omega)))
-        spectra = _input_spectra(u, fs, t0, self.omega_p, n_fft)
+        lines = _input_lines(u, fs, t0, self.omega_p, n_fft, sel)
         Y = np.zeros(n_fft, dtype=complex)
         V = np.zeros(n_fft)
         for k in self.harmonics:
-            Uk = spectra(int(k))
-            Y[sel] += self.evaluate(int(k), w[sel]) * Uk[sel]
+            Uk = lines(int(k))
+            Y[sel] += self.evaluate(int(k), w[sel]) * Uk
             if return_std:
                 E = np.zeros(n_fft, dtype=complex)
-                E[sel] = self.evaluate_std(int(k), w[sel]) * Uk[sel]
+                E[sel] = self.evaluate_std(int(k), w[sel]) * Uk
                 V += np.abs(np.fft.ifft(E)) ** 2
         yhat = np.fft.ifft(Y)[:n].real
         if not return_std:
@@ -354,29 +355,53 @@ class HTF:
         return ax
 
 
+def prediction_length(n_min: int, samples_per_period: float) -> int:
+    """The FFT length of a prediction of at least ``n_min`` samples: a fast multiple of the
+    period where it holds a whole number of samples (then a modulation by ``exp(j k wp
+    t)`` is a shift by whole bins, one FFT for every harmonic), else a power of 2."""
+    per = float(samples_per_period)
+    if per >= 1 and abs(per - round(per)) <= 1e-9 * per:
+        per = int(round(per))
+        return per * scipy.fft.next_fast_len(-(-int(n_min) // per))
+    return int(2 ** np.ceil(np.log2(n_min)))
+
+
 _SPECTRA: dict = {}
 SPECTRA_CACHE_BYTES = 2 ** 28  # at most 256 MB of one input's spectra are kept
 
 
-def _input_spectra(u, fs: float, t0: float, omega_p: float, n_fft: int):
-    """``k -> FFT(u exp(j k wp t), n_fft)``, cached for the last input: the HTFs of a sweep
-    all predict the same test input. A long input's spectra (a training record at 2^20
-    bins) are not kept beyond ``SPECTRA_CACHE_BYTES``."""
+def _input_lines(u, fs: float, t0: float, omega_p: float, n_fft: int, sel):
+    """``k -> FFT(u exp(j k wp t), n_fft)[sel]``, ``t = t0 + m / fs``.
+
+    Where ``wp`` is a whole number ``q`` of the FFT's bins (:func:`prediction_length`) the
+    modulated transform is the plain one shifted by ``k q`` bins times ``exp(j k wp t0)``:
+    one FFT. Otherwise one FFT per harmonic, cached for the last input (the HTFs of a
+    sweep all predict the same test input); a long input's spectra (a training record at
+    2^20 bins) are not kept beyond ``SPECTRA_CACHE_BYTES``."""
+    q = n_fft * omega_p / (2 * np.pi * fs)
+    aligned = abs(q - round(q)) <= 1e-9 * q
     # a digest of the samples, read in place: the cache keeps no copy of the input
     digest = hashlib.blake2b(np.ascontiguousarray(u).view(np.uint8), digest_size=16).digest()
-    key = (digest, float(fs), float(t0), float(omega_p), int(n_fft))
+    key = (digest, float(fs), float(t0), float(omega_p), int(n_fft), aligned)
     if _SPECTRA.get("key") != key:
         _SPECTRA.clear()
         _SPECTRA["key"] = key
+    if aligned:
+        if "base" not in _SPECTRA:
+            U0 = np.fft.fft(u, n_fft)
+            U0.setflags(write=False)
+            _SPECTRA["base"] = U0
+        U0, q = _SPECTRA["base"], int(round(q))
+        return lambda k: np.exp(1j * k * omega_p * t0) * U0[(sel - k * q) % n_fft]
     t = t0 + np.arange(len(u)) / fs
 
     def spectrum(k: int) -> np.ndarray:
         if k in _SPECTRA:
-            return _SPECTRA[k]
+            return _SPECTRA[k][sel]
         Uk = np.fft.fft(u * np.exp(1j * k * omega_p * t), n_fft)
         if len(_SPECTRA) * Uk.nbytes <= SPECTRA_CACHE_BYTES:  # the key and the spectra so far
             Uk.setflags(write=False)
             _SPECTRA[k] = Uk
-        return Uk
+        return Uk[sel]
 
     return spectrum
