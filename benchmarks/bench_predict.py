@@ -19,7 +19,7 @@ from estimation.htf import HTF  # noqa: E402
 def timed(f, repeat=3):
     best = np.inf
     for _ in range(repeat):
-        htf_module._SPECTRA.clear()  # each run from a cold cache, as a new input has it
+        htf_module.clear_input_cache()  # each run from a cold cache, as a new input has it
         t0 = time.perf_counter()
         out = f()
         best = min(best, time.perf_counter() - t0)

@@ -236,7 +236,7 @@ class HTF:
         w = 2 * np.pi * np.fft.fftfreq(n_fft, 1 / fs)
         # G_k is zero off its grid and the grid's mirror: only those bins are summed
         sel = np.flatnonzero(np.abs(w) <= np.max(np.abs(self.omega)))
-        lines = _input_lines(u, fs, t0, self.omega_p, n_fft, sel)
+        lines = input_lines(u, fs, t0, self.omega_p, n_fft, sel)
         Y = np.zeros(n_fft, dtype=complex)
         V = np.zeros(n_fft)
         for k in self.harmonics:
@@ -370,7 +370,12 @@ _SPECTRA: dict = {}
 SPECTRA_CACHE_BYTES = 2 ** 28  # at most 256 MB of one input's spectra are kept
 
 
-def _input_lines(u, fs: float, t0: float, omega_p: float, n_fft: int, sel):
+def clear_input_cache():
+    """Forget the last input's cached spectra (a benchmark's cold start)."""
+    _SPECTRA.clear()
+
+
+def input_lines(u, fs: float, t0: float, omega_p: float, n_fft: int, sel):
     """``k -> FFT(u exp(j k wp t), n_fft)[sel]``, ``t = t0 + m / fs``.
 
     Where ``wp`` is a whole number ``q`` of the FFT's bins (:func:`prediction_length`) the

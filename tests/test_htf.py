@@ -134,7 +134,7 @@ def test_one_fft_serves_every_harmonic_where_the_period_is_whole_samples():
     # where wp is q whole bins, FFT(u exp(j k wp t)) is FFT(u) shifted by k q bins times
     # exp(j k wp t0): against the modulated transforms themselves, at t0 = 0.7 s, and the
     # power-of-2 length where the period is no whole number of samples
-    from estimation.htf import _input_lines, prediction_length
+    from estimation.htf import input_lines, prediction_length
 
     fs, T, t0 = 1000.0, 0.33, 0.7
     u = np.random.default_rng(0).standard_normal(2000)
@@ -142,7 +142,7 @@ def test_one_fft_serves_every_harmonic_where_the_period_is_whole_samples():
     assert n_fft % 330 == 0 and n_fft >= 5000
     assert prediction_length(5000, 330.5) == 8192
     sel = np.arange(0, n_fft, 7)
-    lines = _input_lines(u, fs, t0, 2 * np.pi / T, n_fft, sel)
+    lines = input_lines(u, fs, t0, 2 * np.pi / T, n_fft, sel)
     t = t0 + np.arange(len(u)) / fs
     for k in (-3, 0, 1, 5):
         direct = np.fft.fft(u * np.exp(1j * k * 2 * np.pi / T * t), n_fft)[sel]
