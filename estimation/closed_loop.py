@@ -286,13 +286,17 @@ def _eigen(htf, d, nu, input_limit=None):
     lam, vl, vr = scipy.linalg.eig(L, left=True, right=True)
     num = np.einsum("ni,nm,mi->i", np.abs(vl) ** 2, Hs ** 2, np.abs(D[:, None] * vr) ** 2)
     sigma = np.sqrt(num) / np.abs(np.sum(np.conj(vl) * vr, axis=0))
-    # a matrix of independent errors of these sizes has its eigenvalues in a disc of about
-    # this radius (the circular law: the rms norm of its rows that hold errors): an
-    # eigenvalue inside it may be the noise's own
-    noise_radius = float(np.sqrt(np.sum((Hs * np.abs(D)[None, :]) ** 2)
-                                 / max(1, np.count_nonzero(Hs.any(axis=1)))))
-    significant = (np.abs(lam) > NOISE_DISC * noise_radius) & (np.abs(lam) > 2 * sigma)
+    radius = float(noise_radius(Hs * np.abs(D)[None, :]))
+    significant = (np.abs(lam) > NOISE_DISC * radius) & (np.abs(lam) > 2 * sigma)
     return lam, sigma, significant
+
+
+def noise_radius(E) -> np.ndarray:
+    """The radius of the disc in which a matrix of independent errors of sizes ``E`` (the
+    last two axes) has its eigenvalues (the circular law): the rms norm of its rows that
+    hold errors. An eigenvalue inside it may be the noise's own."""
+    rows = np.maximum(1, np.count_nonzero(E.any(axis=-1), axis=-1))
+    return np.sqrt(np.sum(E ** 2, axis=(-2, -1)) / rows)
 
 
 def _mirror(htf, nu, size):
@@ -331,9 +335,8 @@ def _complex_crossings(htf, d, n_scan, bounds, input_limit=None):
     H = harmonic_matrices(htf, nus, input_limit=input_limit)
     D = controller_matrices(htf, d, nus)
     lams = np.linalg.eigvals(H * D[:, None, :])
-    Hs = harmonic_matrices(htf, nus, std=True, input_limit=input_limit) * np.abs(D)[:, None, :]
-    radius = np.sqrt(np.sum(Hs ** 2, axis=(1, 2))  # as in _eigen: over the rows with errors
-                     / np.maximum(1, np.count_nonzero(Hs.any(axis=2), axis=1)))
+    radius = noise_radius(harmonic_matrices(htf, nus, std=True, input_limit=input_limit)
+                          * np.abs(D)[:, None, :])
 
     def eig_near(nu, target):
         Hn = (harmonic_matrices(htf, [nu], input_limit=input_limit)[0]

@@ -174,7 +174,7 @@ def test_vhop_critical_gains_from_the_model_htf_match_the_simulated_loop(vhop_mo
 
     # the simulator's: its closed-loop multipliers (checked against the reference above) over
     # a grid of gains, each crossing located by Brent's method to 1e-6
-    assert main(["limit-cycle", "--feedback-sweep=-1000:1000:5", "--json"]) == 0
+    assert main(["limit-cycle", "--feedback-sweep", "K=-1000:1000:5", "--json"]) == 0
     sweep = json.loads(capsys.readouterr().out)
     assert [r["stable"] for r in sweep["rows"]] == [False, True, True, False, False]
     sim = {c["multiplier"]: c["gain"] for c in sweep["critical_gains"]}

@@ -309,6 +309,9 @@ def cmd_limit_cycle(args) -> int:
                      "or --curve: the closed loop is of one orbit")
     if args.feedback_gain is not None and args.feedback_sweep:
         raise ValueError("give one of --feedback-gain and --feedback-sweep")
+    if args.feedback_sweep:
+        refuse_given(args, ["lyapunov", "plot"], "with --feedback-sweep: it reports the "
+                     "closed loop's multipliers over the gains")
     if args.feedback_gain is None and not args.feedback_sweep:
         refuse_given(args, ["feedback_delay_samples", "feedback_fs"], "without --feedback-gain "
                      "or --feedback-sweep")
@@ -351,6 +354,8 @@ def cmd_limit_cycle(args) -> int:
             print(f"largest Lyapunov exponent of the motion a 0.1 m drop settles on: {lam:.4f} 1/s"
                   + (" (chaotic)" if lam > CHAOS_EXPONENT else ""))
         return 2
+    if args.feedback_sweep:
+        return _feedback_sweep(args, lc)  # of this orbit: no drops, no exponent
     from vhop_casadi.design import coexisting_attractors
 
     found = coexisting_attractors(base)
@@ -358,8 +363,6 @@ def cmd_limit_cycle(args) -> int:
     if args.lyapunov:
         rep.lyapunov = _drop_lyapunov(base)
     closed = None
-    if args.feedback_sweep:
-        return _feedback_sweep(args, lc)
     if args.feedback_gain is not None:
         from vhop_casadi.continuation import multiplier_pairs
         from vhop_casadi.feedback import ClosedLoop, OutputFeedback
@@ -471,12 +474,7 @@ def _median_relative_std(htf) -> float:
 def _feedback_sweep(args, lc) -> int:
     from vhop_casadi.feedback import feedback_sweep
 
-    try:
-        a, b, n = args.feedback_sweep.split(":")
-        gains = np.linspace(float(a), float(b), int(n))
-    except ValueError:
-        raise ValueError(f"--feedback-sweep {args.feedback_sweep!r} must be START:STOP:N, "
-                         "e.g. -1000:1000:9") from None
+    _, gains = parse_sweep(args.feedback_sweep, "--feedback-sweep", names=("K",))
     result = feedback_sweep(lc, gains, delay_samples=args.feedback_delay_samples,
                             fs=args.feedback_fs)
     if args.json:
@@ -844,7 +842,7 @@ def build_parser():
     p.add_argument("--feedback-gain", type=float, metavar="K",
                    help="also the multipliers of the closed loop u[n] = -K y[n-d] (N/m), y the "
                         "height's deviation from the orbit, first-order hold")
-    p.add_argument("--feedback-sweep", metavar="START:STOP:N",
+    p.add_argument("--feedback-sweep", metavar="K=START:STOP:N",
                    help="the closed loop's multipliers over N gains and the critical gains "
                         "between them (the orbit is the same at every gain)")
     p.add_argument("--feedback-delay-samples", type=int, default=1, metavar="D",

@@ -15,6 +15,7 @@ the open loop's orbit and only its multipliers move. The controller's memory (th
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,6 +113,12 @@ class ClosedLoop:
         return Trajectory(t, X, modes, u, events, self.lc.model.mode_names,
                           self.lc.model.state_names, mode)
 
+    def with_feedback(self, feedback: OutputFeedback) -> "ClosedLoop":
+        """The same orbit, simulator and rate under another ``feedback``."""
+        other = copy.copy(self)
+        other.feedback = feedback
+        return other
+
     def output_deviation(self, traj: Trajectory) -> np.ndarray:
         """``y = C x - y_lc`` (m) of a closed-loop trajectory from phase 0."""
         idx = np.arange(len(traj.t)) % self.n_period
@@ -185,8 +192,10 @@ def feedback_sweep(lc: LimitCycle, gains, *, delay_samples: int = 1, fs: float =
     if gains.ndim != 1 or len(gains) < 2 or np.any(np.diff(gains) <= 0):
         raise ValueError(f"gains {gains} must be an increasing grid of at least 2 values")
 
+    loop = ClosedLoop(lc, OutputFeedback(0.0, delay_samples), fs)  # the orbit's samples once
+
     def mono(K):
-        return ClosedLoop(lc, OutputFeedback(float(K), delay_samples), fs).monodromy()
+        return loop.with_feedback(OutputFeedback(float(K), delay_samples)).monodromy()
 
     def det_minus(K, s):
         M = mono(K)
