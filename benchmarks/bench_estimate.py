@@ -16,7 +16,8 @@ import numpy as np  # noqa: E402
 
 from estimation import estimate_htf  # noqa: E402
 from estimation.floquet import floquet_poles  # noqa: E402
-from estimation.problem import HTFProblem, real_form_dense  # noqa: E402
+from estimation.problem import HTFProblem  # noqa: E402
+from estimation.real_form import real_form_dense  # noqa: E402
 from validation.experiments import IdentConfig, identification_record  # noqa: E402
 
 MU = [0.16034901 + 0.83261486j]  # the VHOP's slow multiplier (vhop limit-cycle --json)
@@ -38,7 +39,7 @@ def main():
 
     small = identification_record(IdentConfig(f1_hz=2.0))
     prob = HTFProblem([small], 7, 3.0)
-    prob.set_poles(floquet_poles(MU, 0.33, 10))
+    prob.use_columns(prob.dense_columns(floquet_poles(MU, 0.33, 10)))
     t0 = time.perf_counter()
     theta, _ = prob.solve(1e-7)
     t_sparse = time.perf_counter() - t0

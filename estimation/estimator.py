@@ -289,7 +289,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
         in memory.
     residues : bool or "auto"
         Free residues on the Floquet poles, one per harmonic and pole
-        (:meth:`~estimation.problem.HTFProblem.set_dense_columns`): the structure
+        (:meth:`~estimation.problem.HTFProblem.dense_columns`): the structure
         every ``G_k`` shares (SPEC 11), which lets the penalty smooth the rest
         far more. Needs the multipliers and ``grid_step`` 1. ``"auto"``: when
         the multipliers come from the records (``floquet_multipliers="auto"``,
@@ -516,8 +516,9 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
     elif no_prior:
         prior_exp = None
     if use_residues or (transient and poles is not None):
-        prob.set_dense_columns(poles if transient else None,
-                               floquet_poles(floquet_multipliers, period, 0) if use_residues else None)
+        prob.use_columns(prob.dense_columns(
+            poles if transient else None,
+            floquet_poles(floquet_multipliers, period, 0) if use_residues else None))
     try:
         fit = regularised_solve(prob, alpha, alphas, smoothness, seed)
     except np.linalg.LinAlgError:
@@ -531,10 +532,11 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
     alpha, theta, cr = fit.alpha, fit.theta, fit.cr
     prob.keep_only_factor(alpha)
     if use_residues and residue_form == "factored":
-        T = factored_residue_map(prob.residue_labels, prob.residues(cr),
-                                 prob.residue_covariance(alpha), prob.residue_exponents)
+        cols = prob.columns
+        T = factored_residue_map(cols.residue_labels, cols.residues(cr),
+                                 prob.residue_covariance(alpha), cols.residue_exponents)
         if T is not None:  # the same alpha: the rest the penalty smooths is the same
-            prob.set_residue_map(T)
+            prob.use_columns(cols.mapped(T))
             theta, cr = prob.solve(alpha)
     unc = uncertainty(prob, alpha, theta, cr, n_probes=int(n_probes), seed=seed,
                       input_variances=input_floors,
@@ -561,8 +563,7 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
                         floquet_multipliers=mus,
                         n_records=len(records), peak_prior=prior_exp is not None,
                         n_residues=prob.n_res,
-                        n_residue_unknowns=(prob.n_res if prob.residue_map is None
-                                            else prob.residue_map.shape[1]),
+                        n_residue_unknowns=prob.columns.n_residue_unknowns,
                         noise_rms_per_bin=float(np.sqrt(np.median(s2))),
                         effective_parameters=unc.trace_hat, bias_over_std=unc.bias_over_std,
                         input_noise_variance=s_u, separation=unc.separation,

@@ -35,7 +35,8 @@ class Factorisation:
         self._ridge, self._allow_indefinite = ridge, allow_indefinite
         self.alpha = None
         self._factor = None
-        self._schur = None  # (left, right, S^-1) for the current columns
+        self._schur = None  # (left, right, S^-1) for _schur_columns
+        self._schur_columns = None
         self._spare_columns = None
         self.indefinite_factors = 0  # factors made by LU: the corrected K was indefinite
 
@@ -56,32 +57,39 @@ class Factorisation:
             self.indefinite_factors += isinstance(self._factor, IndefiniteFactor)
         return self._factor
 
-    def schur(self, alpha: float, normal_band, coupling, Kcc):
-        """``(left, right, S^-1)`` of the dense columns for ``alpha``: ``K^-1 Kgc = U^-1
-        right`` and ``S = Kcc - left^T right``, ``Kcc`` the columns' own block, ``coupling``
-        ``out -> Kgc`` (n_theta, 2 n_c; ``out`` storage of that shape or None)."""
+    def schur(self, alpha: float, normal_band, columns, coupling):
+        """``(left, right, S^-1)`` of the dense ``columns`` (a
+        :class:`~estimation.dense_columns.DenseColumns`) for ``alpha``: ``K^-1 Kgc = U^-1
+        right`` and ``S = Kcc - left^T right``, ``coupling`` ``out -> Kgc`` (n_theta, 2 n_c;
+        ``out`` storage of that shape or None). Kept for these columns and this ``alpha``;
+        other columns' Schur complement is made anew (in the held one's storage where the
+        shapes agree)."""
         F = self.factor(alpha, normal_band)
+        if self._schur is not None and self._schur_columns is not columns:
+            self.drop_schur((self._schur[1].shape[0], 2 * columns.n_c))
         if self._schur is None:
             Kgc, self._spare_columns = coupling(self._spare_columns), None
             right = F.forward(Kgc, overwrite=True)
             left = right if F.halves else Kgc
-            self._schur = (left, right, schur_factor(Kcc - left.T @ right))
+            self._schur = (left, right, schur_factor(columns.Kcc - left.T @ right))
+            self._schur_columns = columns
         return self._schur
 
     def _schur_shape(self):
         return None if self._schur is None else self._schur[1].shape
 
     def drop_schur(self, keep_shape=None):
-        """Forget the Schur complement (the columns changed); its columns' array is kept as
+        """Forget the Schur complement; its columns' array is kept as
         storage for the next coupling where it has ``keep_shape`` (C-ordered)."""
         right = None if self._schur is None else self._schur[1]
-        self._schur = None
+        self._schur, self._schur_columns = None, None
         keep = right is not None and right.shape == keep_shape and right.flags.c_contiguous
         self._spare_columns = right if keep else None
 
     def clear(self):
         """Let the factor, the Schur complement and the spare storage go."""
         self._factor, self._schur, self._spare_columns = None, None, None
+        self._schur_columns = None
         self.alpha = None
 
 

@@ -116,7 +116,8 @@ def multiplier_from_peaks(records: Sequence[Record], n_harmonics: int, *, band_h
     prob = HTFProblem(list(records), n_harmonics, band_hz, solver=solver,
                       solver_options=solver_options, drift=drift)
     if transient_multiplier is not None:
-        prob.set_poles(floquet_poles([transient_multiplier], prob.period, transient_harmonics))
+        prob.use_columns(prob.dense_columns(
+            floquet_poles([transient_multiplier], prob.period, transient_harmonics)))
     alpha = choose_alpha(prob, None)[0]
     theta, cr = prob.solve(alpha)
     G = prob.to_grid(prob.values(theta, cr))
@@ -145,7 +146,7 @@ def refine_multiplier(prob: HTFProblem, mu: complex, transient_harmonics: int | 
     """The slow multiplier refined by variable projection on ``prob``'s structured fit.
 
     For a trial exponent ``lambda``, ``prob`` gets the residue columns
-    (:meth:`~estimation.problem.HTFProblem.set_dense_columns`) and, with
+    (:meth:`~estimation.problem.HTFProblem.dense_columns`) and, with
     ``transient_harmonics``, the free-response term on it; the residues,
     the free response and ``Gt`` enter linearly, so the misfit
     (:meth:`~estimation.problem.HTFProblem.residual_power` at ``alpha``,
@@ -160,9 +161,9 @@ def refine_multiplier(prob: HTFProblem, mu: complex, transient_harmonics: int | 
 
     def use(lam):
         m = np.exp(lam * T)
-        prob.set_dense_columns(None if transient_harmonics is None
-                               else floquet_poles([m], T, transient_harmonics),
-                               floquet_poles([m], T, 0))
+        prob.use_columns(prob.dense_columns(None if transient_harmonics is None
+                                            else floquet_poles([m], T, transient_harmonics),
+                                            floquet_poles([m], T, 0)))
         return m
 
     def cost(x):
@@ -237,7 +238,7 @@ def estimate_floquet_multiplier(record: Record | Sequence[Record], n_harmonics: 
         mu = mu_of(x)
         if not 0 < abs(mu) < 1:
             return np.inf
-        prob.set_poles(floquet_poles([mu], T, transient_harmonics))
+        prob.use_columns(prob.dense_columns(floquet_poles([mu], T, transient_harmonics)))
         return prob.residual_power(alpha)
 
     x0 = np.array([-2 * np.pi * sigma_hz * T, 2 * np.pi * f0 * T])

@@ -9,8 +9,10 @@ from .drift import transient_drift_columns
 from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
+from .dense_columns import DenseColumns, no_columns
 from .factorisation import Factorisation
 from .normal_equations import NormalEquations
+from .real_form import real_form_into
 from .solvers import Solver, check_solver
 from .spectra import (DC, DETECTION, DRIFT, EVEN, FIT, LINE_FLOOR, OUT_OF_BAND, TRUNCATED, UNREACHED,
                       Window, input_lines, line_reach, modulated_spectra, record_windows)
@@ -20,7 +22,6 @@ RIDGE = 1e-10  # of the largest data weight on the diagonal
 COLUMN_BLOCK = 2  # columns of the n_unknowns-long complex temporaries made at a time
 ROW_BLOCK = 65536  # rows of a tall product done at a time (temporaries of a few MB)
 MIN_SEGMENT_LINES = 4  # lines a stretch of unknowns needs in a steady-state design
-KEEP_COUPLING_BYTES = 2 ** 28  # Kgc of residue columns kept across factors up to this size
 RESIDUE_MARGIN_HZ = 1.0  # poles this far outside a harmonic's band still get a residue column
 
 
@@ -198,8 +199,8 @@ class HTFProblem:
         for w in self.windows:
             if not w.steady:
                 w.U = None  # held by A now (80 MB at 30 minutes, n_h 41); steady ones are read on
-        self._residues, self._A_columns = [], None
-        self.set_poles(None)
+        self._A_columns = None
+        self.columns = no_columns(self.n_rows)
 
     def _drop_unmeasured_segments(self):
         """Leave out the stretches of a harmonic's unknowns that fewer than
@@ -291,11 +292,43 @@ class HTFProblem:
                    if noise_design else None)
         return A, A_noise
 
-    def set_poles(self, transient_poles):
-        """Use the free-response exponents ``transient_poles`` (rad/s), or none; the residue
-        columns stay as they are (see :meth:`set_dense_columns`)."""
-        self._free = self._free_columns(transient_poles)
-        self._set_columns()
+    def use_columns(self, columns: DenseColumns):
+        """Solve with the dense columns ``columns`` (made by :meth:`dense_columns`, or
+        :meth:`DenseColumns.mapped` of such) from now on; the factor of ``alpha`` stays, the
+        Schur complement is the new columns' (the factorisation keys it by them)."""
+        if not isinstance(columns, DenseColumns) or columns.free.shape[0] != self.n_rows:
+            raise ValueError(f"columns must be DenseColumns of {self.n_rows} rows, not {columns!r}")
+        self.columns = columns
+
+    # the current columns' sizes and labels, read-only
+    n_free = property(lambda self: self.columns.n_free)
+    n_res = property(lambda self: self.columns.n_res)
+    n_c = property(lambda self: self.columns.n_c)
+    Ac = property(lambda self: self.columns.Ac)
+    Kcc = property(lambda self: self.columns.Kcc)
+    poles = property(lambda self: self.columns.poles)
+
+    def dense_columns(self, transient_poles=None, residue_exponents=None) -> DenseColumns:
+        """The free-response columns on ``transient_poles`` (rad/s; None: none) and free
+        residue columns on the Floquet poles of ``residue_exponents`` (see
+        :meth:`residue_poles`; None: none), as a new :class:`DenseColumns`.
+
+        Every ``G_k`` shares the poles ``lambda + j m wp`` of the orbit's Floquet
+        exponents, with a residue per ``(k, m)`` (SPEC 11). Each pole of each harmonic
+        adds one unpenalised column ``r / (j w - p)`` to ``G_k``, so the penalty acts on
+        the rest alone, which is smooth without the poles and takes a larger ``alpha``
+        (440 s VHOP multisine at SNR 12.5: alpha 1e-3 -> 1). In ``Gt = d G`` the column
+        is ``d(w) / (j w - p)``, bounded since ``d`` has a zero at the pole. The residues
+        are eliminated with the free response by the Schur complement; they need
+        ``grid_step`` 1. At ``w = 0`` their part is not tied by ``G_-k = conj(G_k)``
+        as the grid's unknowns are (one bin of thousands).
+        """
+        free, poles = self._free_columns(transient_poles)
+        blocks, labels, exponents = self._residue_blocks(residue_exponents)
+        if blocks and self._A_columns is None:
+            self._A_columns = self.A.tocsc()  # column slices per harmonic
+        return DenseColumns(free, blocks, self._A_columns, poles=poles, residue_labels=labels,
+                            residue_exponents=exponents)
 
     def _free_columns(self, transient_poles):
         """The free-response columns (sparse, n_rows x n_p per transient window), then
@@ -309,7 +342,6 @@ class HTFProblem:
         # the mirror images, since only w >= 0 is fitted).
         margin = 2 * np.pi * 1.0
         poles = poles[(poles.imag >= -margin) & (poles.imag <= self.omega[-1] + margin)]
-        self.poles = poles
         dt = 1.0 / self.fs
         n_p = len(poles)
         col, offset = 0, 0
@@ -330,10 +362,11 @@ class HTFProblem:
                 vals.append(Phi.T.ravel())
                 col += len(Phi)
             offset += m
-        return (sp.csr_matrix((np.concatenate(vals) * np.sqrt(self.norm),
+        free = (sp.csr_matrix((np.concatenate(vals) * np.sqrt(self.norm),
                                (np.concatenate(rows), np.concatenate(cols))),
                               shape=(self.n_rows, col))
                 if col else sp.csr_matrix((self.n_rows, 0), dtype=complex))
+        return free, poles
 
     def residue_poles(self, exponents) -> list:
         """The poles (rad/s) of each harmonic's residue columns for the Floquet
@@ -357,30 +390,12 @@ class HTFProblem:
             out.append(np.array(p, complex))
         return out
 
-    def set_dense_columns(self, transient_poles, residue_exponents):
-        """The free-response columns on ``transient_poles`` (as :meth:`set_poles`) and free
-        residue columns on the Floquet poles of ``residue_exponents`` (see
-        :meth:`residue_poles`; None: none), built at once.
-
-        Every ``G_k`` shares the poles ``lambda + j m wp`` of the orbit's Floquet
-        exponents, with a residue per ``(k, m)`` (SPEC 11). Each pole of each harmonic
-        adds one unpenalised column ``r / (j w - p)`` to ``G_k``, so the penalty acts on
-        the rest alone, which is smooth without the poles and takes a larger ``alpha``
-        (440 s VHOP multisine at SNR 12.5: alpha 1e-3 -> 1). In ``Gt = d G`` the column
-        is ``d(w) / (j w - p)``, bounded since ``d`` has a zero at the pole. The residues
-        are eliminated with the free response by the Schur complement; they need
-        ``grid_step`` 1. At ``w = 0`` their part is not tied by ``G_-k = conj(G_k)``
-        as the grid's unknowns are (one bin of thousands).
-        """
-        self._free = self._free_columns(transient_poles)
-        self._residues = self._residue_blocks(residue_exponents)
-        self._set_columns()
-
     def _residue_blocks(self, exponents):
-        """Per harmonic with residue columns: ``(value indices, values (n_on, n_poles))``."""
-        self.residue_labels, self.residue_exponents = np.zeros((0, 4), int), np.zeros(0, complex)
+        """``(blocks, labels, exponents)``: per harmonic with residue columns ``(value indices,
+        values (n_on, n_poles))``; per column ``(k, exponent index, m, inside the band)``; the
+        exponents with their conjugates."""
         if exponents is None:
-            return []
+            return [], np.zeros((0, 4), int), np.zeros(0, complex)
         if self.grid_step != 1:
             raise ValueError(f"residue columns need grid_step 1, not {self.grid_step}")
         lam = np.atleast_1d(np.asarray(exponents, complex))
@@ -397,42 +412,11 @@ class HTFProblem:
                 inside = (poles.imag >= self.omega[on[0]]) & (poles.imag <= self.omega[on[-1]])
                 labels += [(int(self.harmonics[i]), int(ee), int(round(shift[j, ee].real)), int(ins))
                            for j, (ee, ins) in enumerate(zip(e, inside))]
-        self.residue_labels = np.array(labels, int).reshape(-1, 4)
-        self.residue_exponents = lam
-        return blocks
-
-    def _set_columns(self):
-        """The dense columns: the free response's, then the residues' (``Ac``, ``Kcc``)."""
-        self.n_free = self._free.shape[1]
-        self.n_res = sum(v.shape[1] for _, v in self._residues)
-        self.residue_map = None
-        if self.n_res:
-            if self._A_columns is None:
-                self._A_columns = self.A.tocsc()  # column slices per harmonic
-            Ac = np.empty((self.n_rows, self.n_free + self.n_res), complex)
-            Ac[:, :self.n_free] = self._free.toarray()
-            c = self.n_free
-            for idx, v in self._residues:
-                Ac[:, c:c + v.shape[1]] = self._A_columns[:, idx] @ v
-                c += v.shape[1]
-            self.Ac, self._dense_coupling = Ac, True
-        else:
-            self.Ac = self._free
-            self._dense_coupling = self.Ac.nnz > 0.5 * self.n_rows * self.n_free
-        self.n_c = self.Ac.shape[1]
-        self._kgc = None
-        if self.n_c:
-            K = self.Ac.conj().T @ self.Ac
-            self.Kcc = real_form_dense(K if isinstance(K, np.ndarray) else K.toarray())
-        # the Schur columns' array (U^-T Kgc) stays as storage where the new columns have its
-        # shape: a fresh array costs its page faults each time (0.1 s for the 188 MB of an
-        # n_h 81 estimate, at each pole a multiplier search tries)
-        self.factors.drop_schur((self.P.shape[1], 2 * self.n_c))
+        return blocks, np.array(labels, int).reshape(-1, 4), lam
 
     def residues(self, cr):
         """The complex residue coefficients (n_res[, n]) in the Schur unknowns ``cr``."""
-        p = cr[2 * self.n_free::2] + 1j * cr[2 * self.n_free + 1::2]
-        return p if self.residue_map is None else self.residue_map @ p
+        return self.columns.residues(cr)
 
     def residue_covariance(self, alpha: float):
         """The covariance of the residues' (Re, Im) pairs (2 n_res, 2 n_res) in the estimate
@@ -441,52 +425,35 @@ class HTFProblem:
         f = 2 * self.n_free
         return self.schur(alpha)[2](np.eye(2 * self.n_c)[:, f:])[f:]
 
-    def set_residue_map(self, T):
-        """Residues ``r = T p`` (``T`` complex, n_res x n_p) with the ``p`` as unknowns
-        in place of the free residues (see :mod:`estimation.factored_residues`)."""
-        T = np.asarray(T, complex)
-        if self.residue_map is not None or T.ndim != 2 or T.shape[0] != self.n_res:
-            raise ValueError(f"a residue map must be ({self.n_res}, n) and set once, not {T.shape}")
-        self.residue_map = T
-        f = self.n_free
-        self.Ac = np.concatenate([self.Ac[:, :f], self.Ac[:, f:] @ T], axis=1)
-        self.n_c = self.Ac.shape[1]
-        if self._kgc is not None:  # the model is linear in p: Kgc maps through T's real form
-            self._kgc = np.concatenate([self._kgc[:, :2 * f], self._kgc[:, 2 * f:] @ real_form_dense(T)],
-                                       axis=1)
-        self.factors.drop_schur()  # n_c changed: no storage to reuse
-        self.Kcc = real_form_dense(self.Ac.conj().T @ self.Ac)
-
-    def coupling(self, out=None):
-        """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c), a new array or written into
-        ``out`` (of that shape, C-ordered): made afresh for each factor rather than kept (381
-        MB for a 30-minute record at n_h 41), except for residue columns of at most
-        ``KEEP_COUPLING_BYTES``, whose product (a dense ``Ac``) costs 0.1-0.3 s a factor and
-        GCV makes a dozen factors."""
-        if self._kgc is not None:
-            if out is None or out.shape != self._kgc.shape:
-                return self._kgc.copy()
-            out[...] = self._kgc
+    def coupling(self, out=None, columns: DenseColumns | None = None):
+        """``Kgc``, the reduced real ``A^H Ac`` (n_theta, 2 n_c) of ``columns`` (default: the
+        current ones), a new array or written into ``out`` (of that shape, C-ordered); made
+        for each factor unless the columns keep it (:meth:`DenseColumns.keep_coupling`)."""
+        columns = self.columns if columns is None else columns
+        kept = columns.kept_coupling
+        if kept is not None:
+            if out is None or out.shape != kept.shape:
+                return kept.copy()
+            out[...] = kept
             return out
-        out = self._coupling(out)
-        if self.n_res and out.nbytes <= KEEP_COUPLING_BYTES:
-            self._kgc = out.copy()
+        out = self._coupling(columns, out)
+        columns.keep_coupling(out)
         return out
 
-    def _coupling(self, out=None):
-        # one transient window fills its columns: a dense product is twice as fast
-        Ac = self.Ac.toarray() if self._dense_coupling and sp.issparse(self.Ac) else self.Ac
+    def _coupling(self, columns, out=None):
+        dense = columns.dense_coupling
+        Ac = columns.Ac.toarray() if dense and sp.issparse(columns.Ac) else columns.Ac
 
         def product(rows):
             M = self.AH[rows] @ Ac
-            return M if self._dense_coupling else M.toarray()
+            return M if dense else M.toarray()
 
         n0, d, Pc = self._corner
         h = n0 // 2
-        shape = (self.P.shape[1], 2 * self.n_c)
+        shape = (self.P.shape[1], 2 * columns.n_c)
         if out is None or out.shape != shape or not out.flags.c_contiguous:
             out = np.empty(shape)
-        corner = real_form_into(np.empty((n0, 2 * self.n_c)), product(slice(0, h)), True)
+        corner = real_form_into(np.empty((n0, 2 * columns.n_c)), product(slice(0, h)), True)
         out[:n0 - d] = Pc.T @ corner
         # beyond the corner P is a shifted identity: the complex product a block of rows
         # at a time, its real form written in place
@@ -687,7 +654,9 @@ class HTFProblem:
     def schur(self, alpha: float):
         """``(left, right, S^-1)`` of the dense columns for ``alpha`` (cached with its factor):
         ``K^-1 Kgc = U^-1 right`` and ``S = Kcc - left^T right`` (see :meth:`solve`)."""
-        return self.factors.schur(alpha, self.normal_band, self.coupling, self.Kcc)
+        cols = self.columns
+        return self.factors.schur(alpha, self.normal_band, cols,
+                                  lambda out: self.coupling(out, cols))
 
     def unknowns(self, theta):
         """Complex ``Gt`` at the nodes (n_unknowns[, n]) from the reduced real ``theta``."""
@@ -718,7 +687,7 @@ class HTFProblem:
 
     def values(self, theta, cr=None):
         """Complex ``Gt`` at every bin of the finest grid (n_values[, n]), interpolated,
-        with the residue columns' part (:meth:`set_dense_columns`) from ``cr``."""
+        with the residue columns' part (:meth:`dense_columns`) from ``cr``."""
         g = self.unknowns(theta)
         g = g if self.interpolation is None else self.interpolation @ g
         if self.n_res:
@@ -726,7 +695,7 @@ class HTFProblem:
                 raise ValueError("values of an estimate with residue columns need its cr")
             c = self.residues(cr)
             at = 0  # g is a new array
-            for idx, v in self._residues:
+            for idx, v in self.columns.residue_blocks:
                 g[idx] += v @ c[at:at + v.shape[1]]
                 at += v.shape[1]
         return g
@@ -824,23 +793,3 @@ def bin_major_index(active):
     order = np.argwhere(active.T)
     index[order[:, 1], order[:, 0]] = np.arange(len(order))
     return index
-
-
-def real_form_into(out, M, pairs: bool):
-    """Write the real form of the complex ``M`` into ``out`` (rows ``(Re, Im)`` per row of
-    ``M``; with ``pairs`` the matrix form ``[[Re, -Im], [Im, Re]]`` per entry)."""
-    if pairs:
-        # rows (Re, -Im) and (Im, Re) per entry are conj(M) and j conj(M) seen as floats:
-        # two contiguous copies instead of four strided ones
-        c = np.conjugate(M, out=np.empty(M.shape, complex))  # C-ordered whatever M is
-        out[0::2] = c.view(float)
-        c *= 1j
-        out[1::2] = c.view(float)
-    else:
-        out[0::2], out[1::2] = M.real, M.imag
-    return out
-
-
-def real_form_dense(M):
-    """The real form ``[[Re, -Im], [Im, Re]]`` per entry of the dense complex ``M``."""
-    return real_form_into(np.empty((2 * M.shape[0], 2 * M.shape[1])), M, True)

@@ -70,11 +70,12 @@ def test_a_new_factor_takes_over_the_old_ones_storage():
     # the normal equations with the free response, solved densely, are the reference; a
     # factor whose band went to the next alpha's refuses to solve instead of answering wrong
     from estimation.floquet import floquet_poles
-    from estimation.problem import HTFProblem, real_form_dense
+    from estimation.problem import HTFProblem
+    from estimation.real_form import real_form_dense
 
     c = chirp_train(period=L.T, f1_hz=2.0, duration_s=5.0, n_copies=5, fs=50.0)
     prob = HTFProblem([Record(c.t, c.u, L.simulate(c.t, c.u), L.T)], 3, 3.0)
-    prob.set_poles(floquet_poles([MU], L.T, 2))
+    prob.use_columns(prob.dense_columns(floquet_poles([MU], L.T, 2)))
     b, bc = prob.rhs(prob.Ys)
     first = prob.factor(1e-6)
     for alpha in (1e-4, 1e-6, 1e-4):
@@ -252,7 +253,7 @@ def test_residue_columns_are_the_pole_terms(ltp_record):
     from estimation.problem import HTFProblem
     prob = HTFProblem([ltp_record], 5, 3.0, peak_exponents=floquet_poles([MU], L.T, 4))
     lam = np.log(MU) / L.T
-    prob.set_dense_columns(None, [lam])
+    prob.use_columns(prob.dense_columns(None, [lam]))
     poles = prob.residue_poles([lam])
     i = 3  # k = 1: band 3.03 +- 3 Hz, poles at m wp, m = 0, 1, 2 (0 and 6.06 Hz within 1 Hz)
     assert np.allclose(poles[i], lam + 1j * L.WP * np.arange(0, 3))
@@ -266,6 +267,51 @@ def test_residue_columns_are_the_pole_terms(ltp_record):
     # the residues' data columns are A applied to those values
     assert np.allclose(prob.fitted(np.zeros(prob.P.shape[1]), cr),
                        prob.A @ prob.values(np.zeros(prob.P.shape[1]), cr))
+
+
+def test_dense_columns_are_values_and_the_schur_complement_follows_them(ltp_record):
+    # mapped residues are a new set; the set they came from is unchanged, and a solve with
+    # it after one with the mapped set is the first solve again (the Schur complement is
+    # keyed by the set, not left from the last one); each solve equals the dense normal
+    # equations' solution of its own columns
+    from estimation.floquet import floquet_poles
+    from estimation.problem import HTFProblem
+    from estimation.real_form import real_form_dense
+    prob = HTFProblem([ltp_record], 5, 3.0, peak_exponents=floquet_poles([MU], L.T, 4))
+    lam = np.log(MU) / L.T
+    free = prob.dense_columns(None, [lam])
+    Ac = free.Ac.copy()
+    T = np.random.default_rng(0).normal(size=(free.n_res, 3)) + 0j
+    mapped = free.mapped(T)
+    assert mapped.n_c == 3 and mapped.n_residue_unknowns == 3 and free.n_c == free.n_res
+    with pytest.raises(ValueError, match="on mapped ones"):
+        mapped.mapped(np.eye(free.n_res, 2))
+    alpha = 1e-3
+    K = prob.normal_matrix(alpha)
+    b = prob.rhs(prob.Ys)[0]
+
+    def dense(cols):  # the bordered normal equations, by a sparse direct solve
+        import scipy.sparse as sp
+        import scipy.sparse.linalg as spl
+        Kgc = prob.P.T @ real_form_dense(prob.AH @ cols.Ac)
+        bc = real_form_dense(cols.Ac.conj().T @ prob.Ys[:, None])[:, 0]
+        full = sp.bmat([[K, sp.csr_matrix(Kgc)], [sp.csr_matrix(Kgc.T), sp.csr_matrix(cols.Kcc)]])
+        return spl.spsolve(full.tocsc(), np.concatenate([b, bc]))[:len(b)]
+
+    prob.use_columns(free)
+    first = prob.solve(alpha)[0].copy()
+    prob.use_columns(mapped)
+    second = prob.solve(alpha)[0]
+    prob.use_columns(free)
+    again = prob.solve(alpha)[0]
+    assert np.array_equal(free.Ac, Ac)
+    assert np.array_equal(again, first)
+    # the ridges (1e-10 of the data's diagonal, 1e-12 of the Schur complement's) on nearly
+    # collinear residue columns move the solve by ~1e-7 of its size; the two sets' solves
+    # differ by more than 1e-2 of it
+    for got, cols in ((first, free), (second, mapped)):
+        assert np.max(np.abs(got - dense(cols))) < 1e-6 * np.max(np.abs(got))
+    assert np.max(np.abs(second - first)) > 1e-2 * np.max(np.abs(first))
 
 
 def test_residues_on_the_refined_pole_halve_the_noise_error(ltp_record):
