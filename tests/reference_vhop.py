@@ -98,3 +98,46 @@ def closed_loop_period_map(z, gain, y_orbit, fs=1000.0):
         x, mode = step(x, mode, t0, t0 + h, uc)
         y_prev, y = y, x[0] - y_orbit[(i + 1) % n]
     return np.concatenate([x, [y_prev]])
+
+
+def own_time_touchdowns(x0, mode, t0, t_td, phi_td, n_touchdowns, impulse=None,
+                        rtol=1e-12, atol=1e-14):
+    """The VHOP whose drive ``a cos(wp (t - t_td) + phi_td)`` restarts at every touchdown
+    (SPEC 14), from ``x0`` in ``mode`` at ``t0`` (s), the last touchdown at ``t_td``, with an
+    optional ``impulse`` ``(N s)`` on the body and toe at ``t0`` (``uc`` a delta). Returns the
+    next ``n_touchdowns`` touchdown times (s) and the states ``(h, hd)`` just after them."""
+    wp = 2 * np.pi / P["T"]
+    x = np.array(x0, float)
+    if impulse is not None:
+        x[2] += impulse / P["M"]
+        if mode == "flight":
+            x[3] -= impulse / P["m"]
+    t, times, states = t0, [], []
+    while len(times) < n_touchdowns:
+        def F(t, x, t_td=t_td):
+            h, ht, hd, htd = x
+            return (P["k"] * (P["l0"] - (h - ht)) - P["d"] * (hd - htd)
+                    + P["a"] * np.cos(wp * (t - t_td) + phi_td))
+        if mode == "stance":
+            def f(t, x):
+                return [x[2], 0.0, -P["g"] + F(t, x) / P["M"], 0.0]
+
+            def ev(t, x):
+                return F(t, x) + P["m"] * P["g"]
+        else:
+            def f(t, x):
+                return [x[2], x[3], -P["g"] + F(t, x) / P["M"], -P["g"] - F(t, x) / P["m"]]
+
+            def ev(t, x):
+                return x[1]
+        ev.terminal, ev.direction = True, -1
+        sol = solve_ivp(f, (t, t + 2 * P["T"]), x, method="DOP853", rtol=rtol, atol=atol, events=ev)
+        t, x = sol.t_events[0][0], sol.y_events[0][0].copy()
+        if mode == "stance":
+            mode = "flight"
+        else:
+            x[1] = x[3] = 0.0
+            mode, t_td = "stance", t
+            times.append(t)
+            states.append(x[[0, 2]].copy())
+    return np.array(times), np.array(states)

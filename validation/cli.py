@@ -49,14 +49,28 @@ def _params(args):
 
     period = VhopParams.period if args.period is None else args.period
     return VhopParams(M=args.M, m=args.m, k=args.k, d=args.d, a=args.a, period=period,
-                      g=args.g, l0=args.l0, liftoff_guard=args.liftoff_guard)
+                      g=args.g, l0=args.l0, liftoff_guard=args.liftoff_guard,
+                      clock=getattr(args, "clock", "time"), phi_td=getattr(args, "phi_td", None))
 
 
-def _print_orbit(rep):
+def _add_clock(p):
+    """The drive's clock: external (the paper's) or restarted at touchdown (SPEC 14)."""
+    p.add_argument("--clock", choices=["time", "touchdown"], default="time",
+                   help="the drive a cos(wp t) of an external clock (time, default), or a cos(wp (t "
+                        "- t_td) + phi_td) restarted at every touchdown: a hopper that keeps its own "
+                        "time")
+    p.add_argument("--phi-td", type=float, metavar="RAD",
+                   help="--clock touchdown: the drive's phase just after touchdown (rad); default "
+                        "the clock-driven orbit's touchdown phase, which keeps that orbit")
+
+
+def _print_orbit(rep, state_names=("h", "ht", "hd", "htd")):
     P = rep.periods
-    print(f"orbit: {rep.orbit}   period {rep.period:g} s" + (f" x {P}" if P > 1 else "")
+    print(f"orbit: {rep.orbit}   period {rep.period:.12g} s" + (f" x {P}" if P > 1 else "")
           + f"   residual {rep.residual:.2e}")
-    print("state at t=0 (h, ht, hd, htd): " + ", ".join(f"{v:.6g}" for v in rep.state0))
+    at = " (just after touchdown)" if rep.trivial_multiplier is not None else ""
+    print(f"state at t=0{at} ({', '.join(state_names)}): "
+          + ", ".join(f"{v:.6g}" for v in rep.state0))
     for e in rep.events:
         print(f"  {e['kind']:<10s} t = {e['time']:.9f} s   phase {e['phase']:.6f}")
     if P > 1:
@@ -66,6 +80,9 @@ def _print_orbit(rep):
         print(f"apex height: {rep.apex_height:.6f} m")
     mus = ", ".join(f"{complex(m):.6f}" for m in rep.floquet_multipliers)
     print(f"Floquet multipliers: {mus}")
+    if rep.trivial_multiplier is not None:
+        print(f"trivial multiplier {complex(rep.trivial_multiplier):.10f} (a shift along the orbit "
+              "persists: left out of the verdict)")
     print(f"spectral radius {rep.spectral_radius:.6f}: "
           f"{'stable' if rep.stable else 'NOT stable'}")
 
@@ -315,6 +332,15 @@ def cmd_limit_cycle(args) -> int:
     if args.feedback_gain is None and not args.feedback_sweep:
         refuse_given(args, ["feedback_delay_samples", "feedback_fs"], "without --feedback-gain "
                      "or --feedback-sweep")
+    if args.clock == "touchdown":
+        refuse_given(args, ["feedback_gain", "feedback_sweep"], "with --clock touchdown: the "
+                     "closed loop is built on a clock-driven orbit")
+    elif args.prc:
+        raise ValueError("--prc does not apply with --clock time: a clock-driven orbit's phase is "
+                         "the clock's; give --clock touchdown")
+    if args.prc and (args.sweep or args.map or args.basins or args.curve):
+        raise ValueError("--prc does not apply with --sweep, --map, --basins or --curve: it is "
+                         "the phase response of one orbit")
     if args.map:
         return _limit_cycle_map(args, base)
     if args.curve:
@@ -373,10 +399,18 @@ def cmd_limit_cycle(args) -> int:
                   "floquet_multipliers": multiplier_pairs(mu),
                   "spectral_radius": float(np.max(np.abs(mu))),
                   "stable": bool(np.max(np.abs(mu)) < 1)}
+    prc = None
+    if args.prc:
+        from vhop_casadi.own_time import phase_response
+
+        prc = phase_response(lc, PRC_POINTS)
     if args.json:
-        print(json.dumps(rep.to_dict() | ({"closed_loop": closed} if closed else {})))
+        print(json.dumps(rep.to_dict() | ({"closed_loop": closed} if closed else {})
+                         | ({"prc": prc.to_dict()} if prc else {})))
     else:
-        _print_orbit(rep)
+        _print_orbit(rep, lc.model.state_names)
+        if prc is not None:
+            _print_prc(prc)
         if closed:
             print(f"closed loop u[n] = -{closed['gain']:g} y[n-{closed['delay_samples']}] at "
                   f"{closed['fs']:g} Hz: multipliers "
@@ -399,13 +433,32 @@ def cmd_limit_cycle(args) -> int:
     if args.plot:
         import matplotlib
         matplotlib.use("Agg")
-        from validation.orbit_plot import orbit_title, plot_orbit
-        ax = plot_orbit(lc.trajectory(2e4), title=orbit_title(lc))
-        ax[0].figure.savefig(args.plot, dpi=120, bbox_inches="tight")
+        if prc is not None:
+            from validation.prc_plot import plot_prc
+            ax = plot_prc(prc, lc)
+            ax.figure.savefig(args.plot, dpi=120, bbox_inches="tight")
+        else:
+            from validation.orbit_plot import orbit_title, plot_orbit
+            ax = plot_orbit(lc.trajectory(2e4), title=orbit_title(lc))
+            ax[0].figure.savefig(args.plot, dpi=120, bbox_inches="tight")
     if rep.orbit != "hopping":
         print(f"no hopping orbit: the drop settles on the {rep.orbit} orbit", file=sys.stderr)
         return 1
     return 0
+
+
+PRC_POINTS = 400  # the phase response's grid over one period
+
+
+def _print_prc(prc):
+    """The phase response in a few lines: its extremes and a coarse table."""
+    z, t = prc.phase_shift_s_per_Ns, prc.time_since_reset_s
+    hi, lo = int(np.argmax(z)), int(np.argmin(z))
+    print(f"phase response (advance in s per N s of impulse, + = earlier touchdowns) on "
+          f"{len(t)} points: largest {z[hi]:+.5f} at {t[hi]:.4f} s after touchdown, smallest "
+          f"{z[lo]:+.5f} at {t[lo]:.4f} s")
+    for i in range(0, len(t), len(t) // 10):
+        print(f"  {t[i]:.4f} s  {z[i]:+.6f}")
 
 
 def _progress(quiet):
@@ -851,6 +904,10 @@ def build_parser():
     p.add_argument("--feedback-fs", type=float, default=1000.0, metavar="HZ",
                    help="--feedback-gain/--feedback-sweep: the controller's rate (Hz), "
                         "default 1000")
+    _add_clock(p)
+    p.add_argument("--prc", action="store_true",
+                   help="--clock touchdown: also the phase response curve (JSON field prc: "
+                        "time_since_touchdown_s, phase_shift_s_per_Ns); --plot then draws it")
     p.set_defaults(func=cmd_limit_cycle, subparser=p)
 
     p = sub.add_parser("closed-loop", help="feedback from an identified HTF: stability, critical "

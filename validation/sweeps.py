@@ -14,7 +14,7 @@ from vhop_casadi import VhopParams
 from vhop_casadi import continue_orbit, drop_state, orbit_report
 from vhop_casadi.design import PARAM_NAMES, motion_label, settled_motion, vhop_family
 from vhop_casadi.lyapunov import lyapunov_exponent
-from vhop_casadi.vhop import vhop_model
+from vhop_casadi.vhop import vhop_model, with_touchdown_phase
 
 from .executors import run_tasks
 from .experiments import IdentConfig, identify, sinusoid_test
@@ -255,6 +255,7 @@ def design_map(base: VhopParams, name: str, values, name2: str, values2, *,
     if len(values) < 2 or len(values2) < 2:
         raise ValueError(f"a map needs >= 2 values of each parameter, got {len(values)} and "
                          f"{len(values2)}")
+    base = with_touchdown_phase(base)  # the controller's phase fixed over the map
     tasks = [{"base": base.to_dict(), "name": name, "values": values, "name2": name2, "value2": w}
              for w in values2]
     return DesignMap((name, name2), _run(map_line, tasks, executor, progress))
@@ -321,7 +322,8 @@ def basin_map(params: VhopParams, toe, velocity, *, executor: Executor | None = 
     bad = [c for c in toe if not c > 0]
     if bad:
         raise ValueError(f"toe clearances {bad} must be > 0 (m): the drop starts in flight")
-    tasks = [{"params": params.to_dict(), "toe": toe, "velocity": v} for v in velocity]
+    tasks = [{"params": with_touchdown_phase(params).to_dict(), "toe": toe, "velocity": v}
+             for v in velocity]
     return BasinMap(params.to_dict(), _run(basin_line, tasks, executor, progress))
 
 

@@ -24,7 +24,8 @@ MAX_NEWTON = 12
 
 
 def _unknowns(lc: LimitCycle) -> np.ndarray:
-    return np.concatenate([lc.segment_states.ravel(), [t for _, t in lc.events]])
+    period = [lc.period] if lc.model.autonomous else []
+    return np.concatenate([lc.segment_states.ravel(), [t for _, t in lc.events], period])
 
 
 class _Branch:
@@ -32,19 +33,23 @@ class _Branch:
 
     The cycle is cut in the middle of the longest segment of the first orbit,
     not at phase 0: an event that crosses phase 0 on the way (the ball's
-    impact at its fold) stays inside the unknowns' range.
+    impact at its fold) stays inside the unknowns' range. An orbit that keeps its own time
+    keeps its cut at its restarting event, and its period is one more unknown.
     """
 
     def __init__(self, family, lc: LimitCycle, scale: float):
         self.family, self.periods, self.scale = family, lc.periods, scale
+        self.autonomous = lc.model.autonomous
         b = lc.segment_bounds
         j = int(np.argmax(b[:, 1] - b[:, 0]))
-        self.start = float(0.5 * (b[j, 0] + b[j, 1]))
+        self.start = 0.0 if self.autonomous else float(0.5 * (b[j, 0] + b[j, 1]))
         self.modes = self.cut(lc)[0]
         self._cache = {}
 
     def cut(self, lc: LimitCycle):
         """``(modes, z without lam)`` of a standard orbit in this branch's cut."""
+        if self.autonomous:
+            return list(lc.modes), _unknowns(lc)
         modes, states, times = recut(lc.model, lc.modes, lc.segment_states,
                                      [t for _, t in lc.events], 0.0, self.start, lc.periods)
         return modes, np.concatenate([states.ravel(), times])
@@ -107,13 +112,12 @@ class _Branch:
 
     def valid(self, z) -> bool:
         """Event times increasing inside the cycle ``(start, start + P T)``."""
-        n_t = len(self.modes) - 1
-        times = z[len(z) - 1 - n_t:-1]
         try:  # the clock period at this lam (the parameter may be the period itself)
-            T = self.shooting(z[-1] * self.scale)[0].model.period
+            sh = self.shooting(z[-1] * self.scale)[0]
         except ParameterError:  # lam outside the family
             return False
-        end = self.start + self.periods * T
+        end = self.start + sh.period_of(z[:-1])
+        times = sh.unpack(z[:-1])[1]
         return bool(np.all(np.diff(np.concatenate([[self.start], times, [end]])) > 0))
 
     def point_at(self, lam: float, z1, t, s_a: float, lam_a: float, s_b: float, z_b):
@@ -137,7 +141,13 @@ class _Branch:
         """The orbit at ``lam`` exactly, by natural Newton (cut at phase 0 again) from the
         unknowns of ``z_guess``."""
         sh, _ = self.shooting(lam)
-        states, times = sh.unpack(np.asarray(z_guess[:-1], dtype=float))
+        w = np.asarray(z_guess[:-1], dtype=float)
+        states, times = sh.unpack(w)
+        if self.autonomous:  # cut at its event already
+            try:
+                return sh.solve(states, times, period=sh.period_of(w))
+            except NO_ORBIT:
+                return None
         PT = self.periods * sh.model.period
         modes, states, times = recut(sh.model, self.modes, states, times, self.start, PT,
                                      self.periods)

@@ -89,7 +89,7 @@ def _orbit(family, a, b, guess: LimitCycle | None, periods: int) -> LimitCycle |
 def _pd_test(lc: LimitCycle):
     """``(det(I + M), mu)``: the test function, real and zero exactly where a multiplier is
     -1 (a complex pair contributes ``|1 + mu|^2 > 0``), and the multiplier nearest -1."""
-    mu = stability(lc).multipliers
+    mu = stability(lc).nontrivial_multipliers
     return float(np.prod(1.0 + mu).real), complex(mu[np.argmin(np.abs(mu + 1))])
 
 
@@ -146,7 +146,7 @@ def _fold(family, a0, b, guess, periods, da):
             a_out = a_m
         else:
             a_in, lc_in = a_m, lc
-    mu = stability(lc_in).multipliers
+    mu = stability(lc_in).nontrivial_multipliers
     real = mu[(np.abs(mu.imag) < REAL_TOL) & (np.abs(mu) > 1e-9)].real
     m = complex(real[np.argmin(np.abs(real - 1))]) if real.size else complex(np.nan)
     # the next value of b starts from the orbit well inside: at the fold the branch beyond

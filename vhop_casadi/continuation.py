@@ -32,6 +32,7 @@ import numpy as np
 from .arclength import round_fold
 from .hybrid import HybridModel
 from .limit_cycle import NO_ORBIT, LimitCycle, find_limit_cycle
+from .own_time import with_period
 from .grazing import EventMargins, event_margins, same_cycle
 from .simulate import ZenoError
 from .stability import Stability, stability
@@ -201,6 +202,14 @@ def _predict(prev: list, model: HybridModel, value: float, through_cut: bool = F
         states = lc1.segment_states
         phases = np.array([t for _, t in lc1.events]) / lc1.period
     modes, kinds, P = list(lc1.modes), [k for k, _ in lc1.events], lc1.periods
+    if model.autonomous:  # cut at its restarting event: no event moves through the cut
+        if through_cut:
+            return None
+        T = lc1.period
+        if len(prev) >= 2 and prev[-2][1].modes == lc1.modes and prev[-2][0] != v1:
+            T += s * (lc1.period - lc0.period)
+        return LimitCycle(with_period(model, T / P), states[0], modes,
+                          [(k, p * T) for k, p in zip(kinds, phases)], states, lc1.residual, None, P)
     if through_cut and len(phases):
         # an event within 5 % of the orbit's period of the cut is carried round it
         if phases[0] < 0.05:
@@ -239,15 +248,16 @@ def _warm_solve(model: HybridModel, value, prev) -> LimitCycle | None:
 
 
 def _solve(family, value, prev, periods):
-    """The orbit at ``value``: warm-started along ``prev``, else from the model's drop."""
+    """``(orbit, warm)``: the orbit at ``value`` warm-started along ``prev`` (``warm`` True),
+    else from the model's drop (or None)."""
     model = _model(family, value)
     lc = _warm_solve(model, value, prev)
     if lc is not None:
-        return lc
+        return lc, True
     try:
-        return find_limit_cycle(model, periods=periods)
+        return find_limit_cycle(model, periods=periods), False
     except NO_ORBIT:  # a drop that chatters finds no orbit
-        return None
+        return None, False
 
 
 def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: LimitCycle | None = None,
@@ -314,21 +324,24 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
     ref = None  # EventMargins of the branch's first orbit
     pending = False  # a period-doubling passed, the doubled branch not reached yet
     for i, v in enumerate(values):
-        lc = _solve(family, v, prev, periods)
+        lc, warm = _solve(family, v, prev, periods)
         st, started = None, False
-        if last is not None and _hopping(lc) and same_cycle(lc, last[1]):
+        # an orbit a drop found after the branch's warm starts failed is another branch's,
+        # whatever its events
+        if last is not None and warm and _hopping(lc) and same_cycle(lc, last[1]):
             st = stability(lc)
-            tf = _test_functions(st.multipliers, event_margins(lc).margin(ref))
+            tf = _test_functions(st.nontrivial_multipliers, event_margins(lc).margin(ref))
             for kind, g in tf.items():
                 g0 = last[2][kind]
                 # -inf (no multiplier of that kind) counts as inside
                 if locate and (g0 < 0) != (g < 0):
-                    found.append(_bisect(family, kind, last[0], last[1], g0, v, st.multipliers,
+                    found.append(_bisect(family, kind, last[0], last[1], g0, v,
+                                         st.nontrivial_multipliers,
                                          scale, periods, ref))
             if last[2]["period-doubling"] < 0 <= tf["period-doubling"]:
                 pending = switch_branches
             if tf["grazing"] >= 0:  # a virtual orbit past a grazing: start afresh
-                lc, st, last = _solve(family, v, [], periods), None, None
+                lc, st, last = _solve(family, v, [], periods)[0], None, None
         elif last is not None:
             if locate:
                 found.append(_branch_end(family, last[0], last[1], v, lc, scale, periods, ref))
@@ -342,7 +355,7 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
             ref = event_margins(lc)
             if ref.margin(ref) < 0:
                 lc = None
-            tf = _test_functions(st.multipliers, 1.0)
+            tf = _test_functions(st.nontrivial_multipliers, 1.0)
         if not _hopping(lc):
             rows.append(OrbitRow(v, periods, False, "not found" if lc is None else lc.orbit,
                                  float("nan") if lc is None else lc.residual))
@@ -362,8 +375,8 @@ def continue_orbit(family: Callable[[float], HybridModel], values, *, guess: Lim
             if doubled is not None:
                 lc, periods, prev, pending = doubled, doubled.periods, [], False
                 st, ref = stability(lc), event_margins(lc)
-                tf = _test_functions(st.multipliers, 1.0)
-        rows.append(OrbitRow(v, periods, True, lc.orbit, lc.residual, st.multipliers,
+                tf = _test_functions(st.nontrivial_multipliers, 1.0)
+        rows.append(OrbitRow(v, periods, True, lc.orbit, lc.residual, st.nontrivial_multipliers,
                              st.spectral_radius, bool(st.stable),
                              report=None if report is None else report(lc, st)))
         if both_ways and started and i > 0 and not rows[-2].hopping:
@@ -390,7 +403,8 @@ def _beyond_fold(family, prev, values, scale, report, branch) -> list:
     rows = []
     for v, lc in round_fold(family, lca, lcb, va, vb, values, scale=scale)[0]:
         st = stability(lc)
-        rows.append(OrbitRow(v, lc.periods, _hopping(lc), lc.orbit, lc.residual, st.multipliers,
+        rows.append(OrbitRow(v, lc.periods, _hopping(lc), lc.orbit, lc.residual,
+                             st.nontrivial_multipliers,
                              st.spectral_radius, bool(st.stable),
                              report=None if report is None else report(lc, st), branch=branch))
     return rows
@@ -434,7 +448,7 @@ def _bisect(family, kind, va, lca, ga, vb, mu_b, scale, periods, ref: EventMargi
         if not _hopping(lc) or not same_cycle(lc, lca):
             vb = vm
             continue
-        mu = stability(lc).multipliers
+        mu = stability(lc).nontrivial_multipliers
         gm = _test_functions(mu, event_margins(lc).margin(ref))[kind]
         if (gm < 0) == (ga < 0):
             va, lca, ga = vm, lc, gm
@@ -464,7 +478,7 @@ def _branch_end(family, va, lca, vb, beyond, scale, periods, ref: EventMargins) 
             va, lca = vm, lc
         else:
             vb = vm
-    mu = stability(lca).multipliers
+    mu = stability(lca).nontrivial_multipliers
     margins = event_margins(lca)
     real = mu[np.abs(mu.imag) < REAL_TOL].real
     grazing = margins.margin(ref) < GRAZING_MARGIN

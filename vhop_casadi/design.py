@@ -15,9 +15,10 @@ from .continuation import Continuation, continue_orbit, multiplier_pairs
 from .limit_cycle import LimitCycle, find_limit_cycle
 from .stability import Stability, stability
 from .simulate import Simulator
-from .vhop import VhopParams, drop_state, vhop_model
+from .vhop import VhopParams, drop_state, vhop_model, with_touchdown_phase
 
-PARAM_NAMES = tuple(f.name for f in dataclasses.fields(VhopParams) if f.name != "liftoff_guard")
+PARAM_NAMES = tuple(f.name for f in dataclasses.fields(VhopParams)
+                    if f.name not in ("liftoff_guard", "clock"))
 
 
 @dataclass
@@ -79,6 +80,9 @@ class OrbitReport:
         Whether the spectral radius is below 1.
     attractors : list of SettledMotion
         The motions drops from several heights settle on, when asked for.
+    trivial_multiplier : complex or None
+        Of a hopper that keeps its own time, the trivial multiplier 1 (a shift along the
+        orbit), as computed; it is not among ``floquet_multipliers`` nor in the verdict.
     lyapunov : float or None
         The largest Lyapunov exponent (1/s) of the motion a drop settles on,
         when asked for.
@@ -97,6 +101,7 @@ class OrbitReport:
     stable: bool
     attractors: list = field(default_factory=list)
     lyapunov: float | None = None
+    trivial_multiplier: complex | None = None
 
     @property
     def apex_height(self) -> float:
@@ -114,6 +119,8 @@ class OrbitReport:
             out["attractors"] = [a.to_dict() for a in self.attractors]
         if self.lyapunov is not None:
             out["lyapunov"] = self.lyapunov
+        if self.trivial_multiplier is not None:
+            out["trivial_multiplier"] = multiplier_pairs([self.trivial_multiplier])[0]
         return out
 
 
@@ -122,8 +129,9 @@ def orbit_report(lc: LimitCycle, st: Stability | None = None) -> OrbitReport:
     st = stability(lc) if st is None else st
     s = lc.summary()
     return OrbitReport(s["period"], s["periods"], np.asarray(s["state0"]), s["mode0"], s["events"],
-                       s["orbit"], s["residual"], lc.apex_heights(), np.asarray(st.multipliers),
-                       st.spectral_radius, bool(st.stable))
+                       s["orbit"], s["residual"], lc.apex_heights(),
+                       np.asarray(st.nontrivial_multipliers), st.spectral_radius, bool(st.stable),
+                       trivial_multiplier=st.trivial_multiplier)
 
 
 def design(params: VhopParams, periods: int = 1) -> tuple:
@@ -147,7 +155,10 @@ def sweep(base: VhopParams, name: str, values, periods: int = 1) -> Continuation
 
 
 def vhop_family(base: VhopParams, name: str):
-    """``value -> vhop_model(base with name = value)``: the VHOP's one-parameter family."""
+    """``value -> vhop_model(base with name = value)``: the VHOP's one-parameter family (a
+    hopper that keeps its own time keeps its base's touchdown phase)."""
+    base = with_touchdown_phase(base)
+
     def family(v):
         return vhop_model(dataclasses.replace(base, **{name: float(v)}))
     return family
@@ -159,7 +170,8 @@ def settled_motion(model, x0, mode: str, *, n_periods: int = 80, samples_per_per
 
     ``periods`` is the smallest of 1, 2, .., ``max_periods`` with which the apexes of
     the last ``2 max_periods`` periods repeat to ``tol`` (m); None when none does
-    (a longer period, or no orbit at all yet).
+    (a longer period, or no orbit at all yet). A model that keeps its own time counts its
+    periods from one restart of its drive to the next.
     """
     sim = Simulator(model, samples_per_period / model.period)
     traj = sim.simulate(x0, mode, n_periods * samples_per_period + 1)
@@ -167,8 +179,17 @@ def settled_motion(model, x0, mode: str, *, n_periods: int = 80, samples_per_per
     if not [e for e in traj.events if e.time >= t_last]:
         return SettledMotion(f"{traj.final_mode}-only", 1, [float(traj.x[-1] @ model.output_row)])
     y = traj.x @ model.output_row
-    cycle = (traj.t // model.period).astype(int)
-    apex = np.array([y[cycle == c].max() for c in range(n_periods - 2 * max_periods, n_periods)])
+    if model.autonomous:  # its cycles run from one restart of its drive to the next
+        restarts = traj.event_times(model.clock_reset)
+        cycle = np.searchsorted(restarts, traj.t, side="right") - 1
+        last = int(cycle[-1])  # the cycle still running at the end is left out
+        if last < 2 * max_periods:
+            return SettledMotion("hopping", None, [float(y.max())])
+        first = last - 2 * max_periods
+    else:
+        cycle = (traj.t // model.period).astype(int)
+        first, last = n_periods - 2 * max_periods, n_periods
+    apex = np.array([y[cycle == c].max() for c in range(first, last)])
     for P in range(1, max_periods + 1):
         if np.all(np.abs(apex[P:] - apex[:-P]) < tol):
             return SettledMotion("hopping", P, apex[-P:].tolist())

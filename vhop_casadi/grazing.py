@@ -10,7 +10,8 @@ event).
 
 Arcs are taken around the cycle: arc ``j`` runs from event ``j`` to event
 ``j + 1`` (the last one through ``t = P T``, where the orbit's cut at phase 0
-is not an event).
+is not an event). An orbit that keeps its own time is cut at an event: its cycle's events
+(:attr:`~vhop_casadi.limit_cycle.LimitCycle.cycle_events`) end with that one, at ``T``.
 """
 from __future__ import annotations
 
@@ -74,10 +75,10 @@ class EventMargins:
         rel = self.relative(reference)
         what = min(rel, key=lambda k: np.min(rel[k]))
         j = int(np.argmin(rel[what]))
-        kind, t = lc.events[j]
+        kind, t = lc.cycle_events[j]
         if what == "crossing":
             return f"the {kind} at t = {t:.6g} s has zero crossing speed"
-        mode = lc.modes[j + 1]
+        mode = lc.modes[(j + 1) % len(lc.modes)]
         if what == "duration":
             return f"the {mode} phase after the {kind} shrinks to nothing"
         return f"a guard touches zero inside the {mode} phase after the {kind}"
@@ -94,10 +95,13 @@ def event_margins(lc: LimitCycle, samples_per_period: int = 400) -> EventMargins
     """:class:`EventMargins` of ``lc``; the guards inside arcs are sampled at
     ``samples_per_period`` points per clock period."""
     model = lc.model
-    K = len(lc.events)
-    times = np.array([t for _, t in lc.events])
-    kinds = tuple(k for k, _ in lc.events)
-    rates = np.array([guard_rate(model, model.transition_between(lc.modes[j], lc.modes[j + 1]), t, xm)
+    events = lc.cycle_events
+    K = len(events)
+    times = np.array([t for _, t in events])
+    kinds = tuple(k for k, _ in events)
+    n_modes = len(lc.modes)
+    rates = np.array([guard_rate(model, model.transition_between(lc.modes[j], lc.modes[(j + 1) % n_modes]),
+                                 t, xm)
                       for j, (t, xm) in enumerate(zip(times, lc.pre_event_states))])
     durations = np.diff(np.concatenate([times, times[:1] + lc.period]))
     interior = np.full(K, np.inf)
@@ -105,21 +109,22 @@ def event_margins(lc: LimitCycle, samples_per_period: int = 400) -> EventMargins
         traj = lc.trajectory(samples_per_period / model.period)
     except ZenoError:
         traj = None
-    if traj is None or tuple(e.kind for e in traj.events) != kinds:
+    inner = (kinds[:-1] if model.autonomous else kinds)  # the closing event is at the grid's end
+    if traj is None or tuple(e.kind for e in traj.events if e.time < lc.period * (1 - 1e-9)) != inner:
         # the simulation fires an event the orbit crosses without: a virtual orbit
         return EventMargins(kinds, rates, durations, np.full(K, -1.0))
     # arc of each sample: the last event before it (samples before the first event close
     # the last arc)
     arc = (np.searchsorted(times, traj.t, side="right") - 1) % max(K, 1)
     for j in range(K):
-        inside = (arc == j) & ~np.isin(traj.t, times)
+        inside = (arc == j) & ~np.isin(traj.t, times) & (traj.t < lc.period)
         # samples of the last arc after the cut come first: put them in time order
         order = np.argsort(np.where(traj.t[inside] < times[j], traj.t[inside] + lc.period,
                                     traj.t[inside]), kind="stable")
         X, t = traj.x[inside][order], traj.t[inside][order]
         if len(t) < 3:
             continue
-        for tr in model.transitions_from(lc.modes[j + 1]):
+        for tr in model.transitions_from(lc.modes[(j + 1) % n_modes]):
             g = np.asarray(tr.guard.map(len(t))(X.T, 0.0, model.clock(t)), dtype=float).ravel()
             minima = (g[1:-1] < g[:-2]) & (g[1:-1] <= g[2:])
             if minima.any() and np.ptp(g) > 0:

@@ -132,6 +132,11 @@ class HybridModel:
         (for the VHOP, a drop from 0.1 m).
     metadata : dict
         Free-form description (parameters); nothing reads it.
+    clock_reset : str or None
+        None for a clock-driven model. Otherwise the kind of the transition that restarts
+        the drive's phase (a model that keeps its own time, :func:`~vhop_casadi.own_time.own_time`):
+        the model is autonomous, ``period`` is its orbit's period (a guess until the orbit is
+        found), and its orbits are cut at that transition (``t = 0`` just after it).
     """
 
     name: str
@@ -142,6 +147,7 @@ class HybridModel:
     period: float
     initial_state: tuple | None = None
     metadata: dict = field(default_factory=dict)
+    clock_reset: str | None = None
 
     def __post_init__(self):
         names = [m.name for m in self.modes]
@@ -154,6 +160,9 @@ class HybridModel:
                         f"transition {tr.kind!r} refers to unknown mode {end!r}; modes are {names}")
         if not self.period > 0:
             raise ValueError(f"period={self.period} must be > 0 (s)")
+        kinds = [tr.kind for tr in self.transitions]
+        if self.clock_reset is not None and self.clock_reset not in kinds:
+            raise ValueError(f"clock_reset={self.clock_reset!r} must be a transition's kind, one of {kinds}")
         if self.initial_state is not None:
             x0, mode = self.initial_state
             x0 = np.asarray(x0, dtype=float)
@@ -170,6 +179,11 @@ class HybridModel:
     def omega_p(self) -> float:
         """Clock angular frequency (rad/s)."""
         return 2.0 * np.pi / self.period
+
+    @property
+    def autonomous(self) -> bool:
+        """Whether the model keeps its own time (``clock_reset`` is set)."""
+        return self.clock_reset is not None
 
     @property
     def mode_names(self) -> list:

@@ -1,6 +1,9 @@
-"""Periodic orbits of a clock-driven hybrid model by multiple shooting.
+"""Periodic orbits of a hybrid model by multiple shooting.
 
-The period is the clock period ``T`` (no phase condition). For a mode
+For a clock-driven model the period is the clock period ``T`` (no phase condition). A model
+that keeps its own time (``HybridModel.clock_reset``) has the period as one more unknown, and
+its cycle is cut at the restarting transition: the last segment ends on that transition's
+guard and the first starts at its reset (that cut is the phase condition). For a mode
 sequence ``m_0 -e_1-> m_1 ... -e_K-> m_K`` over ``[0, T]`` the unknowns are
 the segment start states ``X_0..X_K`` and the event times ``t_1..t_K``; the
 equations are ``g_j(x(t_j-)) = 0``, ``X_j = R_j(x(t_j-))`` and periodicity
@@ -9,6 +12,7 @@ from AD. Solved by CasADi's ``newton`` rootfinder; the residual is re-checked.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -99,6 +103,14 @@ class LimitCycle:
         return self.periods * self.model.period
 
     @property
+    def cycle_events(self) -> list:
+        """The events of one cycle, ``(kind, time)``: :attr:`events`, and for an orbit that
+        keeps its own time the restarting event at ``T`` that closes it."""
+        if not self.model.autonomous:
+            return list(self.events)
+        return list(self.events) + [(self.model.clock_reset, self.period)]
+
+    @property
     def segment_bounds(self) -> np.ndarray:
         """Start and end times (s) of each segment, shape (K + 1, 2)."""
         times = [0.0] + [t for _, t in self.events] + [self.period]
@@ -127,7 +139,9 @@ class LimitCycle:
         start = self.segment_bounds[j, 0]
         if tau - start <= 0:
             return self.segment_states[j].copy(), self.modes[j]
-        prop = Simulator(self.model, 1.0 / (tau - start)).props[self.modes[j]]
+        # a partial step does not depend on the grid: a coarse one keeps the propagator small
+        # (a grid of the step itself made one of 1e12 Hz just past an event)
+        prop = Simulator(self.model, 2.0 / self.period).props[self.modes[j]]
         return prop.partial(self.segment_states[j], start, 0.0, 0.0, tau - start), self.modes[j]
 
     def apex_height(self, fs: float = 2e3) -> float:
@@ -227,14 +241,23 @@ class Shooting:
         self.transitions = [model.transition_between(a, b)
                             for a, b in zip(self.modes[:-1], self.modes[1:])]
         n, K = model.n_x, len(self.modes) - 1
-        self.n_unknowns = n * (K + 1) + K
+        self.closing = None
+        if model.autonomous:
+            self.closing = model.transition(model.clock_reset)
+            if (self.modes[-1], self.modes[0]) != (self.closing.source, self.closing.target) \
+                    or self.start != 0:
+                raise ValueError(f"an autonomous orbit is cut at its {model.clock_reset!r}: the modes "
+                                 f"must run from {self.closing.target!r} to {self.closing.source!r} "
+                                 f"from start 0, not {self.modes} from {self.start:g}")
+        self.n_unknowns = n * (K + 1) + K + (self.closing is not None)
         self.integrators = {m: segment_flow(model, m, 2 * self.periods * model.period, tol=tol,
                                             options=integrator_options)
                             for m in set(self.modes)}
         w = ca.MX.sym("w", self.n_unknowns)
         X = [w[j * n:(j + 1) * n] for j in range(K + 1)]
-        times = ([ca.MX(self.start)] + [w[n * (K + 1) + j] for j in range(K)]
-                 + [ca.MX(self.start + self.periods * model.period)])
+        end = (w[-1] if self.closing is not None
+               else ca.MX(self.start + self.periods * model.period))
+        times = [ca.MX(self.start)] + [w[n * (K + 1) + j] for j in range(K)] + [end]
         wp = model.omega_p
         res = []
         ends = []
@@ -246,24 +269,41 @@ class Shooting:
             c = ca.vertcat(ca.cos(wp * times[j + 1]), ca.sin(wp * times[j + 1]))
             res.append(tr.guard(ends[j], 0.0, c))
             res.append(X[j + 1] - tr.reset(ends[j]))
-        res.append(X[0] - ends[-1])
+        if self.closing is None:
+            res.append(X[0] - ends[-1])
+        else:  # the restarting event closes the period
+            c = ca.vertcat(ca.cos(wp * end), ca.sin(wp * end))
+            res.append(self.closing.guard(ends[-1], 0.0, c))
+            res.append(X[0] - self.closing.reset(ends[-1]))
         self.residual = ca.Function("shooting", [w], [ca.vertcat(*res)])
         self.ends = ca.Function("ends", [w], [ca.horzcat(*ends)])
 
-    def pack(self, states, times) -> np.ndarray:
-        return np.concatenate([np.asarray(states, dtype=float).ravel(), np.asarray(times, float)])
+    def pack(self, states, times, period: float | None = None) -> np.ndarray:
+        """The unknowns: segment states, event times and (autonomous) the orbit's period
+        (default ``periods`` times the model's)."""
+        tail = []
+        if self.closing is not None:
+            tail = [self.periods * self.model.period if period is None else float(period)]
+        return np.concatenate([np.asarray(states, dtype=float).ravel(), np.asarray(times, float),
+                               tail])
 
     def unpack(self, w):
+        """``(states, times)`` of the unknowns ``w`` (the period: :meth:`period_of`)."""
         n, K = self.model.n_x, len(self.modes) - 1
-        return w[:n * (K + 1)].reshape(K + 1, n), w[n * (K + 1):]
+        return w[:n * (K + 1)].reshape(K + 1, n), w[n * (K + 1):n * (K + 1) + K]
+
+    def period_of(self, w) -> float:
+        """The orbit's period (s) in the unknowns ``w``: the clock's ``P T``, or the unknown."""
+        return float(w[-1]) if self.closing is not None else self.periods * self.model.period
 
     def solve(self, states, times, *, tol: float = 1e-10, max_iter: int = 50,
-              rootfinder: str = "newton", rootfinder_options: dict | None = None) -> LimitCycle:
-        """Newton on the shooting equations from ``(states, times)``; ``tol`` is the largest
-        residual accepted. ``rootfinder`` is a CasADi rootfinder plugin, ``rootfinder_options``
+              rootfinder: str = "newton", rootfinder_options: dict | None = None,
+              period: float | None = None) -> LimitCycle:
+        """Newton on the shooting equations from ``(states, times)`` (and, autonomous, the
+        ``period`` guess, default the model's); ``tol`` is the largest residual accepted. ``rootfinder`` is a CasADi rootfinder plugin, ``rootfinder_options``
         its options (merged over ``abstol`` 1e-13, ``abstolStep`` 1e-15 and ``max_iter``
         where the plugin takes them, see ``ROOTFINDER_OPTIONS``)."""
-        T = self.periods * self.model.period
+        T = self.periods * self.model.period if period is None else float(period)
         if len(times) and np.any(np.diff(np.concatenate([[0.0], np.asarray(times, float), [T]])) < 0):
             # CVODES would be asked to integrate backwards (and print its inputs on failure)
             raise LimitCycleError(f"the guess's event times {np.asarray(times).tolist()} are not "
@@ -271,7 +311,7 @@ class Shooting:
         if self.start != 0:
             raise ValueError(f"a shooting cut at start={self.start:g} s gives unknowns, not a "
                              "LimitCycle: re-cut it at 0 (recut) and solve that")
-        w0 = self.pack(states, times)
+        w0 = self.pack(states, times, period)
         z = ca.MX.sym("z", self.n_unknowns)
         G = ca.Function("G", [z], [self.residual(z)])
         accepted = ROOTFINDER_OPTIONS.get(rootfinder, ())
@@ -287,13 +327,19 @@ class Shooting:
             raise LimitCycleError(f"shooting failed inside CasADi: {first}") from None
         r = float(np.max(np.abs(np.asarray(self.residual(w)))))
         states, times = self.unpack(w)
+        T = self.period_of(w)
         if not np.isfinite(r) or r > tol:
             raise LimitCycleError(f"shooting did not converge: residual {r:.3g} > {tol:g}", r)
         if len(times) and (np.any(np.diff(np.concatenate([[0.0], times, [T]])) <= 0)):
             raise LimitCycleError(f"event times {times} are not increasing inside (0, T={T})", r)
         kinds = [tr.kind for tr in self.transitions]
         pre = np.asarray(self.ends(w), dtype=float).T
-        return LimitCycle(self.model, states[0].copy(), self.modes, list(zip(kinds, times.tolist())),
+        model = self.model
+        if self.closing is not None:
+            if not (np.isfinite(T) and T > 0):
+                raise LimitCycleError(f"the orbit's period {T:g} s is not > 0", r)
+            model = dataclasses.replace(model, period=T / self.periods)
+        return LimitCycle(model, states[0].copy(), self.modes, list(zip(kinds, times.tolist())),
                           states, r, pre, self.periods)
 
 
@@ -350,6 +396,36 @@ def guess_from_simulation(model: HybridModel, x0, mode: str, *, n_periods: int =
     return modes, np.array(states), np.array([e.time - t_start for e in last])
 
 
+def own_time_guess(model: HybridModel, x0, mode: str, *, n_periods: int = 100,
+                   samples_per_period: int = 400, periods: int = 1):
+    """Mode sequence, shooting guess and period of an autonomous model's orbit from a
+    simulation: the segments between the last ``periods + 1`` restarting events.
+
+    Returns
+    -------
+    modes, states, times, period
+        As :func:`guess_from_simulation`, cut at the restarting transition, and the
+        orbit's period (s).
+    """
+    if not 1 <= periods < n_periods:
+        raise ValueError(f"periods={periods} must be an integer in [1, n_periods={n_periods})")
+    sim = Simulator(model, samples_per_period / model.period)
+    traj = sim.simulate(x0, mode, n_periods * samples_per_period + 1)
+    restarts = [i for i, e in enumerate(traj.events) if e.kind == model.clock_reset]
+    if len(restarts) < periods + 1:
+        raise LimitCycleError(f"a simulation of {n_periods} periods has {len(restarts)} "
+                              f"{model.clock_reset!r} events: no orbit cut at one to start from")
+    a, b = restarts[-periods - 1], restarts[-1]
+    first = traj.events[a]
+    modes = [model.transition(first.kind).target]
+    states = [first.state_after]
+    for e in traj.events[a + 1:b]:
+        modes.append(model.transition(e.kind).target)
+        states.append(e.state_after)
+    times = np.array([e.time - first.time for e in traj.events[a + 1:b]])
+    return modes, np.array(states), times, traj.events[b].time - first.time
+
+
 def find_limit_cycle(model: HybridModel, x0=None, mode: str | None = None, *,
                      guess: LimitCycle | None = None, n_periods: int = 100,
                      tol: float = 1e-10, integrator_options: dict | None = None,
@@ -367,19 +443,26 @@ def find_limit_cycle(model: HybridModel, x0=None, mode: str | None = None, *,
     """
     if not (isinstance(periods, (int, np.integer)) and periods >= 1):
         raise ValueError(f"periods={periods!r} must be an integer >= 1")
+    period = None  # an autonomous orbit's period guess
     if guess is not None:
         modes, states = guess.modes, guess.segment_states
         times = np.array([t for _, t in guess.events])
         periods = guess.periods
+        period = guess.period if model.autonomous else None
     else:
         if x0 is None:
             if model.initial_state is None:
                 raise ValueError(f"model {model.name!r} has no initial_state: give x0 and mode")
             x0, mode = model.initial_state
-        modes, states, times = guess_from_simulation(model, x0, mode, n_periods=n_periods,
-                                                     periods=int(periods))
+        if model.autonomous:
+            modes, states, times, period = own_time_guess(model, x0, mode, n_periods=n_periods,
+                                                          periods=int(periods))
+        else:
+            modes, states, times = guess_from_simulation(model, x0, mode, n_periods=n_periods,
+                                                         periods=int(periods))
     return Shooting(model, modes, integrator_options=integrator_options, periods=periods).solve(
-        states, times, tol=tol, rootfinder=rootfinder, rootfinder_options=rootfinder_options)
+        states, times, tol=tol, rootfinder=rootfinder, rootfinder_options=rootfinder_options,
+        period=period)
 
 
 def output_deviation(lc: LimitCycle, traj) -> np.ndarray:

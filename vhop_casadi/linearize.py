@@ -108,13 +108,15 @@ class OrbitLinearization:
     """The saltation-aware linearisation of a limit cycle over one period.
 
     ``d(dx)/dt = A(t) dx + B(t) uc`` on each segment, ``dx+ = S dx- + J uc``
-    at each event, output ``dy = C dx``.
+    at each event, output ``dy = C dx``. An orbit that keeps its own time has ``closing``,
+    the jump of its restarting event at ``T`` (:func:`closing_jump`).
     """
 
     period: float
     segments: list
     jumps: list
     C: np.ndarray
+    closing: EventJump | None = None
 
     @property
     def n_x(self) -> int:
@@ -158,7 +160,8 @@ def orbit_linearization(lc, max_step: float = 1e-4) -> OrbitLinearization:
             E = np.array([scipy.linalg.expm(A_all[2 * m + 1] * h) for m in range(M)])
             B = B_all[0::2]
         segments.append(SegmentLinearization(mode, t, E, B))
-    return OrbitLinearization(lc.period, segments, orbit_event_jumps(lc), model.output_row.copy())
+    return OrbitLinearization(lc.period, segments, orbit_event_jumps(lc), model.output_row.copy(),
+                              closing_jump(lc))
 
 
 def orbit_event_jumps(lc) -> list:
@@ -166,6 +169,15 @@ def orbit_event_jumps(lc) -> list:
     model = lc.model
     return [event_jump(model, model.transition_between(lc.modes[j], lc.modes[j + 1]), t_e,
                        lc.pre_event_states[j]) for j, (_, t_e) in enumerate(lc.events)]
+
+
+def closing_jump(lc) -> EventJump | None:
+    """Of an orbit that keeps its own time, the :class:`EventJump` of the restarting event at
+    ``T`` that closes its period (its cut); None for a clock-driven orbit."""
+    model = lc.model
+    if not model.autonomous:
+        return None
+    return event_jump(model, model.transition(model.clock_reset), lc.period, lc.pre_event_states[-1])
 
 
 def _orbit_states(lc, j, times):

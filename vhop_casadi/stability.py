@@ -4,7 +4,8 @@
 each segment (CasADi CVODES forward sensitivities, i.e. the variational
 equations) times the saltation matrix ``S_j`` of each event
 (:func:`~vhop_casadi.linearize.event_jump`). The Floquet multipliers are the
-eigenvalues of ``M``; the orbit is stable iff all lie inside the unit circle.
+eigenvalues of ``M``; the orbit is stable iff all lie inside the unit circle, leaving out, for
+a model that keeps its own time, the trivial multiplier 1 of a shift along the orbit.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import scipy.linalg
 from .hybrid import affine_mode
 from .integrators import segment_integrator
 from .limit_cycle import LimitCycle
-from .linearize import orbit_event_jumps
+from .linearize import closing_jump, orbit_event_jumps
 
 
 @dataclass(frozen=True)
@@ -33,17 +34,35 @@ class Stability:
     segment_transitions : list of ndarray
         ``Phi_j`` of each segment.
     saltations : list of ndarray
-        ``S_j`` of each event.
+        ``S_j`` of each event (of an autonomous orbit, the restarting event at ``T`` that
+        closes the period last).
+    trivial_index : int or None
+        Of an autonomous orbit, the index in ``multipliers`` of the trivial multiplier 1 (a
+        shift along the orbit persists), which the verdict leaves out; None otherwise.
     """
 
     monodromy: np.ndarray
     multipliers: np.ndarray
     segment_transitions: list
     saltations: list
+    trivial_index: int | None = None
+
+    @property
+    def nontrivial_multipliers(self) -> np.ndarray:
+        """The multipliers without the trivial one."""
+        keep = np.arange(len(self.multipliers)) != (-1 if self.trivial_index is None
+                                                   else self.trivial_index)
+        return self.multipliers[keep]
+
+    @property
+    def trivial_multiplier(self) -> complex | None:
+        """The trivial multiplier as computed (1 up to rounding), or None."""
+        return None if self.trivial_index is None else complex(self.multipliers[self.trivial_index])
 
     @property
     def spectral_radius(self) -> float:
-        return float(np.max(np.abs(self.multipliers)))
+        """The largest ``|mu|`` leaving out the trivial multiplier."""
+        return float(np.max(np.abs(self.nontrivial_multipliers)))
 
     @property
     def stable(self) -> bool:
@@ -97,7 +116,14 @@ def stability(lc: LimitCycle, tol: float = 1e-13, integrator_options: dict | Non
         S = jump.S
         salts.append(S)
         M = phis[j + 1] @ S @ M
+    trivial = None
+    closing = closing_jump(lc)
+    if closing is not None:  # the restarting event at T closes the period
+        salts.append(closing.S)
+        M = closing.S @ M
     M = P @ M
     mu = np.linalg.eigvals(M)
     mu = mu[np.argsort(-np.abs(mu), kind="stable")]
-    return Stability(M, mu, phis, salts)
+    if model.autonomous:
+        trivial = int(np.argmin(np.abs(mu - 1)))
+    return Stability(M, mu, phis, salts, trivial)

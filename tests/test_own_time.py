@@ -1,0 +1,124 @@
+"""Hoppers that keep their own time (SPEC 14): the drive restarted at touchdown, its orbit with
+the period unknown, the trivial multiplier and the phase response curve, each against the
+clock-driven orbit or the independent reference simulator."""
+import json
+
+import numpy as np
+import pytest
+
+from reference_vhop import own_time_touchdowns
+from vhop_casadi.bouncing_ball import ball_model
+from vhop_casadi.design import sweep
+from vhop_casadi.limit_cycle import find_limit_cycle
+from vhop_casadi.own_time import own_time, phase_response, reset_phase
+from vhop_casadi.stability import stability
+from vhop_casadi.vhop import VhopParams, vhop_model
+
+pytestmark = pytest.mark.xdist_group("own_time")
+
+
+@pytest.fixture(scope="module")
+def orbits():
+    clocked = find_limit_cycle(vhop_model())
+    own = find_limit_cycle(vhop_model(VhopParams(clock="touchdown")))
+    return clocked, own
+
+
+def test_the_orbit_is_the_clock_driven_one_cut_at_touchdown(orbits):
+    # the default phi_td keeps the clock-driven orbit: found with the period unknown, it is
+    # that orbit shifted to start at its touchdown
+    clocked, own = orbits
+    t_td = dict(clocked.events)["touchdown"]
+    assert abs(own.period - clocked.period) < 1e-9
+    assert own.modes[0] == "stance" and [k for k, _ in own.events] == ["liftoff"]
+    x_td = clocked.state_at(t_td + 1e-12)[0]  # just after the touchdown's reset (1e-12 s on)
+    np.testing.assert_allclose(own.state0[:4], x_td, rtol=0, atol=1e-9)
+    lift = dict(clocked.events)["liftoff"] + clocked.period - t_td
+    assert abs(dict(own.events)["liftoff"] - lift) < 1e-9
+    # the drive's states are the clock's phase: cos(wp t_td), sin(wp t_td)
+    wp = clocked.model.omega_p
+    np.testing.assert_allclose(own.state0[4:], [np.cos(wp * t_td), np.sin(wp * t_td)], atol=1e-12)
+
+
+def test_one_multiplier_is_one_and_the_others_are_the_touchdown_maps(orbits):
+    # the others against central differences of the reference simulator's
+    # touchdown-to-touchdown map of (h, hd)
+    _, own = orbits
+    st = stability(own)
+    assert abs(st.trivial_multiplier - 1) < 1e-8
+    phi = own.model.metadata["reset_phase"]
+    z0 = own.state0[[0, 2]]
+
+    def touchdown_map(z):
+        return own_time_touchdowns([z[0], 0.0, z[1], 0.0], "stance", 0.0, 0.0, phi, 1)[1][0]
+
+    assert np.max(np.abs(touchdown_map(z0) - z0)) < 1e-9  # the reference's orbit too
+    e = 1e-6
+    J = np.column_stack([(touchdown_map(z0 + e * d) - touchdown_map(z0 - e * d)) / (2 * e)
+                         for d in np.eye(2)])
+    expected = np.sort(np.abs(np.linalg.eigvals(J)))[::-1]
+    mu = st.nontrivial_multipliers
+    np.testing.assert_allclose(np.abs(mu[:2]), expected, rtol=0, atol=1e-6)
+    assert np.all(np.abs(mu[2:]) < 1e-12)  # the toe pinned, the drive restarted
+    assert st.stable and st.spectral_radius == pytest.approx(expected[0], abs=1e-6)
+
+
+def test_the_phase_response_is_the_impulses_of_the_reference_simulator(orbits):
+    # the iPRC times B against the advance of the 10th touchdown after an impulse of +-1e-4
+    # N s (central differences; what is left of the transient by then is 0.41^10 = 1e-4 of
+    # it: measured within 1e-6 of the largest value, the 2 % asked leaves room)
+    _, own = orbits
+    prc = phase_response(own, 400)
+    z = prc.phase_shift_s_per_Ns
+    assert len(z) == 400 and prc.time_since_reset_s[-1] < own.period
+    phi = own.model.metadata["reset_phase"]
+    scale = np.max(np.abs(z))
+    for i in (5, 60, 150, 380, 396):  # stance (both sides of the sign change), flight, late flight
+        tau = prc.time_since_reset_s[i]
+        x, mode = own.state_at(tau)
+        ahead = own_time_touchdowns(x[:4], mode, tau, 0.0, phi, 10, impulse=1e-4)[0][-1]
+        behind = own_time_touchdowns(x[:4], mode, tau, 0.0, phi, 10, impulse=-1e-4)[0][-1]
+        assert abs((behind - ahead) / 2e-4 - z[i]) < 0.02 * scale
+    # the normalisation: Z^T f = 1 along the orbit (a kick along the flow advances by its time)
+    x, mode = own.state_at(prc.time_since_reset_s[200])
+    f = np.asarray(own.model.mode(mode).flow(x, 0.0, [1.0, 0.0]), dtype=float).ravel()
+    assert prc.Z[200] @ f == pytest.approx(1.0, abs=1e-8)
+
+
+def test_any_model_keeps_its_own_time_the_same_way():
+    # the ball whose table restarts at each impact, at the clock-driven orbit's impact phase:
+    # the same orbit and period, and the trivial multiplier
+    lc = find_limit_cycle(ball_model())
+    own = find_limit_cycle(own_time(ball_model(), "impact", reset_phase(lc, "impact")))
+    st = stability(own)
+    assert abs(own.period - lc.period) < 1e-9
+    assert abs(st.trivial_multiplier - 1) < 1e-8 and st.spectral_radius < 1
+    with pytest.raises(ValueError, match="must be one of the model's"):
+        own_time(ball_model(), "touchdown", 0.0)
+
+
+def test_a_sweep_does_not_take_the_trivial_multiplier_for_a_fold(orbits):
+    # the phase of the controller is fixed over the family; at 75 N the row is the orbit
+    _, own = orbits
+    result = sweep(VhopParams(clock="touchdown"), "a", [70.0, 75.0, 80.0])
+    assert not result.bifurcations and all(r.hopping and r.stable for r in result.rows)
+    np.testing.assert_allclose(result.rows[1].spectral_radius, stability(own).spectral_radius,
+                               rtol=1e-9)
+    assert result.rows[0].report.period < own.period < result.rows[2].report.period
+
+
+def test_limit_cycle_cli_prints_the_prc_and_refuses_what_does_not_apply(capsys):
+    from validation.cli import main
+
+    assert main(["limit-cycle", "--clock", "touchdown", "--prc", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    prc = out["prc"]
+    assert len(prc["time_since_touchdown_s"]) >= 200
+    assert abs(complex(*out["trivial_multiplier"]) - 1) < 1e-8
+    assert len(out["floquet_multipliers"]) == 5 and out["stable"]
+    for argv, what in ((["--prc"], "--prc does not apply with --clock time"),
+                       (["--clock", "touchdown", "--feedback-gain", "100"], "--feedback-gain"),
+                       (["--phi-td", "1.0"], "phi_td=1.0")):
+        with pytest.raises(SystemExit):
+            main(["limit-cycle", *argv])
+        assert what in capsys.readouterr().err
