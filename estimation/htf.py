@@ -22,6 +22,7 @@ import numpy as np
 import scipy.fft
 
 from .atomic import atomic_write
+from .marginal import MarginalMode
 
 
 def check_n_harmonics(n_harmonics) -> int:
@@ -63,6 +64,11 @@ class HTF:
     lines : LineReport, optional
         Levels of the output lines of a periodic experiment
         (:class:`estimation.lines.LineReport`).
+    marginal : MarginalMode, optional
+        Of a system that keeps its own time (SPEC 14), its phase mode: poles at every ``j m
+        wp`` (:class:`estimation.marginal.MarginalMode`), kept exactly; ``G`` holds the
+        rest. :meth:`evaluate` and :meth:`steady_sinusoid` add the poles, :meth:`predict`
+        integrates the phase in time.
     """
 
     harmonics: np.ndarray
@@ -75,6 +81,7 @@ class HTF:
     G_std_noise: np.ndarray = None
     G_std_nonlinear: np.ndarray = None
     lines: object = None
+    marginal: MarginalMode | None = None
 
     def __post_init__(self):
         self.harmonics = np.asarray(self.harmonics, dtype=int)
@@ -106,6 +113,11 @@ class HTF:
             if v.shape != self.G.shape or np.any(v < 0) or not np.all(np.isfinite(v)):
                 raise ValueError(f"{name} must be finite, >= 0 and of G's shape {self.G.shape}")
             setattr(self, name, v)
+        if self.marginal is not None and not (isinstance(self.marginal, MarginalMode)
+                                              and abs(self.marginal.period - self.period)
+                                              <= 1e-9 * self.period):
+            raise ValueError(f"marginal must be a MarginalMode of period {self.period}, not "
+                             f"{self.marginal!r}")
 
     @property
     def n_harmonics(self) -> int:
@@ -152,11 +164,16 @@ class HTF:
         """``G_k(omega)`` at any real ``omega`` (rad/s), linearly interpolated.
 
         Frequencies outside the grid use ``conj(G_{-k}(-omega))``; where
-        neither covers them the result is 0.
+        neither covers them the result is 0. With a :attr:`marginal` mode its poles are
+        added (infinite on a pole).
         """
         if abs(k) > self.n_harmonics // 2:
             raise ValueError(f"k={k} is outside the harmonics -{self.n_harmonics // 2}..{self.n_harmonics // 2}")
         w = np.asarray(omega, dtype=float)
+        g = self._evaluate_grid(k, w)
+        return g if self.marginal is None else g + self.marginal.pole_part(k, w)
+
+    def _evaluate_grid(self, k: int, w) -> np.ndarray:
         i = k + self.n_harmonics // 2
         g, inside = self._interp(i, w)
         gm, inside_m = self._interp(self.n_harmonics - 1 - i, -w)
@@ -177,6 +194,9 @@ class HTF:
             raise ImportError("HTF.to_frd needs python-control: pip install -e '.[control]'") from None
         if abs(k) > self.n_harmonics // 2:
             raise ValueError(f"k={k} is outside the harmonics -{self.n_harmonics // 2}..{self.n_harmonics // 2}")
+        if self.marginal is not None:
+            raise ValueError("an HTF with a marginal mode (poles on the imaginary axis) has no "
+                             "frequency response data there: use evaluate")
         i = k + self.n_harmonics // 2
         nu = self.omega - k * self.omega_p
         sel = self.identified[i] & (nu > 0)
@@ -202,6 +222,9 @@ class HTF:
         """
         from .closed_loop import DigitalGain, closed_loop_htf
 
+        if self.marginal is not None:
+            raise ValueError("feedback around an HTF with a marginal mode (a system that keeps "
+                             "its own time) is not built: its poles sit on the Nyquist contour")
         if np.isscalar(controller) and fs is not None:
             controller = DigitalGain(float(controller), delay_samples, fs, True)
         elif delay_samples:
@@ -224,6 +247,9 @@ class HTF:
         By Parseval its time sum is exact whatever the errors' correlation
         across frequency; in time it spreads the error as a coherent one
         would (errors of different harmonics taken as independent).
+
+        With a :attr:`marginal` mode its part is integrated in time
+        (:meth:`~estimation.marginal.MarginalMode.response`, ``phi(t0) = 0``) and added.
         """
         u = np.asarray(u, dtype=float)
         if not (np.isfinite(fs) and fs > 0):
@@ -241,12 +267,14 @@ class HTF:
         V = np.zeros(n_fft)
         for k in self.harmonics:
             Uk = lines(int(k))
-            Y[sel] += self.evaluate(int(k), w[sel]) * Uk
+            Y[sel] += self._evaluate_grid(int(k), w[sel]) * Uk
             if return_std:
                 E = np.zeros(n_fft, dtype=complex)
                 E[sel] = self.evaluate_std(int(k), w[sel]) * Uk
                 V += np.abs(np.fft.ifft(E)) ** 2
         yhat = np.fft.ifft(Y)[:n].real
+        if self.marginal is not None:
+            yhat = yhat + self.marginal.response(u, fs, t0, self.n_harmonics)
         if not return_std:
             return yhat
         return yhat, np.sqrt(V[:n])
@@ -293,6 +321,8 @@ class HTF:
                  if getattr(self, k) is not None}
         if self.lines is not None:
             extra.update(self.lines.to_arrays())
+        if self.marginal is not None:
+            extra.update(self.marginal.to_arrays())
         return atomic_write(path, lambda fh: np.savez(
             fh, omega=self.omega, harmonics=self.harmonics, G=self.G, period=self.period,
             identified=self.identified, G_std=self.G_std,
@@ -317,6 +347,7 @@ class HTF:
             if "lines_f_hz" in f.files:
                 from .lines import LineReport
                 parts["lines"] = LineReport.from_arrays(f)
+            parts["marginal"] = MarginalMode.from_arrays(f, float(f["period"]))
             return cls(f["harmonics"], f["omega"], f["G"], float(f["period"]), ident, meta, std,
                        **parts)
 

@@ -14,3 +14,18 @@ def e_rms(y, yhat) -> float:
     if ref == 0:
         raise ValueError("rms(y) is zero: E_rms is undefined")
     return float(100 * np.sqrt(np.mean((y - yhat) ** 2)) / ref)
+
+
+def periodic_part_removed(y, samples_per_period) -> np.ndarray:
+    """``y`` less its ``T``-periodic part, the mean over its whole periods at each phase (SPEC
+    14: a hopper that keeps its own time holds a constant phase offset, set by how a test
+    started, which shows as that part). ``len(y)`` must be a whole number of periods of a
+    whole number of samples."""
+    y = np.asarray(y, dtype=float)
+    per = float(samples_per_period)
+    n = int(round(per))
+    if n < 1 or abs(per - n) > 1e-9 * per or len(y) % n or not len(y):
+        raise ValueError(f"{len(y)} samples must be a whole number (>= 1) of periods of a whole "
+                         f"number of samples, not {samples_per_period:g} samples a period")
+    folded = y.reshape(-1, n)
+    return (folded - folded.mean(axis=0)).ravel()

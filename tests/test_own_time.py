@@ -122,3 +122,59 @@ def test_limit_cycle_cli_prints_the_prc_and_refuses_what_does_not_apply(capsys):
         with pytest.raises(SystemExit):
             main(["limit-cycle", *argv])
         assert what in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def own_theory(orbits):
+    from validation.theory_htf import theory_htf
+    return theory_htf(orbits[1], 31, band_hz=5.0, df_hz=0.005)
+
+
+def test_the_marginal_mode_is_the_phase_response_and_the_htf_poles(orbits, own_theory):
+    # b_l (the forced period's projection on the left eigenvector) against the Fourier
+    # coefficients of the iPRC times B from the adjoint (phase_response, 2^15 points: the
+    # rectangle rule across the liftoff's jump leaves ~1e-4 of the largest); the residues
+    # c_m b_(k-m) against the limit (s - p) H_k(s) of the periodic solve at 1e-4 wp from
+    # the pole (the regular part's share there ~1e-4 of them)
+    from validation.theory_htf import TheoryHTF
+    from vhop_casadi.linearize import orbit_linearization
+    _, own = orbits
+    mm = own_theory.marginal
+    L = len(mm.b) // 2
+    n = 2 ** 15
+    b_prc = np.fft.fft(phase_response(own, n).phase_shift_s_per_Ns) / n
+    ls = np.arange(-3, 4)
+    np.testing.assert_allclose(mm.b[ls + L], b_prc[ls % n], rtol=0, atol=1e-3 * np.max(np.abs(mm.b)))
+    th = TheoryHTF(orbit_linearization(own, 1e-4))
+    wp = own.model.omega_p
+    for l in (1, -2):
+        s = np.array([-1j * l * wp + 1e-4j * wp])
+        H = th.harmonics(s, 7)
+        for k in (-1, 0, 2):
+            r = mm.residue(k, k - l)
+            assert abs((s[0] + 1j * l * wp) * H[0, k + 3] - r) < 2e-3 * np.max(np.abs(mm.c)) * np.max(np.abs(mm.b))
+
+
+def test_the_model_based_htf_predicts_the_own_time_hopper(own_theory, tmp_path):
+    # 0.1 N sinusoids, steady state over [20, 86) s from a start on the orbit, the T-periodic
+    # part of both outputs left out (SPEC 14): within 1 % (measured 0.010 / 0.039 / 0.17 %);
+    # the time-domain prediction (the phase integrated) of the same record within 1 %
+    # (measured 0.24 % at 1 Hz), and the saved file keeps the poles
+    from estimation.htf import HTF
+    from estimation.metrics import e_rms, periodic_part_removed
+    from validation.experiments import _sinusoid_test, sinusoid_test
+    params = VhopParams(clock="touchdown")
+    for f, limit in ((0.2, 0.05), (0.5, 0.2), (1.0, 1.0)):
+        assert sinusoid_test(own_theory, f, params=params).e_rms_percent < limit
+    own_theory.save(tmp_path / "own.npz")
+    back = HTF.load(tmp_path / "own.npz")
+    np.testing.assert_array_equal(back.marginal.b, own_theory.marginal.b)
+    t, u, y, (a, b) = _sinusoid_test(1.0, 0.1, params, 1000.0, 20.0, 10.0)
+    yhat = back.predict(np.asarray(u), fs=1000.0)
+    ia, n = int(round(a * 1000)), int(round((b - a) * 1000))
+    per = params.period * 1000
+    assert e_rms(periodic_part_removed(y[ia:ia + n], per),
+                 periodic_part_removed(yhat[ia:ia + n], per)) < 1.0
+    # without its poles the grid alone misses the response
+    bare = HTF(back.harmonics, back.omega, back.G, back.period, back.identified)
+    assert sinusoid_test(bare, 0.5, params=params).e_rms_percent > 20

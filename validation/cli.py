@@ -843,6 +843,11 @@ def cmd_htf_theory(args) -> int:
     htf.save(args.out)
     print(f"model-based HTF written to {args.out}: n_h = {htf.n_harmonics}, "
           f"{len(htf.omega)} frequencies from {htf.f_hz[0]:.3f} to {htf.f_hz[-1]:.3f} Hz")
+    if htf.marginal is not None:
+        print(f"marginal mode (the hopper keeps its own time): poles at every w = m wp, "
+              f"residues c_m b_(k-m) from {len(htf.marginal.b)} coefficients b_l of the phase "
+              f"response; the mean's b_0 = {htf.marginal.b[len(htf.marginal.b) // 2].real:+.3g} "
+              "s per N s (a constant force's advance rate)")
     return 0
 
 
@@ -1036,6 +1041,7 @@ def build_parser():
     p.add_argument("--out", required=True)
     p.add_argument("--quiet", action="store_true")
     _add_params(p)
+    _add_clock(p)
     p.set_defaults(func=cmd_htf_theory)
 
     p = sub.add_parser("reproduce", help="the paper's validation on the built-in VHOP (main job)")

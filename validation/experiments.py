@@ -18,6 +18,7 @@ from typing import Literal, NamedTuple, get_args
 import numpy as np
 
 from estimation import HTF, Record, chirp_train, e_rms, estimate_htf
+from estimation.metrics import periodic_part_removed
 from estimation.htf import check_n_harmonics
 from estimation.atomic import atomic_write
 from estimation.estimator import EstimateInfo
@@ -318,7 +319,12 @@ def sinusoid_test(htf: HTF, f_hz: float, *, amplitude: float = 0.1,
                                      float(settle_s), float(tail_s))
     yhat = htf.steady_sinusoid(float(f_hz), t, amplitude=float(amplitude))
     sel = (t >= a) & (t < b)
-    return PredictionResult(f"sinusoid {f_hz:g} Hz", t, u, y, yhat, (a, b), e_rms(y[sel], yhat[sel]),
+    ys, yhats = y[sel], yhat[sel]
+    if params.clock == "touchdown":  # its phase offset from the start is no response (SPEC 14)
+        ia = int(round(a * fs))
+        whole = slice(ia, ia + int(round((b - a) * fs)))  # whole periods of the window
+        ys, yhats = (periodic_part_removed(v[whole], params.period * fs) for v in (y, yhat))
+    return PredictionResult(f"sinusoid {f_hz:g} Hz", t, u, y, yhat, (a, b), e_rms(ys, yhats),
                             {"f_hz": float(f_hz)})
 
 

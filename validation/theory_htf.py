@@ -23,25 +23,12 @@ import numpy as np
 import scipy.linalg
 
 from estimation.htf import HTF, check_n_harmonics
+from estimation.marginal import MarginalMode, filon_weights
 from vhop_casadi.hybrid import affine_mode
-from vhop_casadi.linearize import OrbitLinearization, orbit_event_jumps, orbit_linearization
+from vhop_casadi.linearize import OrbitLinearization, closing_jump, orbit_event_jumps, orbit_linearization
 
 Method = Literal["auto", "closed-form", "grid"]
 METHODS = get_args(Method)
-
-
-def _filon(c, h):
-    """``(I0 - I1, I1)``: ``int_0^h exp(c r) (1 - r/h, r/h) dr`` for complex ``c``."""
-    z = c * h
-    small = np.abs(z) < 1e-2
-    zs = np.where(small, 0, z)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ez = np.exp(zs)
-        I0 = np.where(small, h * (1 + z / 2 + z ** 2 / 6 + z ** 3 / 24 + z ** 4 / 120),
-                      h * (ez - 1) / np.where(small, 1, zs))
-        I1 = np.where(small, h * (0.5 + z / 3 + z ** 2 / 8 + z ** 3 / 30 + z ** 4 / 144),
-                      h * (ez * (zs - 1) + 1) / np.where(small, 1, zs) ** 2)
-    return I0 - I1, I1
 
 
 class TheoryHTF:
@@ -70,6 +57,8 @@ class TheoryHTF:
                 CPhi.append(lin.C @ Phi)
         self.nodes = np.array(nodes)
         self.CPhi = np.array(CPhi)
+        if lin.closing is not None:  # the restarting event closes the period
+            Phi = lin.closing.S @ Phi
         self.monodromy = Phi if monodromy is None else np.asarray(monodromy)
         self._W, self._W_N = None, None
 
@@ -81,9 +70,22 @@ class TheoryHTF:
         """
         s = np.atleast_1d(np.asarray(s, dtype=complex))
         N = (n_harmonics - 1) // 2
+        T = self.lin.period
+        z0, qT = self.forced(s)
+        eye = np.eye(self.lin.n_x)
+        lhs = eye[None] - np.exp(-s * T)[:, None, None] * self.monodromy[None]
+        p0 = np.linalg.solve(lhs, qT[..., None])[..., 0]
+        cp = z0 + np.exp(-s[:, None] * self.nodes[None, :]) * (p0 @ self.CPhi.T)
+        W = self._fourier_weights(N)
+        if only is not None:
+            W = W[:, np.asarray(only) + N]
+        return cp @ W / T
+
+    def forced(self, s):
+        """``(C p(t) at the nodes, p(T+))`` of ``p`` from ``p(0) = 0`` for the input
+        ``exp(s t)`` (``s`` (n_s,) rad/s): the forced part of one period."""
         lin = self.lin
         n = lin.n_x
-        T = lin.period
         p = np.zeros((len(s), n), complex)
         z0 = np.empty((len(s), len(self.nodes)), complex)
         col = 0
@@ -93,7 +95,7 @@ class TheoryHTF:
                 p = p @ jump.S.T + jump.J[None, :]
             h = seg.t[1] - seg.t[0]
             decay = np.exp(-s * h)[:, None]
-            wa, wb = _filon(s, h)
+            wa, wb = filon_weights(s, h)
             EB = np.einsum("mij,mj->mi", seg.E, seg.B[:-1])
             ET = np.ascontiguousarray(seg.E.transpose(0, 2, 1)).astype(complex)
             constant = np.ptp(seg.E, axis=0).max() == 0 and np.ptp(seg.B, axis=0).max() == 0
@@ -106,15 +108,32 @@ class TheoryHTF:
                 p = (p @ ET[m - 1]) * decay + r
                 z0[:, col + m] = p @ lin.C
             col += len(seg.t)
-        qT = p
-        eye = np.eye(n)
-        lhs = eye[None] - np.exp(-s * T)[:, None, None] * self.monodromy[None]
-        p0 = np.linalg.solve(lhs, qT[..., None])[..., 0]
-        cp = z0 + np.exp(-s[:, None] * self.nodes[None, :]) * (p0 @ self.CPhi.T)
-        W = self._fourier_weights(N)
-        if only is not None:
-            W = W[:, np.asarray(only) + N]
-        return cp @ W / T
+        if lin.closing is not None:
+            p = p @ lin.closing.S.T + lin.closing.J[None, :]
+        return z0, p
+
+    def marginal_mode(self, L: int, M: int, flow0) -> MarginalMode:
+        """The phase mode of an autonomous orbit: ``b_l`` (``|l| <= L``) and ``c_m`` (``|m| <=
+        M``) in this object's numerics, from the monodromy's eigenvectors of the
+        multiplier 1 (the right one scaled to ``flow0``, the flow at ``t = 0+``).
+
+        ``c_m`` are the Fourier coefficients of ``C Phi(t, 0) f0 = ydot_lc(t)``; ``b_l =
+        w^T p_l(T+) / T`` with ``p_l`` the forced period of the input ``exp(-j l wp t)``
+        (``w^T Phi(T, t) = Z(t)^T``): the poles :meth:`harmonics` has, with its residues.
+        """
+        if self.lin.closing is None:
+            raise ValueError("a clock-driven orbit has no marginal mode")
+        T, wp = self.lin.period, 2 * np.pi / self.lin.period
+        mu, V = np.linalg.eig(self.monodromy)
+        v = np.real(V[:, np.argmin(np.abs(mu - 1))])
+        f0 = np.asarray(flow0, dtype=float)
+        v = v * (f0 @ v) / (v @ v)
+        mu, U = np.linalg.eig(self.monodromy.T)
+        w = np.real(U[:, np.argmin(np.abs(mu - 1))])
+        w = w / (w @ v)
+        c = (self.CPhi @ v) @ self._fourier_weights(M) / T
+        b = self.forced(-1j * wp * np.arange(-L, L + 1))[1] @ w / T
+        return MarginalMode(T, b, c)
 
     def _fourier_weights(self, N):
         if self._W_N == N:
@@ -127,7 +146,7 @@ class TheoryHTF:
             if h <= 0:
                 continue  # the duplicated node at an event
             c = -1j * k * wp
-            wa, wb = _filon(c, h)
+            wa, wb = filon_weights(c, h)
             ph = np.exp(c * self.nodes[a])
             W[a] += ph * wa
             W[a + 1] += ph * wb
@@ -172,11 +191,14 @@ class AffineTheoryHTF:
             ta, tb = lc.segment_bounds[j]
             self.segments.append((aff.A, aff.b_u, ta, tb - ta, scipy.linalg.expm(aff.A * (tb - ta))))
         self.jumps = orbit_event_jumps(lc)
+        self.closing = closing_jump(lc)
         mono = np.eye(model.n_x)
         for j, (_, _, _, _, E) in enumerate(self.segments):
             if j > 0:
                 mono = self.jumps[j - 1].S @ mono
             mono = E @ mono
+        if self.closing is not None:
+            mono = self.closing.S @ mono
         self.monodromy = mono
 
     def values(self, s, k) -> np.ndarray:
@@ -200,6 +222,8 @@ class AffineTheoryHTF:
             if j > 0:
                 r = r @ self.jumps[j - 1].S.T + self.jumps[j - 1].J
             r = np.exp(-s * h)[:, None] * ((r + q) @ E.T) - q
+        if self.closing is not None:
+            r = r @ self.closing.S.T + self.closing.J
         lhs = eye[None] - np.exp(-s * self.period)[:, None, None] * self.monodromy[None]
         p = np.linalg.solve(lhs, r[..., None])[..., 0]
         H = np.zeros(len(s), complex)
@@ -217,6 +241,10 @@ class AffineTheoryHTF:
         return H / self.period
 
 
+MARGINAL_STEP = 2e-5  # s: the node step of the marginal mode's coefficients (1e-5 of its residues)
+POLE_OFFSET = 1e-3  # of wp: an autonomous HTF's regular part on a pole, the mean of two values this far
+
+
 def theory_htf(lc, n_harmonics: int, *, band_hz: float, df_hz: float, max_step: float = 1e-4,
                chunk: int = 4000, progress=None, method: Method = "auto") -> HTF:
     """The model-based HTF of ``lc`` as an :class:`~estimation.htf.HTF`.
@@ -230,6 +258,12 @@ def theory_htf(lc, n_harmonics: int, *, band_hz: float, df_hz: float, max_step: 
     affine; the values at ``nu = 0`` or ``w = 0`` by the grid method),
     ``"grid"`` (:class:`TheoryHTF`, steps of at most ``max_step`` s, any
     modes) or ``"auto"`` (closed form where possible).
+
+    An orbit that keeps its own time (SPEC 14) has poles on the imaginary axis at every
+    ``w = m wp``: they are the HTF's :class:`~estimation.marginal.MarginalMode` (``b_l`` for
+    the poles within the band, from :meth:`TheoryHTF.marginal_mode`), and its grid holds the
+    rest, regular there (on a pole itself, the mean of the values ``POLE_OFFSET wp`` to
+    either side).
     """
     check_n_harmonics(n_harmonics)
     if not (np.isfinite(band_hz) and band_hz > 0):
@@ -253,26 +287,80 @@ def theory_htf(lc, n_harmonics: int, *, band_hz: float, df_hz: float, max_step: 
     affine = all(affine_mode(lc.model.mode(mo), lc.model.n_x) is not None for mo in lc.modes)
     if method == "closed-form" and not affine:
         raise ValueError("method='closed-form' needs every mode affine; use 'grid'")
-    by_grid = np.ones(len(nu), bool)
-    if method != "grid" and affine:
-        # the closed form's removable singularities: nu = 0 and w = 0
-        by_grid = (np.abs(nu) < 2e-9 * fp) | (np.abs(f[cols]) < 2e-9 * fp)
-        af = AffineTheoryHTF(lc)
-        ok = np.flatnonzero(~by_grid)
-        for a in range(0, len(ok), 16 * chunk):  # batches of 64k values: ~60 MB of 4x4 systems
-            sel = ok[a:a + 16 * chunk]
-            G[rows[sel], cols[sel]] = af.values(2j * np.pi * nu[sel], ks[sel])
-    if by_grid.any():
-        th = TheoryHTF(orbit_linearization(lc, max_step))
-        todo = np.flatnonzero(by_grid)
-        batches = [todo[ks[todo] == k] for k in range(-N, N + 1)]
-        batches = [b[a:a + chunk] for b in batches if len(b) for a in range(0, len(b), chunk)]
-        for n_done, sel in enumerate(batches):
-            H = th.harmonics(2j * np.pi * nu[sel], n_harmonics, only=[int(ks[sel[0]])])
-            G[rows[sel], cols[sel]] = H[:, 0]
-            if progress is not None:
-                progress(n_done + 1, len(batches))
+    values = _ModelValues(lc, n_harmonics, method, affine, max_step, chunk, progress)
+    marginal = None
+    if not lc.model.autonomous:
+        G[rows, cols] = values(nu, ks)
+    else:
+        # the poles nu = -l fp within the band and beyond to N: what is left on the grid decays
+        L = max(int(np.ceil(band_hz / fp)) + 1, N)
+        f0 = np.asarray(lc.model.mode(lc.modes[0]).flow(lc.state0, 0.0, lc.model.clock(0.0)),
+                        dtype=float).ravel()
+        marginal = TheoryHTF(orbit_linearization(lc, MARGINAL_STEP)).marginal_mode(L, N + L, f0)
+
+        def regular(nu_, ks_):
+            H = values(nu_, ks_)
+            for k in np.unique(ks_):
+                on = ks_ == k
+                H[on] -= marginal.pole_part(int(k), 2 * np.pi * (nu_[on] + k * fp))
+            return H
+
+        pole = np.abs(nu / fp - np.round(nu / fp)) < 1e-9
+        off = np.flatnonzero(~pole)
+        G[rows[off], cols[off]] = regular(nu[off], ks[off])
+        on = np.flatnonzero(pole)
+        if len(on):
+            d = POLE_OFFSET * fp
+            G[rows[on], cols[on]] = 0.5 * (regular(nu[on] + d, ks[on]) + regular(nu[on] - d, ks[on]))
     return HTF(np.arange(-N, N + 1), 2 * np.pi * f, G, lc.period, ident,
                {"source": "model-based (saltation-aware linearisation)", "band_hz": band_hz,
-                "df_hz": df_hz, "max_step_s": max_step,
-                "method": "grid" if by_grid.all() else "closed-form"})
+                "df_hz": df_hz, "max_step_s": max_step, "method": values.method_used},
+               marginal=marginal)
+
+
+class _ModelValues:
+    """``(nu (Hz), k) -> H_k(j 2 pi nu)`` for arrays of pairs, by the closed form where every
+    mode is affine (the removable singularities ``nu = 0``, ``w = 0`` by the grid), by the
+    grid method otherwise."""
+
+    def __init__(self, lc, n_harmonics, method, affine, max_step, chunk, progress):
+        self.lc, self.n_harmonics, self.method, self.affine = lc, n_harmonics, method, affine
+        self.max_step, self.chunk, self.progress = max_step, chunk, progress
+        self._af = self._th = None
+        self.used = set()
+
+    @property
+    def method_used(self) -> str:
+        return "closed-form" if "closed-form" in self.used else "grid"
+
+    def __call__(self, nu, ks):
+        fp = 1 / self.lc.period
+        H = np.zeros(len(nu), complex)
+        by_grid = np.ones(len(nu), bool)
+        if self.method != "grid" and self.affine:
+            # the closed form's removable singularities: nu = 0 and w = 0
+            by_grid = (np.abs(nu) < 2e-9 * fp) | (np.abs(nu + ks * fp) < 2e-9 * fp)
+            if self._af is None:
+                self._af = AffineTheoryHTF(self.lc)
+            ok = np.flatnonzero(~by_grid)
+            for a in range(0, len(ok), 16 * self.chunk):  # 64k values a batch: ~60 MB of 4x4 systems
+                sel = ok[a:a + 16 * self.chunk]
+                H[sel] = self._af.values(2j * np.pi * nu[sel], ks[sel])
+            if len(ok):
+                self.used.add("closed-form")
+        if by_grid.any():
+            if self._th is None:
+                self._th = TheoryHTF(orbit_linearization(self.lc, self.max_step))
+            N = (self.n_harmonics - 1) // 2
+            todo = np.flatnonzero(by_grid)
+            batches = [todo[ks[todo] == k] for k in range(-N, N + 1)]
+            batches = [b[a:a + self.chunk] for b in batches if len(b)
+                       for a in range(0, len(b), self.chunk)]
+            for n_done, sel in enumerate(batches):
+                out = self._th.harmonics(2j * np.pi * nu[sel], self.n_harmonics,
+                                         only=[int(ks[sel[0]])])
+                H[sel] = out[:, 0]
+                if self.progress is not None:
+                    self.progress(n_done + 1, len(batches))
+            self.used.add("grid")
+        return H
