@@ -141,3 +141,44 @@ def own_time_touchdowns(x0, mode, t0, t_td, phi_td, n_touchdowns, impulse=None,
             times.append(t)
             states.append(x[[0, 2]].copy())
     return np.array(times), np.array(states)
+
+
+def own_time_heights(x0, phi_td, uc, t_eval, rtol=1e-10, atol=1e-12):
+    """The height ``h`` (m) at ``t_eval`` of the VHOP whose drive restarts at every touchdown
+    (SPEC 14), from ``x0`` just after a touchdown at ``t = 0``, under ``uc(t)`` (N)."""
+    wp = 2 * np.pi / P["T"]
+    t_end = float(t_eval[-1]) + 1e-9
+    x, mode, t, t_td = np.array(x0, float), "stance", 0.0, 0.0
+    out = np.empty(len(t_eval))
+    while t < t_end:
+        def F(t, x, t_td=t_td):
+            h, ht, hd, htd = x
+            return (P["k"] * (P["l0"] - (h - ht)) - P["d"] * (hd - htd)
+                    + P["a"] * np.cos(wp * (t - t_td) + phi_td) + uc(t))
+        if mode == "stance":
+            def f(t, x):
+                return [x[2], 0.0, -P["g"] + F(t, x) / P["M"], 0.0]
+
+            def ev(t, x):
+                return F(t, x) + P["m"] * P["g"]
+        else:
+            def f(t, x):
+                return [x[2], x[3], -P["g"] + F(t, x) / P["M"], -P["g"] - F(t, x) / P["m"]]
+
+            def ev(t, x):
+                return x[1]
+        ev.terminal, ev.direction = True, -1
+        sol = solve_ivp(f, (t, t_end), x, method="DOP853", rtol=rtol, atol=atol, events=ev,
+                        dense_output=True)
+        stop = sol.t_events[0][0] if sol.t_events[0].size else t_end
+        sel = (t_eval >= t) & (t_eval < stop)
+        out[sel] = sol.sol(t_eval[sel])[0]
+        if not sol.t_events[0].size:
+            break
+        t, x = stop, sol.y_events[0][0].copy()
+        if mode == "stance":
+            mode = "flight"
+        else:
+            x[1] = x[3] = 0.0
+            mode, t_td = "stance", t
+    return out

@@ -108,6 +108,19 @@ def _closed_loop_numbers(stdout):
     assert len(e) == 3 and max(e) < 1.0, e
 
 
+def _own_time_numbers(stdout):
+    # the hopper that keeps its own time: the trivial multiplier 1, the phase response against
+    # simulated impulses (2 % asked, measured 1e-4 %), the model-based HTF's sinusoids
+    # (quick, n_h 21: measured 0.025 / 0.092 / 0.24 %) and its prediction in time
+    assert re.search(r"trivial multiplier 1\.0000000000", stdout)
+    e = float(re.search(r"simulated impulses within ([0-9.e+-]+) %", stdout).group(1))
+    assert e < 2.0, e
+    errs = [float(v) for v in re.findall(r"Hz sinusoid: E_rms = ([0-9.]+) %", stdout)]
+    assert len(errs) == 3 and max(errs) < 1.0, errs
+    e = float(re.search(r"predicted in time: .* ([0-9.]+) % without", stdout).group(1))
+    assert e < 1.0, e
+
+
 NUMBERS = {"01_limit_cycle_design": _design_numbers, "02_identification": _identification_numbers, "03_validation": _validation_numbers,
            "04_your_own_model": _own_model_numbers, "05_measured_record": _measured_record_numbers,
-           "07_closed_loop": _closed_loop_numbers}
+           "06_own_time": _own_time_numbers, "07_closed_loop": _closed_loop_numbers}
