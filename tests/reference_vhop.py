@@ -9,23 +9,25 @@ from scipy.integrate import solve_ivp
 P = dict(M=2.7, m=0.05, k=6500.0, d=12.0, a=75.0, T=0.33, g=9.81, l0=0.2)
 
 
-def force(t, x, uc):
+def force(t, x, uc, drive=None):
+    """The leg's force (N); ``drive(t)`` the actuator's drive (default ``a cos(wp t)``)."""
     h, ht, hd, htd = x
     wp = 2 * np.pi / P["T"]
-    return P["k"] * (P["l0"] - (h - ht)) - P["d"] * (hd - htd) + P["a"] * np.cos(wp * t) + uc(t)
+    pump = P["a"] * np.cos(wp * t) if drive is None else drive(t)
+    return P["k"] * (P["l0"] - (h - ht)) - P["d"] * (hd - htd) + pump + uc(t)
 
 
-def mode_functions(mode, uc):
+def mode_functions(mode, uc, drive=None):
     """``(flow, guard)`` of ``mode`` for ``solve_ivp``, the guard a terminal falling event."""
     if mode == "stance":
         def f(t, x):
-            return [x[2], 0.0, -P["g"] + force(t, x, uc) / P["M"], 0.0]
+            return [x[2], 0.0, -P["g"] + force(t, x, uc, drive) / P["M"], 0.0]
 
         def ev(t, x):
-            return force(t, x, uc) + P["m"] * P["g"]
+            return force(t, x, uc, drive) + P["m"] * P["g"]
     else:
         def f(t, x):
-            F = force(t, x, uc)
+            F = force(t, x, uc, drive)
             return [x[2], x[3], -P["g"] + F / P["M"], -P["g"] - F / P["m"]]
 
         def ev(t, x):
@@ -100,13 +102,18 @@ def closed_loop_period_map(z, gain, y_orbit, fs=1000.0):
     return np.concatenate([x, [y_prev]])
 
 
+def restarted_drive(t_td, phi_td):
+    """The drive ``a cos(wp (t - t_td) + phi_td)`` restarted at the touchdown ``t_td`` (s)."""
+    wp = 2 * np.pi / P["T"]
+    return lambda t: P["a"] * np.cos(wp * (t - t_td) + phi_td)
+
+
 def own_time_touchdowns(x0, mode, t0, t_td, phi_td, n_touchdowns, impulse=None,
                         rtol=1e-12, atol=1e-14):
     """The VHOP whose drive ``a cos(wp (t - t_td) + phi_td)`` restarts at every touchdown
     (SPEC 14), from ``x0`` in ``mode`` at ``t0`` (s), the last touchdown at ``t_td``, with an
     optional ``impulse`` ``(N s)`` on the body and toe at ``t0`` (``uc`` a delta). Returns the
     next ``n_touchdowns`` touchdown times (s) and the states ``(h, hd)`` just after them."""
-    wp = 2 * np.pi / P["T"]
     x = np.array(x0, float)
     if impulse is not None:
         x[2] += impulse / P["M"]
@@ -114,23 +121,7 @@ def own_time_touchdowns(x0, mode, t0, t_td, phi_td, n_touchdowns, impulse=None,
             x[3] -= impulse / P["m"]
     t, times, states = t0, [], []
     while len(times) < n_touchdowns:
-        def F(t, x, t_td=t_td):
-            h, ht, hd, htd = x
-            return (P["k"] * (P["l0"] - (h - ht)) - P["d"] * (hd - htd)
-                    + P["a"] * np.cos(wp * (t - t_td) + phi_td))
-        if mode == "stance":
-            def f(t, x):
-                return [x[2], 0.0, -P["g"] + F(t, x) / P["M"], 0.0]
-
-            def ev(t, x):
-                return F(t, x) + P["m"] * P["g"]
-        else:
-            def f(t, x):
-                return [x[2], x[3], -P["g"] + F(t, x) / P["M"], -P["g"] - F(t, x) / P["m"]]
-
-            def ev(t, x):
-                return x[1]
-        ev.terminal, ev.direction = True, -1
+        f, ev = mode_functions(mode, lambda t: 0.0, restarted_drive(t_td, phi_td))
         sol = solve_ivp(f, (t, t + 2 * P["T"]), x, method="DOP853", rtol=rtol, atol=atol, events=ev)
         t, x = sol.t_events[0][0], sol.y_events[0][0].copy()
         if mode == "stance":
@@ -146,28 +137,11 @@ def own_time_touchdowns(x0, mode, t0, t_td, phi_td, n_touchdowns, impulse=None,
 def own_time_heights(x0, phi_td, uc, t_eval, rtol=1e-10, atol=1e-12):
     """The height ``h`` (m) at ``t_eval`` of the VHOP whose drive restarts at every touchdown
     (SPEC 14), from ``x0`` just after a touchdown at ``t = 0``, under ``uc(t)`` (N)."""
-    wp = 2 * np.pi / P["T"]
     t_end = float(t_eval[-1]) + 1e-9
     x, mode, t, t_td = np.array(x0, float), "stance", 0.0, 0.0
     out = np.empty(len(t_eval))
     while t < t_end:
-        def F(t, x, t_td=t_td):
-            h, ht, hd, htd = x
-            return (P["k"] * (P["l0"] - (h - ht)) - P["d"] * (hd - htd)
-                    + P["a"] * np.cos(wp * (t - t_td) + phi_td) + uc(t))
-        if mode == "stance":
-            def f(t, x):
-                return [x[2], 0.0, -P["g"] + F(t, x) / P["M"], 0.0]
-
-            def ev(t, x):
-                return F(t, x) + P["m"] * P["g"]
-        else:
-            def f(t, x):
-                return [x[2], x[3], -P["g"] + F(t, x) / P["M"], -P["g"] - F(t, x) / P["m"]]
-
-            def ev(t, x):
-                return x[1]
-        ev.terminal, ev.direction = True, -1
+        f, ev = mode_functions(mode, uc, restarted_drive(t_td, phi_td))
         sol = solve_ivp(f, (t, t_end), x, method="DOP853", rtol=rtol, atol=atol, events=ev,
                         dense_output=True)
         stop = sol.t_events[0][0] if sol.t_events[0].size else t_end

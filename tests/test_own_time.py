@@ -194,3 +194,58 @@ def test_the_model_based_htf_against_the_reference_simulator(orbits, own_theory)
     yhat = own_theory.steady_sinusoid(0.5, t, amplitude=0.1)
     w = slice(20000, 20000 + 200 * 330)
     assert e_rms(periodic_part_removed((h - h0)[w], 330), periodic_part_removed(yhat[w], 330)) < 0.2
+
+
+def test_a_smooth_oscillator_against_harmonic_balance():
+    # the Hopf normal form z' = (1 + j w0) z - |z|^2 z + u (u on x, output x): its own time
+    # (no clock at all), cut where y rises through 0. Known in closed form: the period
+    # 2 pi / w0, the multipliers 1 and exp(-2 T), the PRC -sin(theta) / w0, and by harmonic
+    # balance of r = 1 + rho, theta = w0 t + psi (rho' = -2 rho + cos(theta) u, psi' =
+    # -sin(theta) u, dx = rho cos(theta) - psi sin(theta)) the HTF, poles at j m w0
+    # included. Measured: PRC 3e-11, HTF 4e-6 relative (the grid method's second-order steps
+    # of 5e-4 s; 1.7e-5 at 1e-3 s, 1e-7 at 1e-4 s)
+    import casadi as ca
+    from validation.theory_htf import theory_htf
+    from vhop_casadi.hybrid import HybridModel, Mode, Transition, symbols
+    w0 = 2 * np.pi
+    x, uc, c = symbols(2)
+    r2 = x[0] ** 2 + x[1] ** 2
+    args, names = [x, uc, c], ["x", "uc", "c"]
+    f = ca.Function("f", args, [ca.vertcat(x[0] - w0 * x[1] - r2 * x[0] + uc,
+                                           w0 * x[0] + x[1] - r2 * x[1])], names, ["xdot"])
+    same = ca.Function("r", [x], [x], ["x"], ["x_plus"])
+    # two half planes, so that an identity reset does not fire its own guard again
+    model = HybridModel(
+        "hopf", ("x", "y"), (Mode("upper", f), Mode("lower", f)),
+        (Transition("section", "lower", "upper", ca.Function("g", args, [-x[1]], names, ["g"]), same),
+         Transition("half", "upper", "lower", ca.Function("h", args, [x[1]], names, ["g"]), same)),
+        ca.Function("y", [x], [x[0]], ["x"], ["y"]), period=0.9,
+        initial_state=(np.array([0.5, -0.1]), "lower"), clock_reset="section")
+    lc = find_limit_cycle(model, n_periods=12)  # the guess's simulation: e^-2 a period
+    st = stability(lc)
+    assert abs(lc.period - 2 * np.pi / w0) < 1e-9
+    np.testing.assert_allclose(lc.state0, [1.0, 0.0], atol=1e-9)
+    assert abs(st.trivial_multiplier - 1) < 1e-8
+    assert abs(st.nontrivial_multipliers[0] - np.exp(-2 * lc.period)) < 1e-8
+    prc = phase_response(lc, 200)
+    theta = w0 * prc.time_since_reset_s
+    np.testing.assert_allclose(prc.phase_shift_s_per_Ns, -np.sin(theta) / w0, rtol=0, atol=1e-8)
+    htf = theory_htf(lc, 5, band_hz=0.45, df_hz=0.01, max_step=5e-4)
+
+    def balance(k, nu):
+        s, out = 1j * nu, 0j
+        for a in (1, -1):  # rho and psi at s + j a w0; cos and sin at j b w0
+            rho = 1 / (2 * (s + a * 1j * w0 + 2))
+            psi = -a / (2j * (s + a * 1j * w0))
+            for b in (1, -1):
+                if a + b == k:
+                    out += rho / 2 - psi * b / 2j
+        return out
+
+    worst = 0.0
+    for k in (-2, 0, 2):
+        for nu_hz in (0.1, 0.3, -0.2):
+            g = htf.evaluate(k, np.array([2 * np.pi * nu_hz + k * w0]))[0]
+            expected = balance(k, 2 * np.pi * nu_hz)
+            worst = max(worst, abs(g - expected) / abs(expected))
+    assert worst < 2e-5, worst

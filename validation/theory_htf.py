@@ -241,7 +241,7 @@ class AffineTheoryHTF:
         return H / self.period
 
 
-MARGINAL_STEP = 2e-5  # s: the node step of the marginal mode's coefficients (1e-5 of its residues)
+MARGINAL_STEPS = 5  # the marginal mode's node step a fifth of max_step (the VHOP's: 2e-5 s, 1e-5 of its residues)
 POLE_OFFSET = 1e-3  # of wp: an autonomous HTF's regular part on a pole, the mean of two values this far
 
 
@@ -296,7 +296,8 @@ def theory_htf(lc, n_harmonics: int, *, band_hz: float, df_hz: float, max_step: 
         L = max(int(np.ceil(band_hz / fp)) + 1, N)
         f0 = np.asarray(lc.model.mode(lc.modes[0]).flow(lc.state0, 0.0, lc.model.clock(0.0)),
                         dtype=float).ravel()
-        marginal = TheoryHTF(orbit_linearization(lc, MARGINAL_STEP)).marginal_mode(L, N + L, f0)
+        lin = orbit_linearization(lc, max_step / MARGINAL_STEPS)
+        marginal = TheoryHTF(lin).marginal_mode(L, N + L, f0)
 
         def regular(nu_, ks_):
             H = values(nu_, ks_)
