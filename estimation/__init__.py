@@ -7,7 +7,9 @@ from .htf import HTF
 from .estimator import estimate_htf, EstimateInfo
 from .options import EstimatorOptions
 from .problem import HTFProblem
-from .metrics import e_rms
+from .metrics import e_rms, periodic_part_removed
+from .marginal import MarginalMode
 
 __all__ = ["ChirpTrain", "Multisine", "chirp", "chirp_train", "multisine", "sinusoid", "step", "Record", "RecordError",
-           "HTF", "estimate_htf", "EstimateInfo", "EstimatorOptions", "HTFProblem", "e_rms"]
+           "HTF", "estimate_htf", "EstimateInfo", "EstimatorOptions", "HTFProblem", "e_rms",
+           "periodic_part_removed", "MarginalMode"]

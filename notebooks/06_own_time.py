@@ -15,11 +15,10 @@ import os
 import matplotlib.pyplot as plt
 import numpy as np
 
-from estimation.metrics import e_rms, periodic_part_removed
+from estimation import e_rms, periodic_part_removed
 from validation import sinusoid_test, theory_htf
 from validation.prc_plot import plot_prc
-from vhop_casadi import Simulator, VhopParams, find_limit_cycle, stability, vhop_model
-from vhop_casadi.own_time import phase_response
+from vhop_casadi import Simulator, VhopParams, find_limit_cycle, phase_response, stability, vhop_model
 
 QUICK = os.environ.get("VHOP_QUICK") == "1"
 

@@ -12,8 +12,10 @@ from .continuation import continue_orbit
 from .bifurcation_curve import continue_bifurcation
 from .grazing import EventMargins, event_margins
 from .design import orbit_report, sweep
+from .own_time import PhaseResponse, own_time, phase_response
 
 __all__ = ["HybridModel", "Mode", "ParameterError", "Transition", "symbols", "segment_integrator", "VhopParams",
            "vhop_model", "drop_state", "rest_state", "BallParams", "ball_model", "impact_phase", "Simulator", "Trajectory", "Event",
            "ZenoError", "LimitCycle", "LimitCycleError", "find_limit_cycle", "output_deviation", "Stability",
-           "stability", "orbit_linearization", "continue_orbit", "continue_bifurcation", "EventMargins", "event_margins", "orbit_report", "sweep"]
+           "stability", "orbit_linearization", "continue_orbit", "continue_bifurcation", "EventMargins", "event_margins", "orbit_report", "sweep",
+           "own_time", "phase_response", "PhaseResponse"]
