@@ -52,12 +52,16 @@ MATTERS = 1e-3
 # ... and over the response there (mean line powers): below, the drift moves G by less than
 # sqrt(1e-5) = 0.3 %, and taking it off would cost more (it takes the slow transient's tail)
 AGAINST_RESPONSE = 1e-5
-# what is left of the drift on a line, relative to it: on the 440 s multisine with a drift
-# of 10 times the response, 1e-3 on the lowest input lines, 1e-4 from the tenth line on
+# what is left of the drift on a line beside the noise its fit carries there, relative to
+# the drift: its model's error (noise-free, a 1 % sag of the VHOP's drive leaves 1e-6 of
+# it; 1e-3 allows for drifts the model holds less well)
 REMOVAL_ERROR = 1e-3
-# ... and only there: within NEAR_BINS of DC or of an orbit harmonic, where the polynomials'
-# spectra are steep (further out what is left is 1e-4 of a flat spectrum, and leaving a
-# band of lines out would cost more than it)
+# a line is left out of the estimate where what is left of the drift there (the fit's
+# noise, from its covariance, and its model's error) stands above this fraction of the
+# line's own noise power; only within NEAR_BINS of DC or of an orbit harmonic, where the
+# polynomials' spectra are steep (further out it is 1e-4 of a flat spectrum, and leaving
+# a band of lines out would cost more than it)
+UNFIT_OVER_NOISE = 0.5
 NEAR_BINS = 10
 NOISE_NEIGHBOURS = 16  # free lines either side over which the noise is averaged
 ROW_CHUNK = 8192
@@ -89,6 +93,12 @@ class DriftEstimate:
     leakage_over_response : list of float
         The same power over the record's mean power on the fitted lines: above
         ``AGAINST_RESPONSE`` it mattered too.
+    orbit_rms : list of float
+        The rms of the drift's orbit harmonics (``k >= 1``; output units): the orbit's own
+        change, as a sagging drive makes it (a sensor's drift has none).
+    orbit_significance : list of float
+        ``significance`` of those terms alone: above ``SIGNIFICANT`` the orbit changed
+        over the record, and the robot's dynamics may have changed with it.
     unfit_lines : list of int
         Lines left out of the fit where the drift was taken off (see :func:`drift_on_lines`).
     models : list of dict or None
@@ -111,6 +121,8 @@ class DriftEstimate:
     leakage_over_noise: list = field(default_factory=list)
     significance: list = field(default_factory=list)
     leakage_over_response: list = field(default_factory=list)
+    orbit_rms: list = field(default_factory=list)
+    orbit_significance: list = field(default_factory=list)
     unfit_lines: list = field(default_factory=list)
     models: list = field(default_factory=list)
     transient_tests: list = field(default_factory=list)
@@ -133,10 +145,16 @@ class DriftEstimate:
                     "times what noise alone would fit) was found in the residual and estimated "
                     "with the response")
         i = int(np.argmax([r if f else -1 for f, r in zip(self.removed, self.significance)]))
-        return (f"drift: a slow drift of {self.rms[i]:.3g} rms ({self.rms[i] / self.output_rms[i]:.3g} "
+        text = (f"drift: a slow drift of {self.rms[i]:.3g} rms ({self.rms[i] / self.output_rms[i]:.3g} "
                 f"times the rest of the output, {self.significance[i]:.3g} times what noise alone "
                 f"would fit) was found on the lines no input reaches and taken off; on the fitted "
                 f"lines it stood {self.leakage_over_noise[i]:.3g} times the noise")
+        if self.orbit_significance[i] > SIGNIFICANT:
+            text += (f"; {self.orbit_rms[i]:.3g} rms of it on the orbit's harmonics "
+                     f"({self.orbit_significance[i]:.3g} times noise): the orbit itself changed "
+                     "over the record (a sagging drive, a warming motor) and the robot's dynamics "
+                     "may have changed with it: the HTF is the record's average")
+        return text
 
     def to_dict(self) -> dict:
         return {"fitted": list(self.fitted), "removed": list(self.removed), "rms": list(self.rms),
@@ -144,6 +162,8 @@ class DriftEstimate:
                 "leakage_over_noise": list(self.leakage_over_noise),
                 "significance": list(self.significance),
                 "leakage_over_response": list(self.leakage_over_response),
+                "orbit_rms": list(self.orbit_rms),
+                "orbit_significance": list(self.orbit_significance),
                 "unfit_lines": list(self.unfit_lines), "models": list(self.models),
                 "transient_tests": list(self.transient_tests),
                 "transient_found": list(self.transient_found), "n_terms": self.n_terms,
@@ -216,6 +236,9 @@ class DriftFit(NamedTuple):
     span: tuple  # (start_s, stop_s) of the Legendre polynomials: the whole record
     n_orbit: int  # orbit harmonics modelled
     leakage_over_response: float  # DriftEstimate.leakage_over_response
+    # the coefficients' covariance per unit noise variance of a fitted real part (the
+    # normal matrix's pseudo-inverse): how the noise on the free lines enters the fit
+    coef_cov: np.ndarray
 
 
 def fit_drift(rec: Record) -> DriftFit | None:
@@ -256,7 +279,8 @@ def fit_drift(rec: Record) -> DriftFit | None:
     coef = V[:, keep] @ ((V[:, keep].T @ rhs) / w[keep])
     # its power on the reached (response) lines against the record's there
     leak = float(coef @ G_reached @ coef)
-    return DriftFit(coef, span, K, leak / max(y2_reached, 1e-300))
+    coef_cov = (V[:, keep] / w[keep]) @ V[:, keep].T
+    return DriftFit(coef, span, K, leak / max(y2_reached, 1e-300), coef_cov)
 
 
 def drift_signal(coef, t, span, period: float, n_orbit: int) -> np.ndarray:
@@ -281,26 +305,45 @@ def drift_signal(coef, t, span, period: float, n_orbit: int) -> np.ndarray:
     return d
 
 
-def drift_on_lines(rec: Record, d: np.ndarray):
-    """``(ratio, chi2, unfit)`` of the drift ``d`` (on ``rec.t``) in ``rec``'s steady windows:
-    its power on the reached (response) lines over the noise's there (beyond ``NEAR_BINS``
-    of DC and of the orbit harmonics), the noise read off
+def fit_noise_gain(rec: Record, a: int, b: int, fit: DriftFit, bins) -> np.ndarray:
+    """The power the drift's fit ``fit`` carries onto ``bins`` of window ``a:b``'s DFT per
+    unit noise power on the lines it was fitted on (noise taken white near them):
+    ``E |D_fit - D|^2 / E |N|^2`` on each bin, from the coefficients' covariance."""
+    bins = np.asarray(bins, dtype=np.int64)
+    m = int(bins.max()) + 1 if bins.size else 1
+    C = window_columns(rec, a, b, fit.span, fit.n_orbit, m)[:, bins]
+    # a real part's noise is half a bin's power
+    return 0.5 * (np.einsum("iq,ij,jq->q", C.real, fit.coef_cov, C.real)
+                  + np.einsum("iq,ij,jq->q", C.imag, fit.coef_cov, C.imag))
+
+
+def drift_on_lines(rec: Record, d: np.ndarray, fit: DriftFit, d_orbit: np.ndarray):
+    """``(ratio, chi2, chi2_orbit, unfit)`` of the drift ``d`` (on ``rec.t``, fitted as
+    ``fit``; ``d_orbit`` its orbit harmonics alone) in
+    ``rec``'s steady windows: its power on the reached (response) lines over the noise's
+    there (beyond ``NEAR_BINS`` of DC and of the orbit harmonics), the noise read off
     the lines no input reaches once the drift is taken off, averaged over the
     ``NOISE_NEIGHBOURS`` free lines either side of each line (coloured noise is local:
     a fit to low-frequency noise is no drift); ``chi2``, the drift's power on the lines it
     was fitted on over that noise, summed (a fit to noise alone gives half its number of
-    terms, whatever the noise's colour); and the lines where what is left of the
-    drift, ``REMOVAL_ERROR`` of it, would stand above that noise (the lowest input lines,
-    whose output the free lines around them cannot tell from a drift)."""
+    terms, whatever the noise's colour), ``chi2_orbit`` the same of ``d_orbit``; and the
+    reached lines where what is left of the
+    drift would stand above ``UNFIT_OVER_NOISE`` of that noise: the noise its fit carries
+    there (``fit.coef_cov``, the local noise taken for the free lines' that the nearby
+    terms are fitted on) and ``REMOVAL_ERROR`` of it. These are the lowest input lines and
+    those next to the orbit harmonics, whose output the free lines around them cannot tell
+    from a drift (on the 440 s multisine under a 1 % sag, the first line's is 40 times its
+    noise)."""
     wins, _ = record_windows(rec, None)
     L = wins[0][1] - wins[0][0]
     m = L // 2 + 1
     periods = int(round(L / (rec.period * rec.fs)))
     near = np.abs((np.arange(m) + periods // 2) % periods - periods // 2) <= NEAR_BINS
     bad = np.zeros(m, bool)
-    drift_power = noise_power = chi2 = 0.0
+    drift_power = noise_power = chi2 = chi2_orbit = 0.0
     for a, b in wins:
-        free = line_reach(rec.u[a:b], periods, m) == UNREACHED
+        reach = line_reach(rec.u[a:b], periods, m)
+        free = reach == UNREACHED
         free[0] = False
         D = np.fft.rfft(d[a:b])
         R2 = np.abs(np.fft.rfft(rec.y[a:b]) - D) ** 2
@@ -313,9 +356,13 @@ def drift_on_lines(rec: Record, d: np.ndarray):
         drift_power += float(np.sum(np.abs(D[reached]) ** 2))
         noise_power += float(np.sum(noise[reached]))
         chi2 += float(np.sum(np.abs(D[free]) ** 2 / noise[free]))
-        bad |= REMOVAL_ERROR ** 2 * np.abs(D) ** 2 > noise
-    bad &= near
-    return (drift_power / max(noise_power, 1e-300), chi2,
+        chi2_orbit += float(np.sum(np.abs(np.fft.rfft(d_orbit[a:b])[free]) ** 2 / noise[free]))
+        # the fit's noise on the lines near DC and the orbit harmonics that it modelled
+        m_fit = min(m, int(np.ceil((fit.n_orbit + 1) / rec.period * L / rec.fs)) + 1)
+        q = np.flatnonzero(near[:m_fit] & (reach[:m_fit] != UNREACHED))
+        left = noise[q] * fit_noise_gain(rec, a, b, fit, q) + REMOVAL_ERROR ** 2 * np.abs(D[q]) ** 2
+        bad[q[left > UNFIT_OVER_NOISE * noise[q]]] = True
+    return (drift_power / max(noise_power, 1e-300), chi2, chi2_orbit,
             tuple(int(q) for q in np.flatnonzero(bad)))
 
 
@@ -334,14 +381,19 @@ def remove_drift(records) -> tuple:
             for name, value in (("fitted", False), ("removed", False), ("rms", 0.0),
                                 ("output_rms", float("nan")), ("leakage_over_noise", 0.0),
                                 ("significance", 0.0),
-                                ("leakage_over_response", 0.0), ("unfit_lines", 0),
+                                ("leakage_over_response", 0.0), ("orbit_rms", 0.0),
+                                ("orbit_significance", 0.0), ("unfit_lines", 0),
                                 ("models", None)):
                 getattr(est, name).append(value)
             continue
         d = drift_signal(found.coef, rec.t, found.span, rec.period, found.n_orbit)
         y = rec.y - d
-        over_noise, chi2, unfit = drift_on_lines(rec, d)
+        trend_free = found.coef.copy()
+        trend_free[:TREND_DEGREE + 1] = 0.0
+        d_orbit = drift_signal(trend_free, rec.t, found.span, rec.period, found.n_orbit)
+        over_noise, chi2, chi2_orbit, unfit = drift_on_lines(rec, d, found, d_orbit)
         significance = 2 * chi2 / len(found.coef)
+        n_orbit_terms = len(found.coef) - TREND_DEGREE - 1
         removed = (significance > SIGNIFICANT and over_noise > MATTERS
                    and found.leakage_over_response > AGAINST_RESPONSE)
         unfit = unfit if removed else ()
@@ -352,6 +404,8 @@ def remove_drift(records) -> tuple:
         est.leakage_over_noise.append(float(over_noise))
         est.significance.append(float(significance))
         est.leakage_over_response.append(float(found.leakage_over_response))
+        est.orbit_rms.append(float(np.std(d_orbit)))
+        est.orbit_significance.append(float(2 * chi2_orbit / n_orbit_terms) if n_orbit_terms else 0.0)
         est.unfit_lines.append(len(unfit))
         est.models.append({"coef": found.coef.tolist(), "span": list(found.span),
                            "n_orbit": found.n_orbit} if removed else None)

@@ -5,7 +5,9 @@ import pytest
 
 import ltp_reference as L
 from estimation import Record, estimate_htf, multisine
-from estimation.drift import SIGNIFICANT, fit_drift, remove_drift
+from estimation.drift import (NEAR_BINS, SIGNIFICANT, drift_signal, fit_drift, fit_noise_gain,
+                             remove_drift)
+from estimation.spectra import UNREACHED, line_reach, record_windows
 
 FS = 1000.0
 NOISE = 2e-3  # output noise std; the response's rms is about 0.3
@@ -65,6 +67,45 @@ def test_a_drift_of_ten_times_the_response_costs_little(clean):
     assert g0_error(raw) > 100 * base  # what it costs when left in (3000 times)
     assert info.limit.startswith("drift: ") and info.drift["removed"] == [True]
     assert htf.lines.limit.startswith("drift: ")
+
+
+def test_what_is_left_of_the_drift_is_the_noise_its_fit_carries(clean):
+    # next to DC and the orbit harmonics the reached lines' drift is read off the free lines
+    # around them: what is left there is the noise the fit carries (its covariance), 1600
+    # times a line's own noise on the first line; a bin's |error|^2 over its expected value is
+    # exponential (chi2 with 2 degrees of freedom over 2): mean 1, median ln 2
+    ms, _ = clean
+    y = L.simulate(ms.t, ms.u) + np.random.default_rng(8).normal(0.0, NOISE, len(ms.t))
+    d = known_drift(ms.t, 10 * np.std(y))
+    rec = record(ms, y + d)
+    fit = fit_drift(rec)
+    left = drift_signal(fit.coef, rec.t, fit.span, rec.period, fit.n_orbit) - d
+    (a, b), = record_windows(rec, None)[0]
+    periods = int(round((b - a) / (L.T * FS)))
+    q = np.arange(fit.n_orbit * periods)
+    near = np.abs((q + periods // 2) % periods - periods // 2) <= NEAR_BINS
+    q = q[near & (line_reach(rec.u[a:b], periods, q[-1] + 1) != UNREACHED)]
+    ratio = np.abs(np.fft.rfft(left[a:b])[q]) ** 2 / (fit_noise_gain(rec, a, b, fit, q)
+                                                      * NOISE ** 2 * (b - a))
+    assert len(q) > 200 and 0.7 < np.mean(ratio) < 1.4 and 0.5 < np.median(ratio) < 0.9
+    (_, est) = remove_drift([rec])
+    assert est.unfit_lines[0] > 0  # the lines where it stands above half their noise
+
+
+def test_a_changing_orbit_is_told_from_a_drifting_sensor(clean):
+    # known_drift's two parts alone: a sensor's trend, a growing orbit harmonic (the
+    # response's rms)
+    ms, y = clean
+    orbit = np.std(y) * np.sqrt(2) * ms.t / ms.t[-1] * np.cos(3 * L.WP * ms.t + 0.4)
+    sensor = known_drift(ms.t, 10 * np.std(y)) - 10 * orbit
+    (_, by_sensor) = remove_drift([record(ms, y + sensor)])
+    (_, by_orbit) = remove_drift([record(ms, y + orbit)])
+    assert by_sensor.removed == by_orbit.removed == [True]
+    assert by_sensor.orbit_significance[0] < 0.3 * SIGNIFICANT  # noise's fit: about 1
+    assert "orbit itself changed" not in by_sensor.statement()
+    assert by_orbit.orbit_significance[0] > 100 * SIGNIFICANT
+    assert by_orbit.orbit_rms[0] == pytest.approx(np.std(orbit), rel=0.02)
+    assert "the orbit itself changed" in by_orbit.statement()
 
 
 def test_noise_alone_is_no_drift(clean):
