@@ -129,6 +129,8 @@ class EstimateInfo:
     def to_dict(self) -> dict:
         out = {k: (v if not isinstance(v, np.ndarray) else v.tolist()) for k, v in self.__dict__.items()}
         out["floquet_multipliers"] = [[m.real, m.imag] for m in self.floquet_multipliers]
+        # an alpha that could not be solved scored inf: null in JSON
+        out["cv_scores"] = [float(v) if np.isfinite(v) else None for v in self.cv_scores]
         return out
 
 

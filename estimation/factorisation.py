@@ -71,7 +71,8 @@ class Factorisation:
             Kgc, self._spare_columns = coupling(self._spare_columns), None
             right = F.forward(Kgc, overwrite=True)
             left = right if F.halves else Kgc
-            self._schur = (left, right, schur_factor(columns.Kcc - left.T @ right))
+            self._schur = (left, right, schur_factor(columns.Kcc - left.T @ right,
+                                                     semidefinite=not self._allow_indefinite))
             self._schur_columns = columns
         return self._schur
 
@@ -93,7 +94,7 @@ class Factorisation:
         self.alpha = None
 
 
-def schur_factor(S):
+def schur_factor(S, semidefinite: bool = True):
     """A solver ``b -> S^-1 b`` for the Schur complement ``S`` of the dense columns.
 
     Cholesky with a relative ridge of 1e-12 of the mean diagonal, which keeps nearly
@@ -104,7 +105,12 @@ def schur_factor(S):
     columns at n_h 57, which left an eigenvalue of -2.5e-7), the columns are collinear
     to working precision: the minimum-norm solution, with the eigenvalues below
     ``SCHUR_CUTOFF`` of the largest left out, splits the fit among them. A negative
-    eigenvalue beyond ``SCHUR_ROUNDING`` of the largest is no rounding: LinAlgError.
+    eigenvalue beyond ``SCHUR_ROUNDING`` of the largest is no rounding where the normal
+    equations may be indefinite (``semidefinite`` False: an input-noise correction):
+    LinAlgError. Where they are semi-definite by construction (``A^H A`` plus a penalty)
+    it is rounding however large, and says how far it reaches: the eigenvalues below
+    twice its size are left out too (a penalty 1e8 times the data's under a relative
+    weight, on a design shaped to the noise: -5.6e-4 of the largest).
     """
     scale = np.trace(S) / len(S)
     try:
@@ -113,11 +119,14 @@ def schur_factor(S):
     except np.linalg.LinAlgError:
         pass
     w, V = np.linalg.eigh(S)
+    cutoff = SCHUR_CUTOFF * w[-1]
     if w[0] < -SCHUR_ROUNDING * w[-1]:
-        # not rounding: the normal equations are not positive semi-definite (an input
-        # noise correction larger than the input)
-        raise np.linalg.LinAlgError(f"the Schur complement has an eigenvalue {w[0]:.3g} "
-                                    f"against a largest {w[-1]:.3g}")
-    keep = w > SCHUR_CUTOFF * w[-1]
+        if not semidefinite:
+            # not rounding: the normal equations are not positive semi-definite (an input
+            # noise correction larger than the input)
+            raise np.linalg.LinAlgError(f"the Schur complement has an eigenvalue {w[0]:.3g} "
+                                        f"against a largest {w[-1]:.3g}")
+        cutoff = -2 * w[0]
+    keep = w > cutoff
     V, inv = V[:, keep], 1.0 / w[keep]
     return lambda b: V @ ((V.T @ b) * (inv if b.ndim == 1 else inv[:, None]))

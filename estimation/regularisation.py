@@ -58,16 +58,24 @@ def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
 
     ``alphas``: a list of candidates, all scored; or None for a search over
     1e-9..1e-1 (every second decade, walking downhill from 1e-5, then around the best
-    at one decade). Returns ``(alpha, scored alphas, their scores)`` in the order tried.
+    at one decade). Returns ``(alpha, scored alphas, their scores)`` in the order tried;
+    an alpha whose solve fails (``LinAlgError``) scores inf, and where every one fails
+    the first failure is raised.
     With ``extend``, a best candidate at either end of ``alphas`` is
     followed outwards by half decades (at most four steps).
     """
     probes = noise_probes(prob, n_probes, seed)
-    tried = {}
+    tried, failed = {}, {}
 
     def score(a):
         if a not in tried:
-            tried[a] = gcv_score(prob, a, probes)[0]
+            try:
+                tried[a] = gcv_score(prob, a, probes)[0]
+            except np.linalg.LinAlgError as e:
+                # no solution to working precision at this alpha (a penalty 1e8 times the
+                # data's, under a relative weight, leaves the Schur complement indefinite
+                # by rounding): no candidate, scored inf; the search goes on without it
+                tried[a], failed[a] = np.inf, e
         return tried[a]
 
     if alphas is not None:
@@ -94,6 +102,8 @@ def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
         for a in (best / 10, best * 10):
             score(float(a))
     best = min(tried, key=tried.get)
+    if best in failed:
+        raise failed[best]  # not one candidate could be solved: the first's reason
     return best, list(tried), list(tried.values())
 
 

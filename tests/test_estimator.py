@@ -403,6 +403,36 @@ def test_an_indefinite_schur_complement_gets_the_minimum_norm_solution():
     # a positive definite S is solved as before (Cholesky)
     S1 = S0 + np.eye(6)
     assert np.allclose(schur_factor(S1)(b), np.linalg.solve(S1, b), rtol=1e-10)
+    # rounding far beyond the usual (-5e-4 of the trace: a relative penalty 1e8 times the
+    # data's) on normal equations semi-definite by construction: still the minimum-norm
+    # solution; where they may be indefinite (an input-noise correction) it is refused
+    S2 = S0 - 5e-4 * np.trace(S0) / 6 * np.outer(null, null)
+    assert np.allclose(schur_factor(S2)(b), ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+    with pytest.raises(np.linalg.LinAlgError, match="Schur complement has an eigenvalue"):
+        schur_factor(S2, semidefinite=False)
+
+
+def test_gcv_passes_over_an_alpha_that_cannot_be_solved(ltp_record, monkeypatch):
+    # an alpha whose solve fails is no candidate (scored inf, the search goes on); where
+    # every candidate fails, the first failure is raised
+    import estimation.regularisation as R
+    from estimation.problem import HTFProblem
+    prob = HTFProblem([ltp_record], 5, 3.0)
+    solve = R.gcv_score
+
+    def failing_above(limit):
+        def gcv(prob, alpha, probes):
+            if alpha > limit:
+                raise np.linalg.LinAlgError(f"no solution at {alpha:g}")
+            return solve(prob, alpha, probes)
+        return gcv
+
+    monkeypatch.setattr(R, "gcv_score", failing_above(1e-4))
+    best, alphas, scores = R.choose_alpha(prob, [1e-6, 1e-5, 1e-3, 1e-2])
+    assert best in (1e-6, 1e-5) and scores[2:] == [np.inf, np.inf]
+    monkeypatch.setattr(R, "gcv_score", failing_above(0.0))
+    with pytest.raises(np.linalg.LinAlgError, match="no solution at 1e-06"):
+        R.choose_alpha(prob, [1e-6, 1e-5])
 
 
 def test_a_problem_that_kept_only_its_factor_solves_that_alpha_alone(ltp_record):
