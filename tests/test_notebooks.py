@@ -75,15 +75,17 @@ def _own_model_numbers(stdout):
 
 def _measured_record_numbers(stdout):
     # quick settings: a 60 s multisine (27 lines, one 39.6 s block) on the hidden hopper at
-    # output SNR 1000; measured 2.2 % at 1 Hz against the hopper's own noise-free response
-    # (1.2 % at the full 440 s)
+    # output SNR 1000; judged over 30-50 s of a 60 s sinusoid, against the hopper's own
+    # noise-free response: measured 0.54 % at 1 Hz (0.52 % at the full 440 s)
     assert "1 steady block(s)" in stdout and "limited by" in stdout
     e = float(re.search(r"E_rms = ([0-9.]+) % over 20000 samples", stdout).group(1))
-    assert e < 8.0, e
+    assert e < 1.5, e
     # the log as it comes (a drifting sensor, a sagging drive, 400 samples dropped): the
-    # drift named, the gaps counted, the 1 Hz prediction within 1.5 times the clean log's
-    # (quick: measured 0.585 / 0.78 %, 238 % with --no-drift; at 440 s 1.22 / 1.37 %)
+    # drift named with the orbit's own change, the gaps counted, the 1 Hz prediction on the
+    # robot at the log's middle within 1.5 times the clean log's on the full robot (quick:
+    # measured 0.54 / 0.69 %; at 440 s 0.52 / 0.66 %, and 1.00 % against the full drive)
     assert "drift: a slow drift of" in stdout and "400 samples missing" in stdout
+    assert "the orbit itself changed" in stdout
     clean, raw = (float(v) for v in re.search(
         r"E_rms: ([0-9.]+) % from the clean log, ([0-9.]+) % from the log as it comes", stdout).groups())
     assert raw < 1.5 * clean, (clean, raw)
