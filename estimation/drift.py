@@ -40,7 +40,12 @@ from .spectra import UNREACHED, line_reach, modulated_spectra, record_windows
 TREND_DEGREE = 4  # the sensor's trend: Legendre degree of the k = 0 term
 ORBIT_DEGREE = 2  # each orbit harmonic's amplitude: quadratic in time (SPEC 13)
 DRIFT_HARMONICS = 40  # orbit harmonics k = 1..K modelled (below Nyquist less 1 Hz)
-TRANSIENT_HARMONICS = 2  # ... on a transient record, fitted with the response: |k| <= 2
+TRANSIENT_HARMONICS = 2  # ... in a transient record's residual, tested for: |k| <= 2
+# ... and fitted with a transient record's response: every orbit harmonic within the fitted
+# output band, at most this many (the columns join the Schur complement: 6 real ones a
+# harmonic). A sag moves them all; on the 443 s chirps of a 1 % sag, |k| <= 2 left
+# 15 / 14 / 11 % at 0.2 / 0.5 / 1 Hz, the band's 7 2.1 / 2.5 / 1.8 %
+TRANSIENT_HARMONICS_MAX = 12
 NULL_CUTOFF = 1e-9  # eigenvalues of the fit's normal matrix left out, relative to its largest
 # the drift's significance (DriftEstimate.significance: about 1 for a fit to noise alone,
 # white or low-frequency; 1.0-1.2 measured) above which it is taken off: a 0.1 % sag of the
@@ -110,6 +115,10 @@ class DriftEstimate:
     transient_found : list of bool
         Whether each record's test found a drift, which was then estimated with the
         response.
+    transient_harmonics : list of int
+        Per record where a drift was found, the highest orbit harmonic whose terms alone
+        stand above ``SIGNIFICANT`` in the residual (:func:`drift_harmonics`; 0: a trend
+        only), which the estimate's drift columns then hold; else 0.
     n_terms : int
         Real coefficients per record.
     """
@@ -127,6 +136,7 @@ class DriftEstimate:
     models: list = field(default_factory=list)
     transient_tests: list = field(default_factory=list)
     transient_found: list = field(default_factory=list)
+    transient_harmonics: list = field(default_factory=list)
     n_terms: int = 0
 
     @property
@@ -166,7 +176,8 @@ class DriftEstimate:
                 "orbit_significance": list(self.orbit_significance),
                 "unfit_lines": list(self.unfit_lines), "models": list(self.models),
                 "transient_tests": list(self.transient_tests),
-                "transient_found": list(self.transient_found), "n_terms": self.n_terms,
+                "transient_found": list(self.transient_found),
+                "transient_harmonics": list(self.transient_harmonics), "n_terms": self.n_terms,
                 "statement": self.statement()}
 
 
@@ -213,12 +224,16 @@ def window_columns(rec: Record, a: int, b: int, span, n_orbit: int, m: int) -> n
     return np.array(cols)
 
 
-def transient_drift_columns(t, period: float, m: int) -> np.ndarray:
+def transient_drift_columns(t, period: float, m: int, n_orbit: int) -> np.ndarray:
     """The window DFTs (bins ``0..m-1``) of a transient window's drift on samples at ``t``
     (s), for :class:`~estimation.problem.HTFProblem`'s free columns: the trend over the
-    window and the orbit harmonics ``0 < |k| <= TRANSIENT_HARMONICS`` with complex
-    coefficients (only ``w >= 0`` is fitted), shape (n_basis, m)."""
-    ks = np.array([k for k in range(-TRANSIENT_HARMONICS, TRANSIENT_HARMONICS + 1) if k])
+    window and the orbit harmonics ``0 < |k| <= n_orbit`` with complex coefficients (only
+    ``w >= 0`` is fitted), shape (n_basis, m)."""
+    ks = np.array([k for k in range(-n_orbit, n_orbit + 1) if k], dtype=int)
+    if not len(ks):  # a trend alone
+        tau = (2 * np.asarray(t, float) - (t[0] + t[-1])) / (t[-1] - t[0])
+        return np.array([np.fft.fft(legendre.legval(tau, np.eye(TREND_DEGREE + 1)[p]))[:m]
+                         for p in range(TREND_DEGREE + 1)])
     trend, orbit = basis_spectra(t, (t[0], t[-1]), period, ks, m)
     return np.concatenate([trend, orbit.reshape(-1, m)])
 
@@ -434,16 +449,48 @@ def transient_drift_test(rec: Record, htf) -> tuple:
     return explained / (B.shape[1] * white), explained / float(np.sum(yhat ** 2))
 
 
+def drift_harmonics(rec: Record, htf, n_max: int = TRANSIENT_HARMONICS_MAX) -> int:
+    """The highest orbit harmonic ``k <= n_max`` of a drift in a transient record's residual
+    ``y - htf.predict(u)`` whose terms alone (``2 (ORBIT_DEGREE + 1)`` of them) explain
+    more than ``SIGNIFICANT`` times what noise alone would, per term, in a least-squares
+    fit of :func:`drift_basis` to ``n_max`` harmonics (the residual's white level as in
+    :func:`transient_drift_test`); 0 where none does (a sensor's trend). A sensor's drift
+    holds no orbit harmonic, a sagging drive all of them."""
+    r = rec.y - htf.predict(rec.u, fs=rec.fs, t0=rec.t[0])
+    span = (rec.t[0], rec.t[-1])
+    n_terms = TREND_DEGREE + 1 + 2 * n_max * (ORBIT_DEGREE + 1)
+    G, b = np.zeros((n_terms, n_terms)), np.zeros(n_terms)
+    for a in range(0, len(r), ROW_CHUNK * 4):  # the basis a chunk of samples at a time
+        B = drift_basis(rec.t[a:a + ROW_CHUNK * 4], span, rec.period, n_max)
+        G += B @ B.T
+        b += B @ r[a:a + ROW_CHUNK * 4]
+    c = np.linalg.lstsq(G, b, rcond=None)[0]
+    R2 = np.abs(np.fft.rfft(r)) ** 2
+    f = np.fft.rfftfreq(len(r), 1 / rec.fs)
+    band = (f > TEST_LOW_HZ) & (f < TEST_BAND_HZ)
+    white = float(np.median(R2[band])) / np.log(2) / len(r)
+    per = 2 * (ORBIT_DEGREE + 1)
+    found = 0
+    for k in range(1, n_max + 1):
+        blk = slice(TREND_DEGREE + 1 + (k - 1) * per, TREND_DEGREE + 1 + k * per)
+        explained = float(c[blk] @ G[blk, blk] @ c[blk])
+        if explained / (per * white) > SIGNIFICANT:
+            found = k
+    return found
+
+
 def transient_drift_found(records, htf, est=None) -> "DriftEstimate":
     """``est`` (a :class:`DriftEstimate` or None) with each transient record's
-    :func:`transient_drift_test` against ``htf`` (None for a steady record) and whether it
-    found a drift: significance above ``SIGNIFICANT`` and power above ``AGAINST_RESPONSE``
-    of the prediction's."""
+    :func:`transient_drift_test` against ``htf`` (None for a steady record), whether it
+    found a drift (significance above ``SIGNIFICANT`` and power above ``AGAINST_RESPONSE``
+    of the prediction's) and, where it did, its orbit harmonics (:func:`drift_harmonics`)."""
     est = DriftEstimate() if est is None else est
     tests = [None if r.steady is not None else transient_drift_test(r, htf) for r in records]
     est.transient_tests = [None if t is None else [float(t[0]), float(t[1])] for t in tests]
     est.transient_found = [bool(t is not None and t[0] > SIGNIFICANT and t[1] > AGAINST_RESPONSE)
                            for t in tests]
+    est.transient_harmonics = [drift_harmonics(r, htf) if f else 0
+                               for r, f in zip(records, est.transient_found)]
     return est
 
 

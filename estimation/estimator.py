@@ -163,6 +163,14 @@ def check_arguments(records, n_harmonics, opts: EstimatorOptions) -> EstimatorOp
                         wide_output_hz=wide_output_hz, grid_step=grid_step)
 
 
+def transient_drift(opts: EstimatorOptions):
+    """:class:`~estimation.problem.HTFProblem`'s ``drift`` for ``opts``: False, or True /
+    the number of orbit harmonics (``opts.drift_harmonics``)."""
+    if opts.drift_transient is not True:
+        return False
+    return True if opts.drift_harmonics is None else int(opts.drift_harmonics)
+
+
 def record_multiplier(records, n_mu: int, opts: EstimatorOptions) -> complex:
     """The slow Floquet multiplier from the records, on a model of ``n_mu`` harmonics
     (``opts`` resolved by :func:`check_arguments`): from the peaks of steady windows, else
@@ -190,7 +198,7 @@ def record_multiplier(records, n_mu: int, opts: EstimatorOptions) -> complex:
     return estimate_floquet_multiplier(
         whole, n_mu, band_hz=band_hz, alpha=a0, transient_harmonics=opts.transient_harmonics,
         windows=windows, solver=solver, solver_options=solver_options,
-        drift=opts.drift_transient is True, **bands)
+        drift=transient_drift(opts), **bands)
 
 
 def residue_bytes(prob: HTFProblem, multipliers) -> int:
@@ -377,7 +385,7 @@ def estimate_htf(records: Record | Sequence[Record], n_harmonics: int | str,
     if test and opts.drift and any(r.steady is None for r in records):
         drift = transient_drift_found(records, htf, drift)
         if any(drift.transient_found):  # the estimate again, the drift's columns beside the response
-            opts = opts.replace(drift_transient=True)
+            opts = opts.replace(drift_transient=True, drift_harmonics=max(drift.transient_harmonics))
             htf, info = estimate_records(records, n_harmonics, opts)
     if any(m is not None for m in missing):
         # the dropped outputs as unknowns (estimation.gaps): the first estimate's own
@@ -466,7 +474,7 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
             exps = floquet_poles([m], T, n_r // 2 + int(np.ceil(band_hz * T)) + 1)
             return HTFProblem(records, n_r, band_hz, windows, peak_exponents=exps,
                               solver=solver, solver_options=solver_options,
-                              drift=opts.drift_transient is True)
+                              drift=transient_drift(opts))
 
         pilot = pilot_at(mu)
         residues_expected = residues is True or (residue_bytes(pilot, [mu]) * (n_harmonics / n_r) ** 2
@@ -481,7 +489,7 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
                 start = multiplier_from_peaks(
                     records, n_mu, band_hz=band_hz, solver=solver, solver_options=solver_options,
                     transient_multiplier=mu, transient_harmonics=transient_harmonics,
-                    drift=opts.drift_transient is True)
+                    drift=transient_drift(opts))
                 if start is not None:
                     mu, pilot = start, None  # the old pilot's memory goes first
                     pilot = pilot_at(mu)
@@ -502,7 +510,7 @@ def _estimate(records, n_harmonics: int, opts: EstimatorOptions, from_records: b
         return HTFProblem(records, n_harmonics, band_hz, windows, peak_exponents=prior,
                           input_noise_variance=s_u, solver=solver, solver_options=solver_options,
                           wide_band_hz=wide_band_hz, wide_output_hz=opts.wide_output_hz,
-                          grid_step=opts.grid_step, drift=opts.drift_transient is True)
+                          grid_step=opts.grid_step, drift=transient_drift(opts))
 
     # factored residues need residues that are the poles' own: the peak prior's zeros
     # would let the penalised rest take part of each pole (on the VHOP multisine the free

@@ -95,7 +95,7 @@ def pole_from_peaks(omega, G, identified, harmonics, period: float):
 def multiplier_from_peaks(records: Sequence[Record], n_harmonics: int, *, band_hz: float,
                           solver: Solver = "banded", solver_options: dict | None = None,
                           transient_multiplier=None, transient_harmonics: int = 5,
-                          drift: bool = False):
+                          drift: bool | int = False):
     """The slow multiplier ``exp(lambda T)`` from the peaks of a pilot estimate (no prior,
     ``alpha`` by GCV, the records' own windows and no wide band: without the peak prior a
     wide band's coarse nodes cannot draw the peak) by :func:`pole_from_peaks`, or None.

@@ -73,6 +73,11 @@ class EstimatorOptions:
     floquet_multipliers : None, "auto" or tuple of complex
     transient, peak_prior, shrink, drift : bool
     drift_transient : True, False or "auto"
+    drift_harmonics : int >= 0 or None
+        With ``drift_transient``, the orbit harmonics of a transient record's drift
+        columns; None: all within the fitted output band (see
+        :class:`~estimation.problem.HTFProblem`'s ``drift``). The drift test sets it to
+        the harmonics it finds (``DriftEstimate.transient_harmonics``).
     transient_harmonics : int >= 0
     input_noise : {"ignore", "correct"}
     smoothness : {"relative", "uniform"}
@@ -107,6 +112,7 @@ class EstimatorOptions:
     residue_form: ResidueForm = "factored"
     drift: bool = True
     drift_transient: bool | str = "auto"
+    drift_harmonics: int | None = None
 
     def __post_init__(self):
         def put(name, value):
@@ -142,6 +148,11 @@ class EstimatorOptions:
         put("floquet_multipliers", _multipliers(self.floquet_multipliers))
         if self.drift_transient not in (True, False, "auto"):
             raise ValueError(f"drift_transient={self.drift_transient!r} must be True, False or 'auto'")
+        if self.drift_harmonics is not None and not (
+                isinstance(self.drift_harmonics, (int, np.integer))
+                and not isinstance(self.drift_harmonics, bool) and self.drift_harmonics >= 0):
+            raise ValueError(f"drift_harmonics={self.drift_harmonics!r} must be None or an "
+                             "integer >= 0")
         for name in ("transient", "peak_prior", "shrink", "drift"):
             if getattr(self, name) not in (True, False):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be True or False")

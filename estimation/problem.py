@@ -5,7 +5,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .band import FoldedBand, add_sparse, band_width, complex_gram_band
-from .drift import transient_drift_columns
+from .drift import TRANSIENT_HARMONICS_MAX, transient_drift_columns
 from .floquet import peak_prior
 from .record import RecordError
 from .smoothing import moving_average
@@ -54,13 +54,18 @@ class HTFProblem:
         The unknowns are ``Gt_k`` at every ``grid_step``-th bin of the
         finest grid (the *nodes*), cubic between them (:meth:`values`); ``G =
         Gt / d`` is reported on the finest grid (see :meth:`to_grid`).
+    drift : bool or int
+        A transient window's slow drift as columns beside the response
+        (:func:`~estimation.drift.transient_drift_columns`): False none; True the trend
+        and every orbit harmonic within the fitted output band (at most
+        ``TRANSIENT_HARMONICS_MAX``); an int ``n`` the trend and at most ``n`` harmonics.
     """
 
     def __init__(self, records, n_harmonics: int, band_hz: float, windows=None, *,
                  peak_exponents=None, input_noise_variance: float = 0.0,
                  solver: Solver = "banded", solver_options: dict | None = None,
                  wide_band_hz: float | None = None, wide_output_hz: float | None = None,
-                 grid_step: int = 1, drift: bool = False):
+                 grid_step: int = 1, drift: bool | int = False):
         self.solver, self.solver_options = solver, check_solver(solver, solver_options)
         check_grid_step(grid_step)
         self.grid_step = c = int(grid_step)
@@ -136,10 +141,13 @@ class HTFProblem:
                     noise_rows[0] = False
             self.windows.append(Window(U, Yw[:m], j, frac, L, steady, excited, noise_rows,
                                        kind, reach, group, float(rec.t[a])))
-            if drift and not steady:
+            if drift is not False and not steady:
                 # a slow drift of the sensor and of the orbit, fitted with the response
                 # (estimation.drift: the steady windows' is taken off beforehand)
-                self.windows[-1].drift = transient_drift_columns(rec.t[a:b], self.period, m)
+                n_orbit = min(TRANSIENT_HARMONICS_MAX, int(np.floor(self.omega[-1] / wp)))
+                if drift is not True:  # the harmonics the record's drift was found to hold
+                    n_orbit = min(n_orbit, int(drift))
+                self.windows[-1].drift = transient_drift_columns(rec.t[a:b], self.period, m, n_orbit)
         self._drop_unmeasured_segments()
         self._unfit_out_of_band_lines()
         self.fine_index = bin_major_index(self.active)
@@ -200,7 +208,12 @@ class HTFProblem:
             if not w.steady:
                 w.U = None  # held by A now (80 MB at 30 minutes, n_h 41); steady ones are read on
         self._A_columns = None
-        self.columns = no_columns(self.n_rows)
+        # a transient window's drift is fitted in every solve, the first (no free response
+        # yet: the multiplier's first guess reads the residual's peak, which an unfitted
+        # drift takes: a 1 % sag's at an orbit harmonic gave a multiplier 0.03, truth
+        # -0.06+0.83j) as the others
+        has_drift = any(w.drift is not None for w in self.windows)
+        self.columns = self.dense_columns(None) if has_drift else no_columns(self.n_rows)
 
     def _drop_unmeasured_segments(self):
         """Leave out the stretches of a harmonic's unknowns that fewer than

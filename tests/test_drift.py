@@ -143,3 +143,21 @@ def test_a_transient_record_estimates_its_drift_with_the_response(clean):
                            drift_transient=False)[0]
     assert g0_error(found) < 1.5 * g0_error(base)  # 0.97 measured
     assert g0_error(without) > 20 * g0_error(base)  # 2600 measured
+
+
+def test_a_transient_record_holds_the_orbit_harmonics_its_drift_has(clean):
+    # a growing third orbit harmonic (beyond the |k| <= 2 the test looks at) read as a
+    # transient record: the drift test finds it, its harmonics found are 3 (the highest
+    # whose terms stand above noise), and the estimate takes it with the response; a
+    # sensor's drift holds no orbit harmonic (the trend alone)
+    ms, y = clean
+    mu = (float(np.exp(-L.A0 * L.T)),)
+    base = estimate_htf(Record(ms.t, ms.u, y, L.T), 9, floquet_multipliers=mu)[0]
+    d = known_drift(ms.t, 10 * np.std(y), k=3)
+    orbit = np.std(y) * 10 * np.sqrt(2) * ms.t / ms.t[-1] * np.cos(3 * L.WP * ms.t + 0.4)
+    found, info = estimate_htf(Record(ms.t, ms.u, y + d, L.T), 9, floquet_multipliers=mu)
+    assert info.drift["transient_found"] == [True] and info.drift["transient_harmonics"] == [3]
+    assert g0_error(found) < 1.5 * g0_error(base)
+    sensor, s_info = estimate_htf(Record(ms.t, ms.u, y + d - orbit, L.T), 9, floquet_multipliers=mu)
+    assert s_info.drift["transient_found"] == [True] and s_info.drift["transient_harmonics"] == [0]
+    assert g0_error(sensor) < 1.5 * g0_error(base)
