@@ -230,10 +230,6 @@ def transient_drift_columns(t, period: float, m: int, n_orbit: int) -> np.ndarra
     window and the orbit harmonics ``0 < |k| <= n_orbit`` with complex coefficients (only
     ``w >= 0`` is fitted), shape (n_basis, m)."""
     ks = np.array([k for k in range(-n_orbit, n_orbit + 1) if k], dtype=int)
-    if not len(ks):  # a trend alone
-        tau = (2 * np.asarray(t, float) - (t[0] + t[-1])) / (t[-1] - t[0])
-        return np.array([np.fft.fft(legendre.legval(tau, np.eye(TREND_DEGREE + 1)[p]))[:m]
-                         for p in range(TREND_DEGREE + 1)])
     trend, orbit = basis_spectra(t, (t[0], t[-1]), period, ks, m)
     return np.concatenate([trend, orbit.reshape(-1, m)])
 
