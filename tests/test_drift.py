@@ -157,7 +157,7 @@ def test_a_transient_record_holds_the_orbit_harmonics_its_drift_has(clean):
     orbit = np.std(y) * 10 * np.sqrt(2) * ms.t / ms.t[-1] * np.cos(3 * L.WP * ms.t + 0.4)
     found, info = estimate_htf(Record(ms.t, ms.u, y + d, L.T), 9, floquet_multipliers=mu)
     assert info.drift["transient_found"] == [True] and info.drift["transient_harmonics"] == [3]
-    assert g0_error(found) < 1.5 * g0_error(base)
+    assert g0_error(found) < 1.5 * g0_error(base)  # 3.5e-4 against 3.8e-4 (|k| <= 2: 3.0e-2)
     sensor, s_info = estimate_htf(Record(ms.t, ms.u, y + d - orbit, L.T), 9, floquet_multipliers=mu)
     assert s_info.drift["transient_found"] == [True] and s_info.drift["transient_harmonics"] == [0]
     assert g0_error(sensor) < 1.5 * g0_error(base)
