@@ -426,33 +426,36 @@ def remove_drift(records) -> tuple:
     return out, est
 
 
-def transient_drift_test(rec: Record, htf) -> tuple:
-    """``(significance, over_response)`` of a drift in a transient record's residual
-    ``y - htf.predict(u)`` (a first estimate without the drift): the power its least
-    squares fit on :func:`drift_basis` (``TRANSIENT_HARMONICS`` orbit harmonics) explains,
-    per term, over the residual's
-    white level below ``TEST_BAND_HZ`` (about 1 for noise alone), and over the
-    prediction's power."""
+def transient_residual(rec: Record, htf) -> tuple:
+    """``(r, yhat, white)``: a transient record's residual ``y - htf.predict(u)`` (a first
+    estimate without the drift), that prediction, and the residual's white level per sample
+    read below ``TEST_BAND_HZ`` (the median of a chi2 with 2 degrees of freedom)."""
     yhat = htf.predict(rec.u, fs=rec.fs, t0=rec.t[0])
     r = rec.y - yhat
-    B = drift_basis(rec.t, (rec.t[0], rec.t[-1]), rec.period, TRANSIENT_HARMONICS).T
-    c, *_ = np.linalg.lstsq(B, r, rcond=None)
-    explained = float(np.sum((B @ c) ** 2))
     R2 = np.abs(np.fft.rfft(r)) ** 2
     f = np.fft.rfftfreq(len(r), 1 / rec.fs)
     band = (f > TEST_LOW_HZ) & (f < TEST_BAND_HZ)
-    white = float(np.median(R2[band])) / np.log(2) / len(r)  # per sample (median of chi2_2)
+    return r, yhat, float(np.median(R2[band])) / np.log(2) / len(r)
+
+
+def transient_drift_test(rec: Record, r, yhat, white: float) -> tuple:
+    """``(significance, over_response)`` of a drift in a transient record's residual ``r``
+    (:func:`transient_residual`, with ``yhat`` and ``white``): the power its least squares
+    fit on :func:`drift_basis` (``TRANSIENT_HARMONICS`` orbit harmonics) explains, per
+    term, over the white level (about 1 for noise alone), and over the prediction's power."""
+    B = drift_basis(rec.t, (rec.t[0], rec.t[-1]), rec.period, TRANSIENT_HARMONICS).T
+    c, *_ = np.linalg.lstsq(B, r, rcond=None)
+    explained = float(np.sum((B @ c) ** 2))
     return explained / (B.shape[1] * white), explained / float(np.sum(yhat ** 2))
 
 
-def drift_harmonics(rec: Record, htf, n_max: int = TRANSIENT_HARMONICS_MAX) -> int:
+def drift_harmonics(rec: Record, r, white: float, n_max: int = TRANSIENT_HARMONICS_MAX) -> int:
     """The highest orbit harmonic ``k <= n_max`` of a drift in a transient record's residual
-    ``y - htf.predict(u)`` whose terms alone (``2 (ORBIT_DEGREE + 1)`` of them) explain
-    more than ``SIGNIFICANT`` times what noise alone would, per term, in a least-squares
-    fit of :func:`drift_basis` to ``n_max`` harmonics (the residual's white level as in
-    :func:`transient_drift_test`); 0 where none does (a sensor's trend). A sensor's drift
-    holds no orbit harmonic, a sagging drive all of them."""
-    r = rec.y - htf.predict(rec.u, fs=rec.fs, t0=rec.t[0])
+    ``r`` (white level ``white``, :func:`transient_residual`) whose terms alone
+    (``2 (ORBIT_DEGREE + 1)`` of them) explain more than ``SIGNIFICANT`` times what noise
+    alone would, per term, in a least-squares fit of :func:`drift_basis` to ``n_max``
+    harmonics; 0 where none does. A sensor's drift holds no orbit harmonic, a sagging
+    drive all of them."""
     span = (rec.t[0], rec.t[-1])
     n_terms = TREND_DEGREE + 1 + 2 * n_max * (ORBIT_DEGREE + 1)
     G, b = np.zeros((n_terms, n_terms)), np.zeros(n_terms)
@@ -461,10 +464,6 @@ def drift_harmonics(rec: Record, htf, n_max: int = TRANSIENT_HARMONICS_MAX) -> i
         G += B @ B.T
         b += B @ r[a:a + ROW_CHUNK * 4]
     c = np.linalg.lstsq(G, b, rcond=None)[0]
-    R2 = np.abs(np.fft.rfft(r)) ** 2
-    f = np.fft.rfftfreq(len(r), 1 / rec.fs)
-    band = (f > TEST_LOW_HZ) & (f < TEST_BAND_HZ)
-    white = float(np.median(R2[band])) / np.log(2) / len(r)
     per = 2 * (ORBIT_DEGREE + 1)
     found = 0
     for k in range(1, n_max + 1):
@@ -481,12 +480,18 @@ def transient_drift_found(records, htf, est=None) -> "DriftEstimate":
     found a drift (significance above ``SIGNIFICANT`` and power above ``AGAINST_RESPONSE``
     of the prediction's) and, where it did, its orbit harmonics (:func:`drift_harmonics`)."""
     est = DriftEstimate() if est is None else est
-    tests = [None if r.steady is not None else transient_drift_test(r, htf) for r in records]
-    est.transient_tests = [None if t is None else [float(t[0]), float(t[1])] for t in tests]
-    est.transient_found = [bool(t is not None and t[0] > SIGNIFICANT and t[1] > AGAINST_RESPONSE)
-                           for t in tests]
-    est.transient_harmonics = [drift_harmonics(r, htf) if f else 0
-                               for r, f in zip(records, est.transient_found)]
+    est.transient_tests, est.transient_found, est.transient_harmonics = [], [], []
+    for rec in records:
+        test, found, harmonics = None, False, 0
+        if rec.steady is None:
+            residual = transient_residual(rec, htf)
+            test = [float(v) for v in transient_drift_test(rec, *residual)]
+            found = test[0] > SIGNIFICANT and test[1] > AGAINST_RESPONSE
+            if found:
+                harmonics = drift_harmonics(rec, residual[0], residual[2])
+        est.transient_tests.append(test)
+        est.transient_found.append(bool(found))
+        est.transient_harmonics.append(harmonics)
     return est
 
 
