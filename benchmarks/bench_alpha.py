@@ -2,9 +2,9 @@
 
 For the README's records (`vhop excite` designs played on the default hopper, identified
 with defaults from the record and its design), prints each pass's alphas in the order
-tried with their GCV scores, the score a half decade either side of the chosen alpha
-relative to its own (how flat the minimum is), the number of normal-matrix factors the
-whole estimate made and the time the GCV scores took against the estimate's.
+tried with their GCV scores, the score a decade either side of the chosen alpha in the
+last pass relative to its own (how flat the minimum is), the number of normal-matrix
+factors the whole estimate made and the time the GCV scores took against the estimate's.
 Run by hand: ``python benchmarks/bench_alpha.py [--quick]`` (--quick: 120 s records).
 """
 import sys
@@ -70,6 +70,15 @@ def main():
     duration = 120 if "--quick" in sys.argv else 440
     factors = Counter(factorisation, "linear_solver")
     scores = Counter(regularisation, "gcv_score")
+    passes = []  # (alphas tried: scores, alpha chosen) of each choose_alpha call
+    search = regularisation.choose_alpha
+
+    def recorded(*a, **k):
+        best, tried, scored = search(*a, **k)
+        passes.append((dict(zip(tried, scored)), best))
+        return best, tried, scored
+
+    regularisation.choose_alpha = recorded
     for name, options, snr in CASES:
         with tempfile.TemporaryDirectory() as d:
             rec = record(Path(d), options, snr, duration)
@@ -79,18 +88,17 @@ def main():
         # as vhop identify --data --design: the multiplier from the record
         htf, info = estimate_htf(rec, "auto", floquet_multipliers="auto")
         total = time.perf_counter() - t0
-        tried = dict(zip(info.cv_alphas, info.cv_scores))
         print(f"{name} ({duration} s): alpha {info.alpha:g}, {scores.calls} GCV scores "
               f"({scores.seconds:.1f} s of the estimate's {total:.1f} s), {factors.calls} "
-              "factors in all")
-        print("  tried: " + ", ".join(f"{a:.3g}: {s:.4g}" for a, s in
-                                      zip(info.cv_alphas, info.cv_scores)))
-        best = tried.get(info.alpha)
-        for a in (info.alpha / 10 ** 0.5, info.alpha * 10 ** 0.5):
+              f"factors in all, {len(passes)} searches")
+        for tried, found in passes:
+            print("  search: " + ", ".join(f"{a:.3g}: {s:.4g}" for a, s in tried.items()))
+        tried, best = passes[-1]
+        for a in (best / 10, best * 10):
             near = [s for b, s in tried.items() if np.isclose(b, a, rtol=1e-6)]
-            if best and near:
-                print(f"  score at {a:.3g} / score at {info.alpha:.3g}: {near[-1] / best:.3f}")
-
+            if near:
+                print(f"  score at {a:.3g} / score at {best:.3g}: {near[-1] / tried[best]:.3f}")
+        passes.clear()
 
 if __name__ == "__main__":
     main()

@@ -52,22 +52,28 @@ def gcv_score(prob: HTFProblem, alpha: float, probes):
     return float(n * np.vdot(r, r).real / (n - tr) ** 2), tr
 
 
+SEARCH_DECADES = (-9, -1)  # the first pass's grid: every second decade
+SEARCH_STEPS = 6  # steps a walk takes at most past its start
+
+
 def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
-                 extend: bool = False):
+                 extend: bool = False, start: float | None = None):
     """The ``alpha`` of least generalised cross-validation score.
 
-    ``alphas``: a list of candidates, all scored; or None for a search over
-    1e-9..1e-1 (every second decade, walking downhill from 1e-5, then around the best
-    at one decade). Returns ``(alpha, scored alphas, their scores)`` in the order tried;
-    an alpha whose solve fails (``LinAlgError``) scores inf, and where every one fails
-    the first failure is raised.
-    With ``extend``, a best candidate at either end of ``alphas`` is
-    followed outwards by half decades (at most four steps).
+    ``alphas``: a list of candidates, all scored (with ``extend``, a best candidate at
+    either end is followed outwards by half decades, at most four steps); or None for a
+    search in log alpha (:func:`walk_and_refine`): from ``start`` in decade steps where
+    one is given (the second pass, whose scale the first sets), else over 1e-9..1e-1 in
+    steps of two decades from 1e-5. Each score is a factor and a solve (0.3-0.8 s on a 440 s
+    record, 3-4 s on the 80 Hz design's). Returns ``(alpha, scored alphas, their scores)``
+    in the order tried; an alpha whose solve fails (``LinAlgError``) scores inf, and where
+    every one fails the first failure is raised.
     """
     probes = noise_probes(prob, n_probes, seed)
     tried, failed = {}, {}
 
     def score(a):
+        a = float(a)
         if a not in tried:
             try:
                 tried[a] = gcv_score(prob, a, probes)[0]
@@ -90,21 +96,63 @@ def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
                 score(best * 10 ** 0.5)
             else:
                 break
+    elif start is None:
+        lo, hi = SEARCH_DECADES
+        walk_and_refine(lambda e: score(10.0 ** e), (lo + hi) / 2, 2.0, bounds=(lo, hi))
     else:
-        # downhill from the middle of the grid: GCV is unimodal in log alpha on these
-        # problems, and each score is a factor and a solve (0.3-0.8 s on a 440 s record)
-        grid = [10.0 ** e for e in range(-9, 0, 2)]
-        i = len(grid) // 2
-        step = 1 if score(grid[i + 1]) < score(grid[i]) else -1
-        while 0 <= i + step < len(grid) and score(grid[i + step]) < score(grid[i]):
-            i += step
-        best = min(tried, key=tried.get)
-        for a in (best / 10, best * 10):
-            score(float(a))
+        walk_and_refine(lambda e: score(10.0 ** e), np.log10(start), 1.0)
     best = min(tried, key=tried.get)
     if best in failed:
         raise failed[best]  # not one candidate could be solved: the first's reason
     return best, list(tried), list(tried.values())
+
+
+def walk_and_refine(f, x0: float, step: float, bounds=None):
+    """Minimise ``f`` (a GCV score of log10 alpha) by a downhill walk and one parabola.
+
+    Scores ``x0`` and ``x0 + step``, walks downhill by ``step`` (at most ``SEARCH_STEPS``
+    past the start, within ``bounds``) until the score rises, then scores the vertex of
+    the parabola through the best point and its two neighbours in ``log f`` (it lies
+    within half a step of the best), unless it is within a quarter step of it: GCV is
+    unimodal in log alpha on these problems and flat at its minimum under noise (0.1 %
+    over a decade on the README's 440 s records), sharper noise-free (7-33 % over a half
+    decade). A best point at an end of ``bounds`` is refined by its neighbours half a
+    step either side instead. Returns the best ``x`` scored.
+    """
+    lo, hi = (-np.inf, np.inf) if bounds is None else bounds
+    seen = {}
+
+    def at(x):
+        x = round(float(x), 9)  # one score for each point, however it was reached
+        if x not in seen:
+            seen[x] = f(x)
+        return seen[x]
+
+    direction = step if at(x0 + step) < at(x0) else -step
+    x = x0
+    for _ in range(SEARCH_STEPS):
+        nxt = x + direction
+        if not lo <= nxt <= hi or at(nxt) >= at(x):
+            break
+        x = nxt
+    best = min(seen, key=seen.get)
+    left, right = round(best - step, 9), round(best + step, 9)
+    if left in seen or lo <= left:
+        at(left)
+    if right in seen or right <= hi:
+        at(right)
+    if left in seen and right in seen:
+        fm, fl, fr = (np.log(seen[k]) if 0 < seen[k] < np.inf else np.inf
+                      for k in (best, left, right))
+        curve = fl - 2 * fm + fr
+        if np.isfinite(curve) and curve > 0:
+            vertex = best - step / 2 * (fr - fl) / curve
+            if abs(vertex - best) > step / 4:
+                at(vertex)
+    else:  # at an end of the bounds: half a step either side
+        for x in (best - step / 2, best + step / 2):
+            at(x)
+    return min(seen, key=seen.get)
 
 
 def relative_weight(prob: HTFProblem, theta, floor: float = 1e-3) -> np.ndarray:
@@ -154,8 +202,9 @@ def regularised_solve(prob: HTFProblem, alpha, alphas, smoothness, seed) -> Regu
     if smoothness == "relative":
         prob.set_penalty_weight(relative_weight(prob, theta))
         if auto:
-            alpha, a2, s2 = choose_alpha(prob, [alpha * 10 ** e for e in (0, 0.5, 1, 1.5)],
-                                         seed=seed, extend=True)
+            # the weight's median is 1 but its scale is the pilot's: the second pass's
+            # alpha lay 0.5-2.5 decades above the first's on the README's records
+            alpha, a2, s2 = choose_alpha(prob, None, seed=seed, start=alpha * 10 ** 0.5)
             cv_alphas, cv_scores = cv_alphas + a2, cv_scores + s2
         theta, cr = prob.solve(alpha)
     return Regularised(alpha, theta, cr, cv_alphas, [float(s) for s in cv_scores])

@@ -435,6 +435,49 @@ def test_gcv_passes_over_an_alpha_that_cannot_be_solved(ltp_record, monkeypatch)
         R.choose_alpha(prob, [1e-6, 1e-5])
 
 
+def test_the_walk_finds_a_minimum_by_its_parabola():
+    # a score whose log is a parabola in log alpha: the walk brackets it and its one
+    # parabola lands on the minimum exactly, in 5 scores (the old grid's 2-decade walk and
+    # its two 1-decade neighbours took 6 and stopped a decade away)
+    from estimation.regularisation import walk_and_refine
+    calls = []
+
+    def f(x):
+        calls.append(x)
+        return float(np.exp(0.7 * (x - (-6.3)) ** 2))
+
+    best = walk_and_refine(f, -5.0, 2.0, bounds=(-9, -1))
+    assert abs(best - (-6.3)) < 1e-9 and len(calls) == 5
+    # flat at the minimum (under noise): the vertex within a quarter step of the best is
+    # not scored, and a best point at an end of the bounds gets its half steps instead
+    def h(x):
+        calls.append(x)
+        return float(np.exp(0.7 * (x - (-6.1)) ** 2))
+
+    calls.clear()
+    assert walk_and_refine(h, -6.0, 1.0) == -6.0 and calls == [-5.0, -6.0, -7.0]
+
+    def g(x):  # downhill all the way to the end
+        calls.append(x)
+        return float(np.exp(-x))
+
+    calls.clear()
+    assert walk_and_refine(g, -5.0, 2.0, bounds=(-9, -1)) == 0.0
+    assert calls == [-3.0, -5.0, -1.0, -2.0, 0.0]
+
+
+def test_gcv_search_reaches_the_minimum_of_a_fine_scan(ltp_record):
+    # the walk's alpha scores within 1 % of the least score of a scan every quarter decade
+    # over 1e-9..1e-1 (33 factors), with 5-7 factors
+    import estimation.regularisation as R
+    from estimation.problem import HTFProblem
+    prob = HTFProblem([ltp_record], 5, 3.0)
+    best, tried, scores = R.choose_alpha(prob, None)
+    probes = R.noise_probes(prob, 4, 0)
+    scan = [R.gcv_score(prob, 10.0 ** e, probes)[0] for e in np.arange(-9, -0.99, 0.25)]
+    assert min(scores) <= 1.01 * min(scan) and len(tried) <= 7
+
+
 def test_a_problem_that_kept_only_its_factor_solves_that_alpha_alone(ltp_record):
     # the estimate lets the data's band go once alpha is chosen (a 30-minute record's peak
     # then fits in 2 GiB): solves with that alpha are unchanged, any other is refused
