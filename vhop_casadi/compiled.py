@@ -7,6 +7,7 @@ the simulator keeps its Python loop (same results, about 10 times slower).
 from __future__ import annotations
 
 import ctypes
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ ZENO, EVENTS_FULL, BAD_SIZE = 1, 2, 3  # event_loop.c's statuses (0: done)
 NA_MAX = 64  # state size limit of event_loop.c (n_x + 5)
 
 
+@functools.cache  # clibrary.load's result is the process's: its function set up once
 def event_loop():
     """The compiled ``event_loop`` (a ctypes function), or None where it cannot be built
     (warned once, with the compiler's reason)."""
@@ -27,17 +29,14 @@ def event_loop():
     if lib is None:
         return None
     fn = lib.event_loop
-    d, i = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+    # arrays go as addresses (``a.ctypes.data``, each array's dtype checked where it is
+    # made): a closed loop calls this once per sample, and ``data_as`` took 45 % of that
+    p = ctypes.c_void_p
     fn.restype = ctypes.c_int
-    fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, d, d, d, d, i, i, d, d, d, d,
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, p, p, p, p, p, p, p, p, p, p,
                    ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_double,
-                   ctypes.c_double, ctypes.c_int, d, ctypes.POINTER(ctypes.c_byte),
-                   ctypes.c_int, d, i, d, d, i, i]
+                   ctypes.c_double, ctypes.c_int, p, p, ctypes.c_int, p, p, p, p, p, p]
     return fn
-
-
-def _ptr(a, ctype=ctypes.c_double):
-    return a.ctypes.data_as(ctypes.POINTER(ctype))
 
 
 class CompiledLoop:
@@ -67,6 +66,10 @@ class CompiledLoop:
         self.L = np.ascontiguousarray([props[tr.source].guards[tr.kind] for tr in trs], dtype=float)
         self.R = np.ascontiguousarray([resets[tr.kind][0] for tr in trs], dtype=float)
         self.r = np.ascontiguousarray([resets[tr.kind][1] for tr in trs], dtype=float)
+        # the model's arrays' addresses, fixed while this object holds them
+        self._model_args = (self.E.ctypes.data, self.B.ctypes.data, self.scale.ctypes.data,
+                            self.norm.ctypes.data, self.src.ctypes.data, self.dst.ctypes.data,
+                            self.L.ctypes.data, self.R.ctypes.data, self.r.ctypes.data)
 
     def run(self, x0, mode_index: int, u, h: float, t0: float, max_events_per_period: int):
         """``(status, X, modes, events, k_stop)``: ``events`` a list of ``(kind, time,
@@ -85,17 +88,15 @@ class CompiledLoop:
         ev_q = np.empty(max_events, dtype=np.int32)
         ev_xm = np.empty((max_events, n))
         ev_xp = np.empty((max_events, n))
-        n_ev, k_stop = ctypes.c_int(0), ctypes.c_int(0)
-        status = fn(n, len(self.E), len(self.kinds), _ptr(self.E), _ptr(self.B),
-                    _ptr(self.scale), _ptr(self.norm), _ptr(self.src, ctypes.c_int),
-                    _ptr(self.dst, ctypes.c_int),
-                    _ptr(self.L), _ptr(self.R), _ptr(self.r), _ptr(u), n_samples, h, t0,
-                    float(self.model.omega_p), period, int(max_events_per_period), _ptr(X),
-                    _ptr(modes, ctypes.c_byte), max_events, _ptr(ev_t),
-                    _ptr(ev_q, ctypes.c_int), _ptr(ev_xm), _ptr(ev_xp), ctypes.byref(n_ev),
-                    ctypes.byref(k_stop))
+        counts = np.zeros(2, dtype=np.int32)  # events found, the last valid sample
+        status = fn(n, len(self.E), len(self.kinds), *self._model_args, u.ctypes.data,
+                    n_samples, h, t0, float(self.model.omega_p), period,
+                    int(max_events_per_period), X.ctypes.data, modes.ctypes.data, max_events,
+                    ev_t.ctypes.data, ev_q.ctypes.data, ev_xm.ctypes.data, ev_xp.ctypes.data,
+                    counts.ctypes.data, counts[1:].ctypes.data)
+        n_ev, k_stop = int(counts[0]), int(counts[1])
         if status in (EVENTS_FULL, BAD_SIZE):
             raise RuntimeError(f"event_loop.c returned status {status}")
         events = [(self.kinds[ev_q[e]], float(ev_t[e]), ev_xm[e].copy(), ev_xp[e].copy())
-                  for e in range(n_ev.value)]
-        return status, X, modes, events, k_stop.value
+                  for e in range(n_ev)]
+        return status, X, modes, events, k_stop
