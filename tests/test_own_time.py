@@ -183,17 +183,19 @@ def test_the_model_based_htf_predicts_the_own_time_hopper(own_theory, tmp_path):
 def test_the_model_based_htf_against_the_reference_simulator(orbits, own_theory):
     # SPEC 14's protocol judged by the independent simulator: a 0.5 Hz, 0.1 N sinusoid from a
     # start on the orbit just after touchdown, steady state over [20, 86) s, the T-periodic
-    # part left out of both (measured 0.044 %; 0.010 / 0.31 % at 0.2 / 1 Hz)
+    # part left out of both (measured 0.044 %; 0.010 / 0.31 % at 0.2 / 1 Hz). That part holds
+    # the unforced orbit too: the reference's, simulated over the same 86 s, leaves 4e-10 m rms
+    # once it is taken off (its phase drifts by the integrator's error alone), so the forced
+    # height stands for the deviation without a second 40 s simulation
     from estimation.metrics import e_rms, periodic_part_removed
     from reference_vhop import own_time_heights
     _, own = orbits
     phi = own.model.metadata["reset_phase"]
     t = np.arange(86000) / 1000.0
-    h0 = own_time_heights(own.state0[:4], phi, lambda s: 0.0, t)
     h = own_time_heights(own.state0[:4], phi, lambda s: 0.1 * np.sin(2 * np.pi * 0.5 * s), t)
     yhat = own_theory.steady_sinusoid(0.5, t, amplitude=0.1)
     w = slice(20000, 20000 + 200 * 330)
-    assert e_rms(periodic_part_removed((h - h0)[w], 330), periodic_part_removed(yhat[w], 330)) < 0.2
+    assert e_rms(periodic_part_removed(h[w], 330), periodic_part_removed(yhat[w], 330)) < 0.2
 
 
 def test_a_smooth_oscillator_against_harmonic_balance():
