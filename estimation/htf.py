@@ -136,8 +136,9 @@ class HTF:
         return (f"HTF(n_h={self.n_harmonics}, omega=[{self.omega[0]:.4g}, {self.omega[-1]:.4g}] "
                 f"rad/s x {len(self.omega)}, T={self.period:g} s)")
 
-    def _interp(self, i, w, values=None):
-        values = self.G if values is None else values
+    def grid_position(self, w):
+        """Where the frequencies ``w`` (rad/s) fall on the grid, for :meth:`_interp`: a
+        prediction evaluates every harmonic at the same ones."""
         w0, dw = self.omega[0], self.omega[1] - self.omega[0]
         x = (w - w0) / dw
         inside = (x >= 0) & (x <= len(self.omega) - 1)
@@ -145,8 +146,12 @@ class HTF:
         idx = np.flatnonzero(inside)
         xi = x.ravel()[idx]
         j = np.minimum(xi.astype(np.int64), len(self.omega) - 2)
-        frac = xi - j
-        g = np.zeros(w.shape, dtype=values.dtype)
+        return w.shape, inside, idx, j, xi - j
+
+    def _interp(self, i, w, values=None, at=None):
+        values = self.G if values is None else values
+        shape, inside, idx, j, frac = self.grid_position(w) if at is None else at
+        g = np.zeros(shape, dtype=values.dtype)
         g.ravel()[idx] = (1 - frac) * values[i, j] + frac * values[i, j + 1]
         return g, inside
 
@@ -154,10 +159,13 @@ class HTF:
         """``G_std`` of harmonic ``k`` at ``omega`` (rad/s), interpolated as :meth:`evaluate`."""
         if abs(k) > self.n_harmonics // 2:
             raise ValueError(f"k={k} is outside the harmonics -{self.n_harmonics // 2}..{self.n_harmonics // 2}")
-        w = np.asarray(omega, dtype=float)
+        return self._std_grid(k, np.asarray(omega, dtype=float))
+
+    def _std_grid(self, k: int, w, at=None) -> np.ndarray:
         i = k + self.n_harmonics // 2
-        g, inside = self._interp(i, w, self.G_std)
-        gm, inside_m = self._interp(self.n_harmonics - 1 - i, -w, self.G_std)
+        at_w, at_m = (None, None) if at is None else at
+        g, inside = self._interp(i, w, self.G_std, at=at_w)
+        gm, inside_m = self._interp(self.n_harmonics - 1 - i, -w, self.G_std, at=at_m)
         return np.where(inside, g, np.where(inside_m, gm, 0.0))
 
     def evaluate(self, k: int, omega) -> np.ndarray:
@@ -173,10 +181,13 @@ class HTF:
         g = self._evaluate_grid(k, w)
         return g if self.marginal is None else g + self.marginal.pole_part(k, w)
 
-    def _evaluate_grid(self, k: int, w) -> np.ndarray:
+    def _evaluate_grid(self, k: int, w, at=None) -> np.ndarray:
+        """``G_k`` at ``w`` off the marginal mode; ``at``: the grid positions of ``w`` and
+        of ``-w`` (:meth:`grid_position`), when known."""
         i = k + self.n_harmonics // 2
-        g, inside = self._interp(i, w)
-        gm, inside_m = self._interp(self.n_harmonics - 1 - i, -w)
+        at_w, at_m = (None, None) if at is None else at
+        g, inside = self._interp(i, w, at=at_w)
+        gm, inside_m = self._interp(self.n_harmonics - 1 - i, -w, at=at_m)
         return np.where(inside, g, np.where(inside_m, np.conj(gm), 0.0))
 
     def to_frd(self, k: int = 0, *, smooth: bool = True):
@@ -265,12 +276,14 @@ class HTF:
         lines = input_lines(u, fs, t0, self.omega_p, n_fft, sel)
         Y = np.zeros(n_fft, dtype=complex)
         V = np.zeros(n_fft)
+        ws = w[sel]
+        at = (self.grid_position(ws), self.grid_position(-ws))
         for k in self.harmonics:
             Uk = lines(int(k))
-            Y[sel] += self._evaluate_grid(int(k), w[sel]) * Uk
+            Y[sel] += self._evaluate_grid(int(k), ws, at) * Uk
             if return_std:
                 E = np.zeros(n_fft, dtype=complex)
-                E[sel] = self.evaluate_std(int(k), w[sel]) * Uk
+                E[sel] = self._std_grid(int(k), ws, at) * Uk
                 V += np.abs(np.fft.ifft(E)) ** 2
         yhat = np.fft.ifft(Y)[:n].real
         if self.marginal is not None:
