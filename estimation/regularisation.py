@@ -53,7 +53,8 @@ def gcv_score(prob: HTFProblem, alpha: float, probes):
 
 
 SEARCH_DECADES = (-9, -1)  # the first pass's grid: every second decade
-SEARCH_STEPS = 6  # steps a walk takes at most past its start
+SEARCH_STEPS = 3  # steps a walk takes at most past its start (the old grids' reach)
+PLATEAU = 1e-4  # a step that lowers the score by less than this (relative) ends the walk
 
 
 def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
@@ -111,7 +112,9 @@ def walk_and_refine(f, x0: float, step: float, bounds=None):
     """Minimise ``f`` (a GCV score of log10 alpha) by a downhill walk and one parabola.
 
     Scores ``x0`` and ``x0 + step``, walks downhill by ``step`` (at most ``SEARCH_STEPS``
-    past the start, within ``bounds``) until the score rises, then scores the vertex of
+    past the start, within ``bounds``) until the score rises or falls by less than
+    ``PLATEAU`` of itself (a plateau, where GCV cannot choose: 120 s chirps at SNR 12.5
+    scored within 1e-4 from alpha 30 to 3e4, and an open walk went to 1e4), then scores the vertex of
     the parabola through the best point and its two neighbours in ``log f`` (it lies
     within half a step of the best), unless it is within a quarter step of it: GCV is
     unimodal in log alpha on these problems and flat at its minimum under noise (0.1 %
@@ -132,7 +135,7 @@ def walk_and_refine(f, x0: float, step: float, bounds=None):
     x = x0
     for _ in range(SEARCH_STEPS):
         nxt = x + direction
-        if not lo <= nxt <= hi or at(nxt) >= at(x):
+        if not lo <= nxt <= hi or at(nxt) >= at(x) * (1 - PLATEAU):
             break
         x = nxt
     best = min(seen, key=seen.get)
