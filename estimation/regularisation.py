@@ -70,6 +70,8 @@ def choose_alpha(prob: HTFProblem, alphas, *, n_probes: int = 4, seed: int = 0,
     in the order tried; an alpha whose solve fails (``LinAlgError``) scores inf, and where
     every one fails the first failure is raised.
     """
+    if start is not None and not (np.isfinite(start) and start > 0):
+        raise ValueError(f"start={start} must be a finite alpha > 0 (Hz^4)")
     probes = noise_probes(prob, n_probes, seed)
     tried, failed = {}, {}
 
@@ -114,9 +116,9 @@ def walk_and_refine(f, x0: float, step: float, bounds=None):
     Scores ``x0`` and ``x0 + step``, walks downhill by ``step`` (at most ``SEARCH_STEPS``
     past the start, within ``bounds``) until the score rises or falls by less than
     ``PLATEAU`` of itself (a plateau, where GCV cannot choose: 120 s chirps at SNR 12.5
-    scored within 1e-4 from alpha 30 to 3e4, and an open walk went to 1e4), then scores the vertex of
-    the parabola through the best point and its two neighbours in ``log f`` (it lies
-    within half a step of the best), unless it is within a quarter step of it: GCV is
+    scored within 1e-4 from alpha 30 to 3e4, and an open walk went to 1e4), then scores
+    the vertex of the parabola through the best point and its two neighbours in ``log f``
+    (it lies within half a step of the best), unless it is within a quarter step of it: GCV is
     unimodal in log alpha on these problems and flat at its minimum under noise (0.1 %
     over a decade on the README's 440 s records), sharper noise-free (7-33 % over a half
     decade). A best point at an end of ``bounds`` is refined by its neighbours half a
