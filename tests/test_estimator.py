@@ -476,6 +476,8 @@ def test_gcv_search_reaches_the_minimum_of_a_fine_scan(ltp_record):
     probes = R.noise_probes(prob, 4, 0)
     scan = [R.gcv_score(prob, 10.0 ** e, probes)[0] for e in np.arange(-9, -0.99, 0.25)]
     assert min(scores) <= 1.01 * min(scan) and len(tried) <= 7
+    with pytest.raises(ValueError, match="start=-1.0 must be a finite alpha > 0"):
+        R.choose_alpha(prob, None, start=-1.0)
 
 
 def test_a_problem_that_kept_only_its_factor_solves_that_alpha_alone(ltp_record):
