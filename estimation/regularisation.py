@@ -147,13 +147,17 @@ def walk_and_refine(f, x0: float, step: float, bounds=None):
     if right in seen or right <= hi:
         at(right)
     if left in seen and right in seen:
-        fm, fl, fr = (np.log(seen[k]) if 0 < seen[k] < np.inf else np.inf
-                      for k in (best, left, right))
-        curve = fl - 2 * fm + fr
-        if np.isfinite(curve) and curve > 0:
-            vertex = best - step / 2 * (fr - fl) / curve
-            if abs(vertex - best) > step / 4:
-                at(vertex)
+        # only a bracketed minimum has its vertex within half a step; where the walk's steps
+        # ran out still going down (a noise-free record fits better as alpha falls), the
+        # neighbour found beyond it stands
+        if seen[best] <= min(seen[left], seen[right]):
+            fm, fl, fr = (np.log(seen[k]) if 0 < seen[k] < np.inf else np.inf
+                          for k in (best, left, right))
+            curve = fl - 2 * fm + fr
+            if np.isfinite(curve) and curve > 0:
+                vertex = best - step / 2 * (fr - fl) / curve
+                if abs(vertex - best) > step / 4:
+                    at(vertex)
     else:  # at an end of the bounds: half a step either side
         for x in (best - step / 2, best + step / 2):
             at(x)

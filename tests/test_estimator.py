@@ -464,6 +464,12 @@ def test_the_walk_finds_a_minimum_by_its_parabola():
     calls.clear()
     assert walk_and_refine(g, -5.0, 2.0, bounds=(-9, -1)) == 0.0
     assert calls == [-3.0, -5.0, -1.0, -2.0, 0.0]
+    # unbounded, still going down when its steps run out (a noise-free record's GCV as
+    # alpha falls): the neighbour beyond stands, and no parabola is drawn through a triple
+    # whose middle is not its least (its vertex then lies anywhere: 1e-35 was seen)
+    calls.clear()
+    assert walk_and_refine(g, -5.0, 1.0) == -1.0
+    assert calls == [-4.0, -5.0, -3.0, -2.0, -1.0]
 
 
 def test_gcv_search_reaches_the_minimum_of_a_fine_scan(ltp_record):
