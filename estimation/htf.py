@@ -159,14 +159,7 @@ class HTF:
         """``G_std`` of harmonic ``k`` at ``omega`` (rad/s), interpolated as :meth:`evaluate`."""
         if abs(k) > self.n_harmonics // 2:
             raise ValueError(f"k={k} is outside the harmonics -{self.n_harmonics // 2}..{self.n_harmonics // 2}")
-        return self._std_grid(k, np.asarray(omega, dtype=float))
-
-    def _std_grid(self, k: int, w, at=None) -> np.ndarray:
-        i = k + self.n_harmonics // 2
-        at_w, at_m = (None, None) if at is None else at
-        g, inside = self._interp(i, w, self.G_std, at=at_w)
-        gm, inside_m = self._interp(self.n_harmonics - 1 - i, -w, self.G_std, at=at_m)
-        return np.where(inside, g, np.where(inside_m, gm, 0.0))
+        return self._on_grid(k, np.asarray(omega, dtype=float), self.G_std, mirror=np.abs)
 
     def evaluate(self, k: int, omega) -> np.ndarray:
         """``G_k(omega)`` at any real ``omega`` (rad/s), linearly interpolated.
@@ -182,13 +175,19 @@ class HTF:
         return g if self.marginal is None else g + self.marginal.pole_part(k, w)
 
     def _evaluate_grid(self, k: int, w, at=None) -> np.ndarray:
-        """``G_k`` at ``w`` off the marginal mode; ``at``: the grid positions of ``w`` and
-        of ``-w`` (:meth:`grid_position`), when known."""
+        """``G_k`` at ``w`` off the marginal mode (see :meth:`_on_grid`)."""
+        return self._on_grid(k, w, self.G, mirror=np.conj, at=at)
+
+    def _on_grid(self, k: int, w, values, mirror, at=None) -> np.ndarray:
+        """Harmonic ``k`` of ``values`` (``G`` or ``G_std``) at ``w``, interpolated, and off
+        the grid ``mirror`` of harmonic ``-k`` at ``-w`` (``np.conj`` for ``G``; for
+        ``G_std``, real, ``np.abs``); 0 where neither covers ``w``. ``at``: the grid
+        positions of ``w`` and of ``-w`` (:meth:`grid_position`), when known."""
         i = k + self.n_harmonics // 2
         at_w, at_m = (None, None) if at is None else at
-        g, inside = self._interp(i, w, at=at_w)
-        gm, inside_m = self._interp(self.n_harmonics - 1 - i, -w, at=at_m)
-        return np.where(inside, g, np.where(inside_m, np.conj(gm), 0.0))
+        g, inside = self._interp(i, w, values, at=at_w)
+        gm, inside_m = self._interp(self.n_harmonics - 1 - i, -w, values, at=at_m)
+        return np.where(inside, g, np.where(inside_m, mirror(gm), 0.0))
 
     def to_frd(self, k: int = 0, *, smooth: bool = True):
         """``G_k`` as python-control's ``FrequencyResponseData`` over its identified band.
@@ -283,7 +282,7 @@ class HTF:
             Y[sel] += self._evaluate_grid(int(k), ws, at) * Uk
             if return_std:
                 E = np.zeros(n_fft, dtype=complex)
-                E[sel] = self._std_grid(int(k), ws, at) * Uk
+                E[sel] = self._on_grid(int(k), ws, self.G_std, np.abs, at) * Uk
                 V += np.abs(np.fft.ifft(E)) ** 2
         yhat = np.fft.ifft(Y)[:n].real
         if self.marginal is not None:

@@ -14,15 +14,9 @@ def moving_average(x, n: int, weights=None) -> np.ndarray:
     "same" centring), ``n`` at most ``len(x)``.
     """
     x = np.asarray(x, float)
-    L = len(x)
-    k = min(max(1, int(n)), max(L, 1))
-    if weights is None:  # each window's count of samples
-        i = np.arange(L)
-        num, den = window_sums(x, k), (np.minimum(i + (k - 1) // 2 + 1, L)
-                                       - np.maximum(i - k // 2, 0)).astype(float)
-    else:
-        w = np.asarray(weights, float)
-        num, den = window_sums(w * x, k), window_sums(w, k)
+    w = np.ones(len(x)) if weights is None else np.asarray(weights, float)
+    k = min(max(1, int(n)), max(len(x), 1))
+    num, den = window_sums(w * x, k), window_sums(w, k)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
 
