@@ -110,5 +110,8 @@ ax.legend()
 plt.show()
 
 # %% [markdown]
-# Not yet here: the identification of such a hopper through its phase (a `contact` column,
-# the phase response from the data; issue 33 item 4).
+# Identified from a record (README, "Hoppers that keep their own time"): `vhop identify
+# --data rec.csv --design u.json --clock touchdown` tracks the phase (from a `contact` column,
+# or from the output alone), re-times the record by it and estimates the transverse part and
+# the phase rate; their sum is this HTF's data-driven counterpart, its `b_l` the phase
+# response from the data (`estimation/own_phase.py`, `tests/test_own_phase.py`).

@@ -613,6 +613,9 @@ def cmd_identify(args) -> int:
         if args.excitation == "multisine":
             refuse_given(args, ["layout", "gap_s", "taper_s", "alternate_sign"],
                          "to --excitation multisine: they shape chirp trains")
+    if args.clock == "touchdown":
+        return identify_own_time(args, log)
+    refuse_given(args, ["phi_td"], "with --clock time")
     if args.data:
         designs = args.design or [None]
         if len(designs) == 1:
@@ -713,6 +716,52 @@ def cmd_identify(args) -> int:
         ax.figure.savefig(args.plot_lines, dpi=120, bbox_inches="tight")
     print(f"training fit E_rms = {fit.e_rms_percent:.2f} %"
           + (" (the output with its drift taken off)" if drifted else ""))
+    return 0
+
+
+def identify_own_time(args, log) -> int:
+    """``vhop identify --data rec --clock touchdown``: the HTF through the phase
+    (:mod:`estimation.own_phase`) of one record whose output is raw (the orbit in it)."""
+    from estimation import Record
+    from estimation.own_phase import (check_complete, estimate_through_phase, load_contact,
+                                      touchdowns_from_contact)
+
+    if not args.data:
+        raise ValueError("--clock touchdown identifies a measured record (--data rec.csv): its "
+                         "phase is read from its raw output and contact column")
+    if len(args.data) != 1 or len(args.design or []) > 1:
+        raise ValueError(f"--clock touchdown takes one --data record (got {len(args.data)}) and at "
+                         "most one --design: each record has a phase of its own")
+    refuse_given(args, list(SIMULATION_OPTIONS) + ["plot_lines", "phi_td"],
+                 "with --clock touchdown --data: the record is re-timed by its own phase")
+    path = args.data[0]
+    rec = Record.load(path, period=args.period, design=(args.design or [None])[0])
+    check_complete(rec)
+    contact = load_contact(path)
+    log(f"record {path}: {rec.duration_s:.1f} s at {rec.fs:g} Hz, T = {rec.period:g} s, "
+        + ("phase from its contact column" if contact is not None else
+           "no contact column: phase from the output alone"))
+    touchdowns = None if contact is None else touchdowns_from_contact(rec.t, contact)
+    log(f"estimating n_h = {args.n_harmonics} through the phase ...")
+    htf, info = estimate_through_phase(rec, args.n_harmonics, options_from_args(args), touchdowns)
+    htf.save(args.out)
+    G_t, P = info.transverse, info.phase_rate
+    print(f"HTF written to {args.out}: n_h = {htf.n_harmonics}, {len(htf.omega)} frequencies, "
+          f"band {G_t[1].band_hz:g} Hz, with the marginal mode of the phase")
+    print(f"phase ({info.track.source}"
+          + (f", {len(touchdowns)} touchdowns" if touchdowns is not None else "")
+          + f"): it moved by {1e3 * info.phase_range_s:.3g} ms over the record; the deviation "
+          f"from the re-timed orbit has rms {info.transverse_rms:.3g} against "
+          f"{info.deviation_rms:.3g} from the orbit in t")
+    print("free-response multipliers: " + ", ".join(f"{m:.5f}" for m in G_t[1].floquet_multipliers))
+    L = len(htf.marginal.b) // 2
+    found = [l for l in range(L + 1) if htf.marginal.b[L + l] != 0]
+    print("phase response from the data, b_l = P_l(0) (s per N s, the lines whose pole lies in "
+          "the band): " + ", ".join(f"b_{l} = {htf.marginal.b[L + l]:.4g}" for l in found))
+    print(f"alpha by GCV: {G_t[1].alpha:g} Hz^4 (transverse), {P[1].alpha:g} Hz^4 (phase rate)")
+    for what, (_, inf) in (("transverse", G_t), ("phase rate", P)):
+        if inf.limit:
+            print(f"{what}: {inf.limit}")
     return 0
 
 
@@ -1024,6 +1073,7 @@ def build_parser():
     p.add_argument("--out", required=True, help="HTF file (.npz)")
     p.add_argument("--quiet", action="store_true")
     _add_params(p, period_optional=True)
+    _add_clock(p)
     p.set_defaults(func=cmd_identify, subparser=p)
 
     p = sub.add_parser("predict", help="predict a record's output with an HTF and print E_rms")
