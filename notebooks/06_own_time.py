@@ -94,9 +94,8 @@ for f in (0.2, 0.5, 1.0):
 # (on the orbit), so it also predicts the phase offset the start leaves.
 
 # %%
-from validation.experiments import _sinusoid_test  # noqa: E402  the simulated test record
-
-t, u, y, (a, b) = _sinusoid_test(1.0, 0.1, params, 1000.0, 20.0, 10.0)
+test = sinusoid_test(htf, 1.0, params=params)  # the simulated record and its window
+t, u, y, (a, b) = test.t, test.u, test.y, test.window
 yhat = htf.predict(np.asarray(u), fs=1000.0)
 ia, n = int(round(a * 1000)), int(round((b - a) * 1000))
 print(f"1 Hz record predicted in time: E_rms = {e_rms(y[ia:ia + n], yhat[ia:ia + n]):.3f} % "
@@ -110,8 +109,43 @@ ax.legend()
 plt.show()
 
 # %% [markdown]
-# Identified from a record (README, "Hoppers that keep their own time"): `vhop identify
-# --data rec.csv --design u.json --clock touchdown` tracks the phase (from a `contact` column,
-# or from the output alone), re-times the record by it and estimates the transverse part and
-# the phase rate; their sum is this HTF's data-driven counterpart, its `b_l` the phase
-# response from the data (`estimation/own_phase.py`, `tests/test_own_phase.py`).
+# ## Identified through the phase
+#
+# A robot's log of this hopper: the 440 s multisine of `vhop excite`, the raw height (the
+# orbit in it) and a `contact` column, here with an unmeasured force disturbance (process
+# noise: 1 mN rms, low-passed at 5 Hz) that moves the phase as a random walk.
+# `estimate_through_phase` (what `vhop identify --data rec.csv --clock touchdown` runs)
+# reads the phase from the touchdowns, refines it cycle by cycle, re-times the record by it
+# and estimates the transverse deviation and the phase rate; their sum is the
+# linearisation's HTF, its `b_l` the phase response from the data.
+
+# %%
+import scipy.signal  # noqa: E402
+
+from estimation import Record  # noqa: E402
+from estimation.excitation import make_excitation  # noqa: E402
+from estimation.own_phase import estimate_through_phase, touchdowns_from_contact  # noqa: E402
+from validation.vhop_data import hopping_orbit, vhop_response  # noqa: E402
+
+ex = make_excitation("multisine", period=params.period, fs=1000.0,
+                     duration_s=220.0 if QUICK else 440.0)
+b_lp, a_lp = scipy.signal.butter(2, 5.0, fs=1000.0)
+w = scipy.signal.lfilter(b_lp, a_lp, np.random.default_rng(7).normal(size=len(ex.u)))
+model, _ = hopping_orbit(params)
+for level in (0.0, 1e-3):
+    _, traj = vhop_response(ex.u + level / np.std(w) * w, fs=1000.0, params=params)
+    contact = (traj.mode == traj.mode_names.index("stance")).astype(int)
+    rec = Record(traj.t, ex.u, traj.x @ model.output_row, params.period)  # u as measured
+    ident, info = estimate_through_phase(rec, 21, touchdowns=touchdowns_from_contact(traj.t, contact))
+    b1 = ident.marginal.b[len(ident.marginal.b) // 2 + 1]
+    b1_model = htf.marginal.b[len(htf.marginal.b) // 2 + 1]
+    errs = [sinusoid_test(ident, f, params=params).e_rms_percent for f in (0.2, 0.5, 1.0)]
+    print(f"process noise {1e3 * level:g} mN rms: phase moved {1e3 * info.phase_range_s:.2f} ms; "
+          f"b_1 = {b1:.4f}, {100 * abs(b1 / b1_model - 1):.1f} % from the model's; identified "
+          "E_rms " + " / ".join(f"{e:.2f}" for e in errs) + " % at 0.2 / 0.5 / 1 Hz")
+
+# %% [markdown]
+# The disturbance's random walk of the phase has its power at low frequencies (it grows as
+# `1 / f^2`), where the phase's own response to the input is smallest: it costs the 0.2 Hz
+# prediction most. The same disturbance on the clock-driven hopper (no random walk, but its
+# lightly damped mode near 0.67 Hz) costs 4.2 / 20 / 3.8 %.

@@ -121,6 +121,12 @@ def _own_time_numbers(stdout):
     assert len(errs) == 3 and max(errs) < 1.0, errs
     e = float(re.search(r"predicted in time: .* ([0-9.]+) % without", stdout).group(1))
     assert e < 1.0, e
+    # identified through the phase from the quick 220 s multisine, noise-free: b_1 measured
+    # 6 % from the model's, E_rms 3.1 / 2.6 / 1.7 % at 0.2 / 0.5 / 1 Hz
+    m = re.search(r"process noise 0 mN rms: .* ([0-9.]+) % from the model's; identified E_rms "
+                  r"([0-9.]+) / ([0-9.]+) / ([0-9.]+) %", stdout)
+    b1, *errs = (float(v) for v in m.groups())
+    assert b1 < 10 and max(errs) < 5, (b1, errs)
 
 
 NUMBERS = {"01_limit_cycle_design": _design_numbers, "02_identification": _identification_numbers, "03_validation": _validation_numbers,
