@@ -6,9 +6,10 @@ disturbance's). The deviation from a time-based orbit is then neither small nor 
 ``t``, and an estimate of it fails. Here the phase is tracked instead:
 
 1. the phase ``phi(t)`` (s, an advance) is read from the touchdowns of a ``contact`` column
-   and refined cycle by cycle by the time shift that best fits the orbit to the output
-   (:func:`track_phase`); without a contact column it comes from the output alone;
-2. the record is re-timed, ``s = t + phi(t)``: in ``s`` the orbit is periodic again and
+   and refined cycle by cycle by the time shift that best fits the orbit to the output, one
+   value per cycle reconstructed band-limited (:func:`track_phase`); without a contact
+   column it comes from the output alone;
+2. the record is re-timed, ``s = t + phi(s)``: in ``s`` the orbit is periodic again and
    ``y(t) = y_lc(s) + y_t(s)``, with ``y_t`` the small transverse deviation;
 3. two ordinary estimates on the re-timed record (:func:`retimed_records`): ``G^t``, the
    HTF from ``u`` to ``y_t``, and ``P``, the HTF from ``u`` to the phase rate ``dphi/dt``
@@ -43,7 +44,8 @@ POLE_FIT_HZ = 0.3  # half-width of the fit that reads b_l = P_l(0) off the grid
 POLE_FIT_DEGREE = 2
 # the free response of a re-timed record: the orbit's multipliers and these fast ones, for
 # the few cycles over which the phase's reconstruction reaches (440 s multisine, noise-free:
-# 0.2 / 0.5 / 1 Hz E_rms 6.3 / 2.2 / 4.3 % on the slow multiplier alone, 0.83 / 0.50 / 1.98 %)
+# 0.2 / 0.5 / 1 Hz E_rms 6.3 / 2.2 / 4.3 % on the slow multiplier alone, 0.87 / 0.55 / 2.09 %
+# with these)
 FAST_MULTIPLIERS = (0.2, 0.1, 0.05, 0.02)
 
 
@@ -277,6 +279,11 @@ class PhaseEstimate:
         How far the phase moved over the record (s, largest minus smallest).
     transverse_rms, deviation_rms : float
         The rms of the deviation from the re-timed orbit and from the orbit in ``t``.
+    unexplained_steps_s : dict
+        ``{n: rms}``: the rms change over ``n`` cycles (1 and ``WALK_CYCLES``) of the phase
+        the input does not explain (the phase rate's residual, integrated; s). Measurement
+        noise changes it alike over any span; a disturbance that moves the phase makes a
+        random walk, its change growing as ``sqrt(n)`` (:func:`phase_statement`).
     """
 
     track: PhaseTrack
@@ -285,6 +292,7 @@ class PhaseEstimate:
     phase_range_s: float
     transverse_rms: float
     deviation_rms: float
+    unexplained_steps_s: dict
 
 
 def estimate_through_phase(record: Record, n_harmonics, options=None, touchdowns=None):
@@ -316,11 +324,55 @@ def estimate_through_phase(record: Record, n_harmonics, options=None, touchdowns
     inside = (s >= transverse.t[0]) & (s <= transverse.t[-1])
     info = PhaseEstimate(track, G_t, P, float(np.ptp(track.phase(s[inside]))),
                          float(np.std(transverse.y)),
-                         float(np.std(record.y[inside] - track.orbit_values(record.t[inside]))))
+                         float(np.std(record.y[inside] - track.orbit_values(record.t[inside]))),
+                         unexplained_steps(phase_rate, P[0]))
     htf.metadata.update(phase={"source": track.source, "range_s": info.phase_range_s,
                                "transverse_rms": info.transverse_rms,
                                "deviation_rms": info.deviation_rms})
     return htf, info
+
+
+WALK_CYCLES = 100  # the span over which a random walk of the phase shows against noise
+# the walk's size over the record against the phase's range, above which a disturbance moves
+# the phase; measured on the 440 s multisine: 8.5 % with a 1 mN force disturbance (18 % on
+# 220 s), 0.34 % noise-free or with white measurement noise (1.4 % on 220 s)
+WALK_SHARE = 0.03
+
+
+def unexplained_steps(phase_rate: Record, P: HTF) -> dict:
+    """``PhaseEstimate.unexplained_steps_s`` of the re-timed ``phase_rate`` record and its
+    estimate ``P``."""
+    fs = phase_rate.fs
+    rest = phase_rate.y - P.predict(phase_rate.u, fs=fs, t0=phase_rate.t[0])
+    phase = np.cumsum(rest) / fs
+    out = {}
+    for n in (1, WALK_CYCLES):
+        lag = int(round(n * phase_rate.period * fs))
+        if lag < len(phase) // 4:
+            out[n] = float(np.sqrt(np.mean((phase[lag:] - phase[:-lag]) ** 2)))
+    return out
+
+
+def phase_statement(info: PhaseEstimate) -> str:
+    """The phase the input does not explain, split into white noise ``sigma`` per cycle and
+    a random walk of step ``w`` per cycle (its change over ``n`` cycles ``sqrt(2 sigma^2 + n
+    w^2)``), and what the walk is: a disturbance that moves the phase where its size over the
+    record passes ``WALK_SHARE`` of the phase's range."""
+    steps = info.unexplained_steps_s
+    if WALK_CYCLES not in steps:
+        return (f"phase not explained by the input: {steps[1]:.3g} s rms over a cycle (the "
+                f"record is too short, {WALK_CYCLES} cycles, to tell a random walk from noise)")
+    d1, dn = steps[1], steps[WALK_CYCLES]
+    walk2 = max(dn ** 2 - d1 ** 2, 0.0) / (WALK_CYCLES - 1)
+    noise = np.sqrt(max(d1 ** 2 - walk2, 0.0) / 2)
+    walk = np.sqrt(walk2 * (len(info.track.values) - 1) / UPSAMPLE)  # over the tracked cycles
+    share = walk / info.phase_range_s
+    what = (f"a disturbance moves the phase for good (process noise): its random walk is "
+            f"{100 * share:.2g} % of the phase's motion, and its power grows towards low "
+            "frequencies, where only a longer record helps" if share > WALK_SHARE else
+            f"no disturbance shows: the walk is {100 * share:.2g} % of the phase's motion")
+    return (f"phase not explained by the input: {noise:.3g} s rms of noise per cycle and a "
+            f"random walk of {walk:.3g} s over the record; {what}")
 
 
 def cycle_shift(rate, r, starts) -> np.ndarray:

@@ -124,7 +124,8 @@ import scipy.signal  # noqa: E402
 
 from estimation import Record  # noqa: E402
 from estimation.excitation import make_excitation  # noqa: E402
-from estimation.own_phase import estimate_through_phase, touchdowns_from_contact  # noqa: E402
+from estimation.own_phase import (estimate_through_phase, phase_statement,  # noqa: E402
+                                  touchdowns_from_contact)
 from validation.vhop_data import hopping_orbit, vhop_response  # noqa: E402
 
 ex = make_excitation("multisine", period=params.period, fs=1000.0,
@@ -140,6 +141,7 @@ for level in (0.0, 1e-3):
     b1 = ident.marginal.b[len(ident.marginal.b) // 2 + 1]
     b1_model = htf.marginal.b[len(htf.marginal.b) // 2 + 1]
     errs = [sinusoid_test(ident, f, params=params).e_rms_percent for f in (0.2, 0.5, 1.0)]
+    print(phase_statement(info))
     print(f"process noise {1e3 * level:g} mN rms: phase moved {1e3 * info.phase_range_s:.2f} ms; "
           f"b_1 = {b1:.4f}, {100 * abs(b1 / b1_model - 1):.1f} % from the model's; identified "
           "E_rms " + " / ".join(f"{e:.2f}" for e in errs) + " % at 0.2 / 0.5 / 1 Hz")

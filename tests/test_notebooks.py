@@ -127,6 +127,9 @@ def _own_time_numbers(stdout):
                   r"([0-9.]+) / ([0-9.]+) / ([0-9.]+) %", stdout)
     b1, *errs = (float(v) for v in m.groups())
     assert b1 < 10 and max(errs) < 5, (b1, errs)
+    # the phase the input does not explain: no walk without noise, the disturbance's with it
+    said = re.findall(r"phase not explained by the input: .*; (no disturbance|a disturbance)", stdout)
+    assert said == ["no disturbance", "a disturbance"], said
 
 
 NUMBERS = {"01_limit_cycle_design": _design_numbers, "02_identification": _identification_numbers, "03_validation": _validation_numbers,

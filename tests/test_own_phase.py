@@ -102,6 +102,7 @@ def test_identified_through_the_phase_predicts_the_autonomous_hopper(autonomous_
                  "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "phase (contact, 1333 touchdowns): it moved by 7.1" in out
+    assert "no disturbance shows" in out  # noise-free: what the input leaves is the model's error
     htf = HTF.load(d / "htf.npz")
     params = VhopParams(clock="touchdown")
     # judged as issue 33 says: steady state over [20, 86) s, the T-periodic part left out;

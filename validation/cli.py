@@ -724,7 +724,7 @@ def identify_own_time(args, log) -> int:
     (:mod:`estimation.own_phase`) of one record whose output is raw (the orbit in it)."""
     from estimation import Record
     from estimation.own_phase import (check_complete, estimate_through_phase, load_contact,
-                                      touchdowns_from_contact)
+                                      phase_statement, touchdowns_from_contact)
 
     if not args.data:
         raise ValueError("--clock touchdown identifies a measured record (--data rec.csv): its "
@@ -753,6 +753,7 @@ def identify_own_time(args, log) -> int:
           + f"): it moved by {1e3 * info.phase_range_s:.3g} ms over the record; the deviation "
           f"from the re-timed orbit has rms {info.transverse_rms:.3g} against "
           f"{info.deviation_rms:.3g} from the orbit in t")
+    print(phase_statement(info))
     print("free-response multipliers: " + ", ".join(f"{m:.5f}" for m in G_t[1].floquet_multipliers))
     L = len(htf.marginal.b) // 2
     found = [l for l in range(L + 1) if htf.marginal.b[L + l] != 0]
