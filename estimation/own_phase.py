@@ -7,7 +7,7 @@ disturbance's). The deviation from a time-based orbit is then neither small nor 
 
 1. the phase ``phi(t)`` (s, an advance) is read from the touchdowns of a ``contact`` column
    and refined cycle by cycle by the time shift that best fits the orbit to the output, one
-   value per cycle reconstructed band-limited (:func:`track_phase`); without a contact
+   value per cycle made smooth by a cubic B-spline (:func:`track_phase`); without a contact
    column it comes from the output alone;
 2. the record is re-timed, ``s = t + phi(s)``: in ``s`` the orbit is periodic again and
    ``y(t) = y_lc(s) + y_t(s)``, with ``y_t`` the small transverse deviation;
@@ -43,8 +43,8 @@ TRACK_ITERATIONS = 5  # the per-cycle fit converges by about 0.3 per pass
 POLE_FIT_HZ = 0.3  # half-width of the fit that reads b_l = P_l(0) off the grid
 POLE_FIT_DEGREE = 2
 # the free response of a re-timed record: the orbit's multipliers and these fast ones, for
-# the few cycles over which the phase's reconstruction reaches (440 s multisine, noise-free:
-# 0.2 / 0.5 / 1 Hz E_rms 6.3 / 2.2 / 4.3 % on the slow multiplier alone, 0.87 / 0.55 / 2.09 %
+# the two cycles over which the phase's B-spline reaches (440 s multisine, noise-free: 0.2 /
+# 0.5 / 1 Hz E_rms 1.22 / 0.49 / 0.34 % on the slow multiplier alone, 0.97 / 0.31 / 0.35 %
 # with these)
 FAST_MULTIPLIERS = (0.2, 0.1, 0.05, 0.02)
 
@@ -128,9 +128,8 @@ class PhaseTrack:
     s0, ds : float
         The first point and the step of a uniform grid of the re-timed clock ``s`` (s).
     values : ndarray
-        The phase advance ``phi`` (s) on that grid: band-limited below half the hopping
-        frequency (one value per cycle, reconstructed by :func:`band_limited`), so its rate
-        holds no images of the cycle's sampling; ``s = t + phi(s)``.
+        The phase advance ``phi`` (s) on that grid: one value per cycle, made smooth by
+        :func:`cycle_spline`; ``s = t + phi(s)``.
     orbit : ndarray of complex (2 M + 1,)
         Fourier coefficients of the orbit's output ``y_lc(s)`` (its unit).
     period : float
@@ -174,28 +173,26 @@ class PhaseTrack:
         return self.orbit * (1j * 2 * np.pi / self.period * np.arange(-M, M + 1))
 
 
-UPSAMPLE = 64  # points per cycle of a band-limited phase's grid
-TAPER_FROM = 0.9  # of the cycles' Nyquist frequency: a raised cosine from there to it
+UPSAMPLE = 64  # points per cycle of the phase's grid
+END_CYCLES = 3  # the end values repeated past each end (the spline's reach is 2 cycles)
 
 
-def band_limited(values, upsample: int = UPSAMPLE) -> np.ndarray:
-    """A sequence (one value per cycle) upsampled ``upsample`` times by its band-limited
-    interpolant: its line taken off, the rest mirrored (no jump at the ends), its spectrum
-    tapered to 0 between ``TAPER_FROM`` and 1 of the Nyquist frequency and zero-padded.
-    A fixed filter of the cycle's samples: a linear, ``T``-periodic function of them."""
+def cycle_spline(values, upsample: int = UPSAMPLE) -> np.ndarray:
+    """The cubic B-spline of a sequence (one value per cycle) on a grid ``upsample`` times
+    finer: ``sum_i v_i B_3(x - i)``. Local (two cycles either side, so a re-timed record's
+    transients stay short), twice differentiable (its rate holds images at the cycle rate's
+    multiples suppressed as ``sinc^4``), exact for a line, and not interpolating: a sinusoid
+    of ``omega`` rad per cycle is ``(2 + cos omega) / 3`` of itself at the cycles. A fixed
+    filter of the cycle's values: a linear, ``T``-periodic function of them (the ends'
+    values repeated past them)."""
     v = np.asarray(values, dtype=float)
-    n = len(v)
-    i = np.arange(n)
-    line = np.polynomial.polynomial.polyfit(i, v, 1)
-    rest = v - np.polynomial.polynomial.polyval(i, line)
-    mirrored = np.concatenate([rest, rest[::-1]])
-    spectrum = np.fft.rfft(mirrored)
-    f = np.arange(len(spectrum)) / (len(spectrum) - 1)  # 1 at the Nyquist frequency
-    spectrum *= np.where(f <= TAPER_FROM, 1.0,
-                         0.5 * (1 + np.cos(np.pi * (f - TAPER_FROM) / (1 - TAPER_FROM))))
-    fine = np.fft.irfft(spectrum, 2 * n * upsample) * upsample
-    j = np.arange((n - 1) * upsample + 1) / upsample
-    return fine[:len(j)] + np.polynomial.polynomial.polyval(j, line)
+    padded = np.concatenate([np.full(END_CYCLES, v[0]), v, np.full(END_CYCLES, v[-1])])
+    stuffed = np.zeros((len(padded) - 1) * upsample + 1)
+    stuffed[::upsample] = padded
+    z = np.abs(np.arange(-2 * upsample, 2 * upsample + 1) / upsample)
+    kernel = np.where(z < 1, 2 / 3 - z ** 2 + z ** 3 / 2, np.where(z < 2, (2 - z) ** 3 / 6, 0.0))
+    fine = np.convolve(stuffed, kernel, mode="same")
+    return fine[END_CYCLES * upsample:len(fine) - END_CYCLES * upsample]
 
 
 def track_phase(t, y, period: float, touchdowns=None, *, orbit_harmonics: int | None = None,
@@ -234,7 +231,7 @@ def track_phase(t, y, period: float, touchdowns=None, *, orbit_harmonics: int | 
         raise RecordError(f"the record holds {len(knots) - 1} whole cycles: the phase needs 3")
     inside = (t >= knots[0] - phase[0]) & (t <= knots[-1] - phase[-1])
     tc, yc = t[inside], y[inside]
-    track = PhaseTrack(knots[0], period / UPSAMPLE, band_limited(phase),
+    track = PhaseTrack(knots[0], period / UPSAMPLE, cycle_spline(phase),
                        np.zeros(2 * M + 1, complex), period, "")
     for _ in range(iterations + 1):
         s = track.retime(tc)
@@ -254,7 +251,7 @@ def track_phase(t, y, period: float, touchdowns=None, *, orbit_harmonics: int | 
         n, starts = np.unique(cycle[whole], return_index=True)
         centres = (n + 0.5) * period
         phase = track.phase(centres) + cycle_shift(rate[whole], r[whole], starts)
-        track = PhaseTrack(centres[0], period / UPSAMPLE, band_limited(phase), orbit, period, "")
+        track = PhaseTrack(centres[0], period / UPSAMPLE, cycle_spline(phase), orbit, period, "")
     if touchdowns is not None:  # touchdowns at whole periods of s, on average
         near = (nominal > centres[0]) & (nominal < centres[-1])
         offset = np.mean(nominal[near] - td[near] - track.phase(nominal[near]))
@@ -334,9 +331,9 @@ def estimate_through_phase(record: Record, n_harmonics, options=None, touchdowns
 
 WALK_CYCLES = 100  # the span over which a random walk of the phase shows against noise
 # the walk's size over the record against the phase's range, above which a disturbance moves
-# the phase; measured on the 440 s multisine: 8.5 % with a 1 mN force disturbance (18 % on
-# 220 s), 0.34 % noise-free or with white measurement noise (1.4 % on 220 s)
-WALK_SHARE = 0.03
+# the phase; measured on the 440 s multisine: 10 % with a 1 mN force disturbance, 0.52 % with
+# white measurement noise, 1.9 % noise-free (the model's own error)
+WALK_SHARE = 0.05
 
 
 def unexplained_steps(phase_rate: Record, P: HTF) -> dict:
@@ -371,8 +368,9 @@ def phase_statement(info: PhaseEstimate) -> str:
             f"{100 * share:.2g} % of the phase's motion, and its power grows towards low "
             "frequencies, where only a longer record helps" if share > WALK_SHARE else
             f"no disturbance shows: the walk is {100 * share:.2g} % of the phase's motion")
-    return (f"phase not explained by the input: {noise:.3g} s rms of noise per cycle and a "
-            f"random walk of {walk:.3g} s over the record; {what}")
+    noise_said = f"{noise:.3g} s rms of noise per cycle and " if noise > 0 else ""
+    return (f"phase not explained by the input: {noise_said}a random walk of {walk:.3g} s over "
+            f"the record; {what}")
 
 
 def cycle_shift(rate, r, starts) -> np.ndarray:

@@ -128,8 +128,7 @@ from estimation.own_phase import (estimate_through_phase, phase_statement,  # no
                                   touchdowns_from_contact)
 from validation.vhop_data import hopping_orbit, vhop_response  # noqa: E402
 
-ex = make_excitation("multisine", period=params.period, fs=1000.0,
-                     duration_s=220.0 if QUICK else 440.0)
+ex = make_excitation("multisine", period=params.period, fs=1000.0, duration_s=440.0)
 b_lp, a_lp = scipy.signal.butter(2, 5.0, fs=1000.0)
 w = scipy.signal.lfilter(b_lp, a_lp, np.random.default_rng(7).normal(size=len(ex.u)))
 model, _ = hopping_orbit(params)

@@ -121,12 +121,13 @@ def _own_time_numbers(stdout):
     assert len(errs) == 3 and max(errs) < 1.0, errs
     e = float(re.search(r"predicted in time: .* ([0-9.]+) % without", stdout).group(1))
     assert e < 1.0, e
-    # identified through the phase from the quick 220 s multisine, noise-free: b_1 measured
-    # 6 % from the model's, E_rms 3.1 / 2.6 / 1.7 % at 0.2 / 0.5 / 1 Hz
-    m = re.search(r"process noise 0 mN rms: .* ([0-9.]+) % from the model's; identified E_rms "
-                  r"([0-9.]+) / ([0-9.]+) / ([0-9.]+) %", stdout)
-    b1, *errs = (float(v) for v in m.groups())
-    assert b1 < 10 and max(errs) < 5, (b1, errs)
+    # identified through the phase from the 440 s multisine: noise-free, b_1 measured 2.0 %
+    # from the model's and E_rms 0.97 / 0.31 / 0.35 % at 0.2 / 0.5 / 1 Hz (2 % asked); with
+    # 1 mN of process noise b_1 2.3 % (10 % asked)
+    found = re.findall(r"process noise ([0-9.]+) mN rms: .* ([0-9.]+) % from the model's; "
+                       r"identified E_rms ([0-9.]+) / ([0-9.]+) / ([0-9.]+) %", stdout)
+    (_, b1, *errs), (_, b1_noisy, *_) = [[float(v) for v in f] for f in found]
+    assert b1 < 10 and max(errs) < 2.0 and b1_noisy < 10, found
     # the phase the input does not explain: no walk without noise, the disturbance's with it
     said = re.findall(r"phase not explained by the input: .*; (no disturbance|a disturbance)", stdout)
     assert said == ["no disturbance", "a disturbance"], said

@@ -1,11 +1,13 @@
 """Identification through the phase (issue 33 item 4): the pieces against analytic values,
 and the README loop on the hopper that restarts its drive at touchdown against the
 simulator's sinusoid responses and the model's phase response."""
+import re
+
 import numpy as np
 import pytest
 
 from estimation import HTF
-from estimation.own_phase import (band_limited, orbit_fourier, touchdowns_from_contact,
+from estimation.own_phase import (cycle_spline, orbit_fourier, touchdowns_from_contact,
                                   track_phase)
 from estimation.record import RecordError
 from validation import sinusoid_test
@@ -30,17 +32,19 @@ def test_orbit_fourier_recovers_a_trigonometric_polynomial_from_irregular_sample
     np.testing.assert_allclose(orbit_fourier(s, y, T, 6)[2:-2], c, rtol=0, atol=1e-11)
 
 
-def test_band_limited_reconstructs_a_slow_sequence_between_its_samples():
-    # a line plus a sinusoid at 0.05 of the sampling rate: the interpolant between the
-    # samples is the function itself, to the mirrored ends' ringing (1e-4 of it here, 30
-    # samples in)
+def test_cycle_spline_is_the_b_spline_of_the_cycles():
+    # a line is reproduced exactly, and a sinusoid of omega rad per cycle is (2 + cos
+    # omega) / 3 of itself at the cycles (the B-spline's weights 1/6, 4/6, 1/6), both away
+    # from the ends' repeated values (2 cycles)
     n = np.arange(200)
-    f = lambda x: 0.3 + 0.01 * x + np.sin(2 * np.pi * 0.05 * x + 0.4)  # noqa: E731
-    fine = band_limited(f(n), upsample=8)
+    fine = cycle_spline(0.3 + 0.01 * n, upsample=8)
     x = np.arange(len(fine)) / 8
-    inner = (x > 30) & (x < 169)
-    assert np.max(np.abs(fine[inner] - f(x[inner]))) < 1e-4
-    np.testing.assert_allclose(fine[::8], f(n), atol=0.05)  # near the ends too, roughly
+    inner = (x > 3) & (x < 196)
+    np.testing.assert_allclose(fine[inner], 0.3 + 0.01 * x[inner], rtol=0, atol=1e-12)
+    omega = 2 * np.pi * 0.05
+    at_cycles = cycle_spline(np.sin(omega * n + 0.4), upsample=8)[::8]
+    np.testing.assert_allclose(at_cycles[3:-3], (2 + np.cos(omega)) / 3 * np.sin(omega * n[3:-3] + 0.4),
+                               rtol=0, atol=1e-12)
 
 
 def test_touchdowns_from_contact_and_its_refusals():
@@ -58,11 +62,11 @@ def test_touchdowns_from_contact_and_its_refusals():
 
 def test_track_phase_finds_a_known_phase_of_a_known_orbit():
     # y(t) = y_lc(t + phi(t)): the tracked phase is phi (its mean taken off: no contact
-    # column fixes the phase's origin), to the cycle fit's first-order error, phi'^2 T^2
-    # of the orbit's time scale (1e-8 s here)
+    # column fixes the phase's origin), to what the per-cycle values and their B-spline
+    # leave of a slow phase: its change within a cycle, (omega T)^2 / 6 of it
     fs = 1000.0
     t = np.arange(int(120 * fs)) / fs
-    phi = 2e-3 * np.sin(2 * np.pi * 0.05 * t) + 1e-3 * np.sin(2 * np.pi * 0.37 * t + 1)
+    phi = 2e-3 * np.sin(2 * np.pi * 0.02 * t) + 5e-4 * np.sin(2 * np.pi * 0.06 * t + 1)
     s = t + phi
     orbit = lambda x: 0.1 * np.cos(2 * np.pi * x / T) + 0.03 * np.sin(4 * np.pi * x / T + 0.3)  # noqa: E731
     track = track_phase(t, orbit(s), T)
@@ -70,7 +74,7 @@ def test_track_phase_finds_a_known_phase_of_a_known_orbit():
     inner = (t > 5) & (t < 115)
     got = track.phase(track.retime(t[inner]))
     want = phi[inner] - np.mean(phi)
-    assert np.max(np.abs(got - want - np.mean(got - want))) < 2e-6
+    assert np.max(np.abs(got - want - np.mean(got - want))) < 4e-6  # the bound: 1.9e-6
     assert abs(np.mean(got - want)) < 2e-5
     # a deviation, not the raw output, has no orbit to track
     with pytest.raises(RecordError, match="give the raw output"):
@@ -101,16 +105,18 @@ def test_identified_through_the_phase_predicts_the_autonomous_hopper(autonomous_
                  "--clock", "touchdown", "--n-harmonics", "21", "--out", str(d / "htf.npz"),
                  "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "phase (contact, 1333 touchdowns): it moved by 7.1" in out
+    moved = float(re.search(r"phase \(contact, 1333 touchdowns\): it moved by ([0-9.]+) ms", out).group(1))
+    assert 6.5 < moved < 7.5, moved  # the input's doing (the model-based phase moves alike)
     assert "no disturbance shows" in out  # noise-free: what the input leaves is the model's error
     htf = HTF.load(d / "htf.npz")
     params = VhopParams(clock="touchdown")
     # judged as issue 33 says: steady state over [20, 86) s, the T-periodic part left out;
-    # measured 0.87 / 0.55 / 2.09 %, the model-based HTF's own 0.03 / 0.09 / 0.24 %
+    # measured 0.97 / 0.31 / 0.35 %, the model-based HTF's own 0.03 / 0.09 / 0.24 %; the
+    # issue asks 2 %
     errors = [sinusoid_test(htf, f, params=params).e_rms_percent for f in (0.2, 0.5, 1.0)]
-    assert errors[0] < 1.5 and errors[1] < 1.0 and errors[2] < 3.0, errors
+    assert max(errors) < 2.0, errors
     # the phase response's coefficient b_1 (its pole at 3.03 Hz in the 4.6 Hz band) against
-    # the model's phase response curve times the input's direction; measured 1.9 % apart
+    # the model's phase response curve times the input's direction; measured 2.2 % apart
     _, own = hopping_orbit(params)
     prc = phase_response(own, 400)
     tau = prc.time_since_reset_s
