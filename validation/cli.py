@@ -759,7 +759,7 @@ def identify_own_time(args, log) -> int:
     found = [l for l in range(L + 1) if htf.marginal.b[L + l] != 0]
     print("phase response from the data, b_l = P_l(0) (s per N s, the lines whose pole lies in "
           "the band): " + ", ".join(f"b_{l} = {htf.marginal.b[L + l]:.4g}" for l in found))
-    print(f"alpha by GCV: {G_t[1].alpha:g} Hz^4 (transverse), {P[1].alpha:g} Hz^4 (phase rate)")
+    print(f"alpha: {G_t[1].alpha:g} Hz^4 (transverse), {P[1].alpha:g} Hz^4 (phase rate)")
     for what, (_, inf) in (("transverse", G_t), ("phase rate", P)):
         if inf.limit:
             print(f"{what}: {inf.limit}")
