@@ -366,7 +366,7 @@ def phase_statement(info: PhaseEstimate) -> str:
     share = walk / info.phase_range_s
     what = (f"a disturbance moves the phase for good (process noise): its random walk is "
             f"{100 * share:.2g} % of the phase's motion, and its power grows towards low "
-            "frequencies, where only a longer record helps" if share > WALK_SHARE else
+            "frequencies, where it costs the estimate most" if share > WALK_SHARE else
             f"no disturbance shows: the walk is {100 * share:.2g} % of the phase's motion")
     noise_said = f"{noise:.3g} s rms of noise per cycle and " if noise > 0 else ""
     return (f"phase not explained by the input: {noise_said}a random walk of {walk:.3g} s over "
