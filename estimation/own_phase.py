@@ -28,6 +28,7 @@ disturbance's). The deviation from a time-based orbit is then neither small nor 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,11 +148,14 @@ class PhaseTrack:
     period: float
     source: str
 
+    @functools.cached_property
+    def _spline(self):
+        grid = self.s0 + self.ds * np.arange(len(self.values))
+        return scipy.interpolate.CubicSpline(grid, self.values)
+
     def phase(self, s, derivative: int = 0) -> np.ndarray:
         """``phi`` (s) or its derivative (s/s) at the re-timed times ``s`` (s)."""
-        grid = self.s0 + self.ds * np.arange(len(self.values))
-        return scipy.interpolate.CubicSpline(grid, self.values)(np.asarray(s, dtype=float),
-                                                                derivative)
+        return self._spline(np.asarray(s, dtype=float), derivative)
 
     def retime(self, t) -> np.ndarray:
         """``s`` with ``s = t + phi(s)`` at the record's times ``t`` (s); the fixed point
@@ -392,8 +396,8 @@ def check_complete(record: Record):
 def retimed_records(record: Record, track: PhaseTrack) -> tuple:
     """``(transverse, phase_rate)``: the record on the re-timed clock ``s`` (uniform, the
     record's sample step, over the tracked cycles), with outputs ``y - y_lc(s)`` and
-    ``dphi/dt``; the input by cubic interpolation (a band-limited input loses nothing)."""
-    check_complete(record)
+    ``dphi/dt``; the input by cubic interpolation (a band-limited input loses nothing).
+    ``record`` is complete (:func:`check_complete`: the phase was tracked on it)."""
     s_all = track.retime(record.t)
     grid_end = track.s0 + track.ds * (len(track.values) - 1)
     keep = (s_all >= track.s0) & (s_all <= grid_end)
